@@ -1,0 +1,1 @@
+print("drive: walker placeholder");

@@ -1,0 +1,1 @@
+//! Device selection and the versions of the native libraries.

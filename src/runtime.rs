@@ -1,0 +1,1 @@
+//! The one Rhai engine shared by `drive run`, the REPL and the script tests.
