@@ -1,4 +1,16 @@
 //! The script API: Rhai registrations only, no learning logic.
 //!
-//! Each layer's API lives in its own file and exposes `register(engine)`.
+//! Each layer's API lives in its own file and exposes `register(engine)`;
+//! [`register_all`] is the one list of them that the runtime calls.
+pub mod context;
+pub mod docs;
+pub mod progress;
 pub mod tensor;
+pub mod testing;
+
+/// Registers every layer's script API. Add one line per layer here.
+pub fn register_all(engine: &mut rhai::Engine) {
+    tensor::register(engine);
+    testing::register(engine);
+    progress::register(engine);
+}

@@ -1,5 +1,13 @@
 //! Tensor handles for scripts. Every operation runs natively on the whole
 //! tensor, so autograd flows through script-defined functions.
+//!
+//! Errors from libtorch (a shape mismatch, say) become script errors that
+//! name the operation; they never panic: every call goes through tch's
+//! fallible `f_*` variants.
+
+use rhai::plugin::*;
+use rhai::{Array, CustomType, Dynamic, EvalAltResult, TypeBuilder, FLOAT, INT};
+use tch::{Kind, TchError};
 
 /// An opaque handle to a libtorch tensor. Cloning shares storage and the
 /// autograd graph (a shallow clone), as Python's references do.
@@ -16,4 +24,1161 @@ impl From<tch::Tensor> for Tensor {
     fn from(t: tch::Tensor) -> Self {
         Tensor(t)
     }
+}
+
+impl CustomType for Tensor {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Tensor").with_comments(&[
+            "/// A handle to a native libtorch tensor (float32 unless made otherwise).",
+            "/// Arithmetic (`+ - * /`, unary `-`) broadcasts and mixes tensors and numbers;",
+            "/// `< <= > >=` give boolean masks. Operations run on the whole tensor and keep",
+            "/// the autograd graph, so script functions of tensors can be differentiated.",
+        ]);
+    }
+}
+
+/// Result of a fallible tensor operation, as Rhai wants it.
+pub type TensorResult<T> = Result<T, Box<EvalAltResult>>;
+
+/// A script error naming the operation; libtorch's message is cut to its
+/// first line (the rest is a C++ backtrace).
+pub fn torch_error(op: &str) -> impl FnOnce(TchError) -> Box<EvalAltResult> + '_ {
+    move |e| {
+        let text = match &e {
+            TchError::Torch(msg) => msg.clone(),
+            other => other.to_string(),
+        };
+        let first = text
+            .lines()
+            .map(str::trim)
+            .find(|l| !l.is_empty())
+            .unwrap_or("libtorch error");
+        format!("Tensor.{op}: {first}").into()
+    }
+}
+
+fn script_error(msg: impl Into<String>) -> Box<EvalAltResult> {
+    msg.into().into()
+}
+
+/// The script-facing name of a dtype: `float32`, `int64`, `bool`, ...
+pub fn dtype_name(kind: Kind) -> &'static str {
+    match kind {
+        Kind::Float => "float32",
+        Kind::Double => "float64",
+        Kind::Half => "float16",
+        Kind::BFloat16 => "bfloat16",
+        Kind::Int64 => "int64",
+        Kind::Int => "int32",
+        Kind::Int16 => "int16",
+        Kind::Int8 => "int8",
+        Kind::Uint8 => "uint8",
+        Kind::Bool => "bool",
+        _ => "other",
+    }
+}
+
+/// Parses a dtype name (`float32`/`float`, `float64`/`double`, `int64`/`long`, ...).
+pub fn parse_dtype(name: &str) -> Option<Kind> {
+    Some(match name {
+        "float32" | "float" | "f32" => Kind::Float,
+        "float64" | "double" | "f64" => Kind::Double,
+        "float16" | "half" => Kind::Half,
+        "bfloat16" => Kind::BFloat16,
+        "int64" | "long" | "i64" => Kind::Int64,
+        "int32" | "int" | "i32" => Kind::Int,
+        "int16" => Kind::Int16,
+        "int8" => Kind::Int8,
+        "uint8" | "u8" => Kind::Uint8,
+        "bool" => Kind::Bool,
+        _ => return None,
+    })
+}
+
+fn dtype_arg(name: &str) -> TensorResult<Kind> {
+    parse_dtype(name).ok_or_else(|| {
+        script_error(format!(
+            "unknown dtype `{name}` (expected float32, float64, float16, bfloat16, int64, int32, int16, int8, uint8 or bool)"
+        ))
+    })
+}
+
+fn is_float(kind: Kind) -> bool {
+    matches!(kind, Kind::Float | Kind::Double | Kind::Half | Kind::BFloat16)
+}
+
+fn options(kind: Kind) -> (Kind, tch::Device) {
+    (kind, crate::device::default_device())
+}
+
+/// A shape given as an int (`5`) or an array of ints (`[2, 3]`).
+pub fn shape_arg(shape: &Dynamic) -> TensorResult<Vec<i64>> {
+    if let Some(n) = shape.clone().try_cast::<INT>() {
+        return Ok(vec![n]);
+    }
+    let Some(items) = shape.clone().try_cast::<Array>() else {
+        return Err(script_error(format!(
+            "expected a shape (an int or an array of ints), got {}",
+            shape.type_name()
+        )));
+    };
+    items
+        .iter()
+        .map(|d| {
+            d.as_int().map_err(|t| {
+                script_error(format!("a shape holds ints, but one entry is {t}"))
+            })
+        })
+        .collect()
+}
+
+/// Normalises a possibly negative dim against `ndim` dims.
+fn dim_arg(t: &tch::Tensor, dim: INT, op: &str) -> TensorResult<i64> {
+    let ndim = t.dim() as i64;
+    let span = ndim.max(1);
+    if dim < -span || dim >= span {
+        return Err(script_error(format!(
+            "Tensor.{op}: dim {dim} is out of range for a tensor with {ndim} dim(s)"
+        )));
+    }
+    Ok(if dim < 0 { dim + span } else { dim })
+}
+
+fn dims_arg(dims: &Dynamic) -> TensorResult<Vec<i64>> {
+    shape_arg(dims).map_err(|_| script_error("expected a dim (an int) or an array of dims"))
+}
+
+fn tensors_arg(items: &Array, op: &str) -> TensorResult<Vec<tch::Tensor>> {
+    if items.is_empty() {
+        return Err(script_error(format!("{op}: needs at least one tensor")));
+    }
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            d.clone().try_cast::<Tensor>().map(|t| t.0).ok_or_else(|| {
+                script_error(format!(
+                    "{op}: item {i} is {}, not a Tensor",
+                    d.type_name()
+                ))
+            })
+        })
+        .collect()
+}
+
+/// Builds a tensor from a number, a bool or (nested) arrays of them. As in
+/// PyTorch, ints give int64, any float gives float32, bools give bool; an
+/// array of tensors is stacked.
+pub fn from_dynamic(value: &Dynamic) -> TensorResult<tch::Tensor> {
+    if let Some(t) = value.clone().try_cast::<Tensor>() {
+        return Ok(t.0);
+    }
+    if let Some(items) = value.clone().try_cast::<Array>() {
+        if !items.is_empty() && items.iter().all(|d| d.is::<Tensor>()) {
+            let parts = tensors_arg(&items, "tensor")?;
+            return tch::Tensor::f_stack(&parts, 0).map_err(torch_error("tensor"));
+        }
+    }
+    let mut shape = Vec::new();
+    let mut flat = Vec::new();
+    let mut kind = Flat::Bool;
+    flatten(value, 0, &mut shape, &mut flat, &mut kind)?;
+    let device = crate::device::default_device();
+    let t = match kind {
+        Flat::Float => tch::Tensor::from_slice(&flat).to_kind(Kind::Float),
+        Flat::Int => {
+            let ints: Vec<i64> = flat.iter().map(|&x| x as i64).collect();
+            tch::Tensor::from_slice(&ints)
+        }
+        Flat::Bool => {
+            let bools: Vec<bool> = flat.iter().map(|&x| x != 0.0).collect();
+            tch::Tensor::from_slice(&bools)
+        }
+    };
+    t.f_reshape(&shape)
+        .and_then(|t| t.f_to_device(device))
+        .map_err(torch_error("tensor"))
+}
+
+/// The widest element type seen while flattening (bool < int < float).
+#[derive(Clone, Copy, PartialEq, PartialOrd)]
+enum Flat {
+    Bool,
+    Int,
+    Float,
+}
+
+fn flatten(
+    value: &Dynamic,
+    depth: usize,
+    shape: &mut Vec<i64>,
+    flat: &mut Vec<f64>,
+    kind: &mut Flat,
+) -> TensorResult<()> {
+    if let Some(items) = value.clone().try_cast::<Array>() {
+        if shape.len() == depth {
+            shape.push(items.len() as i64);
+        } else if shape.len() < depth || shape[depth] != items.len() as i64 {
+            return Err(script_error(
+                "tensor: nested arrays are ragged (every row must have the same length)",
+            ));
+        }
+        for item in &items {
+            flatten(item, depth + 1, shape, flat, kind)?;
+        }
+        return Ok(());
+    }
+    if shape.len() > depth {
+        return Err(script_error(
+            "tensor: nested arrays are ragged (a number sits where an array was expected)",
+        ));
+    }
+    let (x, k) = if let Ok(f) = value.as_float() {
+        (f, Flat::Float)
+    } else if let Ok(i) = value.as_int() {
+        (i as f64, Flat::Int)
+    } else if let Ok(b) = value.as_bool() {
+        (if b { 1.0 } else { 0.0 }, Flat::Bool)
+    } else {
+        return Err(script_error(format!(
+            "tensor: expected numbers, bools or arrays of them, got {}",
+            value.type_name()
+        )));
+    };
+    if k > *kind {
+        *kind = k;
+    }
+    flat.push(x);
+    Ok(())
+}
+
+/// The tensor's elements as (nested) Rhai arrays of FLOAT, INT or bool.
+pub fn to_dynamic(t: &tch::Tensor) -> TensorResult<Dynamic> {
+    let kind = t.kind();
+    let shape = t.size();
+    let flat = t
+        .f_to_device(tch::Device::Cpu)
+        .and_then(|c| c.f_reshape([-1]))
+        .map_err(torch_error("to_array"))?;
+    let leaves: Vec<Dynamic> = if is_float(kind) {
+        Vec::<f64>::try_from(&flat.to_kind(Kind::Double))
+            .map_err(torch_error("to_array"))?
+            .into_iter()
+            .map(Dynamic::from_float)
+            .collect()
+    } else if kind == Kind::Bool {
+        Vec::<bool>::try_from(&flat)
+            .map_err(torch_error("to_array"))?
+            .into_iter()
+            .map(Dynamic::from_bool)
+            .collect()
+    } else {
+        Vec::<i64>::try_from(&flat.to_kind(Kind::Int64))
+            .map_err(torch_error("to_array"))?
+            .into_iter()
+            .map(Dynamic::from_int)
+            .collect()
+    };
+    if shape.is_empty() {
+        return Ok(leaves.into_iter().next().unwrap_or(Dynamic::UNIT));
+    }
+    let mut iter = leaves.into_iter();
+    Ok(nest(&shape, &mut iter))
+}
+
+fn nest(shape: &[i64], leaves: &mut impl Iterator<Item = Dynamic>) -> Dynamic {
+    let (first, rest) = (shape[0], &shape[1..]);
+    let items: Array = (0..first)
+        .map(|_| {
+            if rest.is_empty() {
+                leaves.next().unwrap_or(Dynamic::UNIT)
+            } else {
+                nest(rest, leaves)
+            }
+        })
+        .collect();
+    Dynamic::from_array(items)
+}
+
+/// Summarised contents, PyTorch style: tensors over 100 elements show the
+/// first and last three entries of each dim.
+pub fn display(t: &tch::Tensor) -> String {
+    if !t.defined() {
+        return "tensor(undefined)".into();
+    }
+    let shape = t.size();
+    let numel: i64 = shape.iter().product();
+    let kind = t.kind();
+    let values: Vec<f64> = t
+        .f_detach()
+        .and_then(|d| d.f_to_device(tch::Device::Cpu))
+        .and_then(|c| c.f_reshape([-1]))
+        .and_then(|f| f.f_to_kind(Kind::Double))
+        .ok()
+        .and_then(|f| Vec::<f64>::try_from(&f).ok())
+        .unwrap_or_default();
+    let fmt = |x: f64| -> String {
+        if kind == Kind::Bool {
+            (x != 0.0).to_string()
+        } else if !is_float(kind) {
+            format!("{}", x as i64)
+        } else if x == x.trunc() && x.abs() < 1e6 {
+            format!("{x:.1}")
+        } else if x.abs() >= 1e4 || (x != 0.0 && x.abs() < 1e-3) {
+            format!("{x:.4e}")
+        } else {
+            format!("{x:.4}")
+        }
+    };
+    let body = if values.len() as i64 != numel {
+        "?".to_string()
+    } else if shape.is_empty() {
+        values.first().map(|&x| fmt(x)).unwrap_or_default()
+    } else {
+        let summarise = numel > 100;
+        render(&values, &shape, summarise, &fmt)
+    };
+    let mut text = format!("tensor({body}, shape={shape:?}, dtype={}", dtype_name(kind));
+    if t.device() != tch::Device::Cpu {
+        text += &format!(", device={}", crate::device::device_name(t.device()));
+    }
+    if t.requires_grad() {
+        text += ", requires_grad=true";
+    }
+    text + ")"
+}
+
+fn render(values: &[f64], shape: &[i64], summarise: bool, fmt: &dyn Fn(f64) -> String) -> String {
+    let n = shape[0] as usize;
+    let stride: usize = shape[1..].iter().product::<i64>() as usize;
+    let shown: Vec<Option<usize>> = if summarise && n > 6 {
+        (0..3).map(Some).chain([None]).chain((n - 3..n).map(Some)).collect()
+    } else {
+        (0..n).map(Some).collect()
+    };
+    let parts: Vec<String> = shown
+        .into_iter()
+        .map(|i| match i {
+            None => "...".to_string(),
+            Some(i) if shape.len() == 1 => fmt(values[i]),
+            Some(i) => render(&values[i * stride..(i + 1) * stride], &shape[1..], summarise, fmt),
+        })
+        .collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// Applies a binary op where either side may be a tensor or a number.
+fn scalar_tensor(x: f64, like: &tch::Tensor) -> tch::Tensor {
+    tch::Tensor::from(x).to_kind(if is_float(like.kind()) { like.kind() } else { Kind::Float }).to_device(like.device())
+}
+
+fn int_tensor(x: i64, like: &tch::Tensor) -> tch::Tensor {
+    tch::Tensor::from(x).to_kind(like.kind()).to_device(like.device())
+}
+
+#[export_module]
+pub mod tensor_module {
+    use super::{
+        dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, options, scalar_tensor,
+        shape_arg, tensors_arg, to_dynamic, torch_error, Tensor, TensorResult,
+    };
+    use rhai::{Array, Dynamic, FnPtr, ImmutableString, NativeCallContext, FLOAT, INT};
+    use tch::Kind;
+
+    // ---- creation ------------------------------------------------------
+
+    /// A float32 tensor of zeros with the given shape (an int or an array of ints).
+    #[rhai_fn(return_raw)]
+    pub fn zeros(shape: Dynamic) -> TensorResult<Tensor> {
+        tch::Tensor::f_zeros(shape_arg(&shape)?, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("zeros"))
+    }
+    /// A tensor of zeros with the given shape and dtype (`"float64"`, `"int64"`, ...).
+    #[rhai_fn(name = "zeros", return_raw)]
+    pub fn zeros_dtype(shape: Dynamic, dtype: &str) -> TensorResult<Tensor> {
+        tch::Tensor::f_zeros(shape_arg(&shape)?, options(dtype_arg(dtype)?))
+            .map(Tensor)
+            .map_err(torch_error("zeros"))
+    }
+    /// A float32 tensor of ones with the given shape.
+    #[rhai_fn(return_raw)]
+    pub fn ones(shape: Dynamic) -> TensorResult<Tensor> {
+        tch::Tensor::f_ones(shape_arg(&shape)?, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("ones"))
+    }
+    /// A tensor of ones with the given shape and dtype.
+    #[rhai_fn(name = "ones", return_raw)]
+    pub fn ones_dtype(shape: Dynamic, dtype: &str) -> TensorResult<Tensor> {
+        tch::Tensor::f_ones(shape_arg(&shape)?, options(dtype_arg(dtype)?))
+            .map(Tensor)
+            .map_err(torch_error("ones"))
+    }
+    /// A float32 tensor filled with `value`.
+    #[rhai_fn(return_raw)]
+    pub fn full(shape: Dynamic, value: FLOAT) -> TensorResult<Tensor> {
+        tch::Tensor::f_full(shape_arg(&shape)?, value, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("full"))
+    }
+    /// An int64 tensor filled with `value`.
+    #[rhai_fn(name = "full", return_raw)]
+    pub fn full_int(shape: Dynamic, value: INT) -> TensorResult<Tensor> {
+        tch::Tensor::f_full(shape_arg(&shape)?, value, options(Kind::Int64))
+            .map(Tensor)
+            .map_err(torch_error("full"))
+    }
+    /// Standard Normal samples, float32, drawn from the run's seeded generator.
+    #[rhai_fn(return_raw)]
+    pub fn randn(shape: Dynamic) -> TensorResult<Tensor> {
+        tch::Tensor::f_randn(shape_arg(&shape)?, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("randn"))
+    }
+    /// Uniform samples on [0, 1), float32.
+    #[rhai_fn(return_raw)]
+    pub fn rand(shape: Dynamic) -> TensorResult<Tensor> {
+        tch::Tensor::f_rand(shape_arg(&shape)?, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("rand"))
+    }
+    /// A tensor from a number or (nested) arrays: ints give int64, floats
+    /// float32, bools bool; an array of tensors is stacked along a new dim 0.
+    #[rhai_fn(return_raw)]
+    pub fn tensor(value: Dynamic) -> TensorResult<Tensor> {
+        from_dynamic(&value).map(Tensor)
+    }
+    /// A tensor from a number or (nested) arrays, converted to `dtype`.
+    #[rhai_fn(name = "tensor", return_raw)]
+    pub fn tensor_dtype(value: Dynamic, dtype: &str) -> TensorResult<Tensor> {
+        from_dynamic(&value)?
+            .f_to_kind(dtype_arg(dtype)?)
+            .map(Tensor)
+            .map_err(torch_error("tensor"))
+    }
+    /// `0, 1, ..., end-1` as int64.
+    #[rhai_fn(return_raw)]
+    pub fn arange(end: INT) -> TensorResult<Tensor> {
+        tch::Tensor::f_arange(end, options(Kind::Int64))
+            .map(Tensor)
+            .map_err(torch_error("arange"))
+    }
+    /// `start, start+1, ..., end-1` as int64.
+    #[rhai_fn(name = "arange", return_raw)]
+    pub fn arange_start(start: INT, end: INT) -> TensorResult<Tensor> {
+        tch::Tensor::f_arange_start(start, end, options(Kind::Int64))
+            .map(Tensor)
+            .map_err(torch_error("arange"))
+    }
+    /// `start, start+step, ...` below `end`, as int64.
+    #[rhai_fn(name = "arange", return_raw)]
+    pub fn arange_step(start: INT, end: INT, step: INT) -> TensorResult<Tensor> {
+        tch::Tensor::f_arange_start_step(start, end, step, options(Kind::Int64))
+            .map(Tensor)
+            .map_err(torch_error("arange"))
+    }
+    /// `start, start+step, ...` below `end`, as float32.
+    #[rhai_fn(name = "arange", return_raw)]
+    pub fn arange_float(start: FLOAT, end: FLOAT, step: FLOAT) -> TensorResult<Tensor> {
+        tch::Tensor::f_arange_start_step(start, end, step, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("arange"))
+    }
+    /// `steps` evenly spaced float32 values from `start` to `end` inclusive.
+    #[rhai_fn(return_raw)]
+    pub fn linspace(start: FLOAT, end: FLOAT, steps: INT) -> TensorResult<Tensor> {
+        tch::Tensor::f_linspace(start, end, steps, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("linspace"))
+    }
+    /// The `n` x `n` float32 identity matrix.
+    #[rhai_fn(return_raw)]
+    pub fn eye(n: INT) -> TensorResult<Tensor> {
+        tch::Tensor::f_eye(n, options(Kind::Float))
+            .map(Tensor)
+            .map_err(torch_error("eye"))
+    }
+    /// Zeros with the shape, dtype and device of `t`.
+    #[rhai_fn(return_raw)]
+    pub fn zeros_like(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_zeros_like().map(Tensor).map_err(torch_error("zeros_like"))
+    }
+    /// Ones with the shape, dtype and device of `t`.
+    #[rhai_fn(return_raw)]
+    pub fn ones_like(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_ones_like().map(Tensor).map_err(torch_error("ones_like"))
+    }
+    /// Standard Normal samples with the shape, dtype and device of `t`.
+    #[rhai_fn(return_raw)]
+    pub fn randn_like(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_randn_like().map(Tensor).map_err(torch_error("randn_like"))
+    }
+
+    // ---- queries -------------------------------------------------------
+
+    /// The shape as an array of ints, e.g. `[2, 3]`.
+    #[rhai_fn(get = "shape", pure)]
+    pub fn shape(t: &mut Tensor) -> Array {
+        t.0.size().into_iter().map(Dynamic::from_int).collect()
+    }
+    /// The size of one dim (negative dims count from the end).
+    #[rhai_fn(name = "size", return_raw, pure)]
+    pub fn size_dim(t: &mut Tensor, dim: INT) -> TensorResult<INT> {
+        let d = dim_arg(&t.0, dim, "size")?;
+        Ok(t.0.size().get(d as usize).copied().unwrap_or(1))
+    }
+    /// The number of dims.
+    #[rhai_fn(get = "ndim", pure)]
+    pub fn ndim(t: &mut Tensor) -> INT {
+        t.0.dim() as INT
+    }
+    /// The number of elements.
+    #[rhai_fn(pure)]
+    pub fn numel(t: &mut Tensor) -> INT {
+        t.0.numel() as INT
+    }
+    /// The element type: `"float32"`, `"int64"`, `"bool"`, ...
+    #[rhai_fn(get = "dtype", pure)]
+    pub fn dtype(t: &mut Tensor) -> ImmutableString {
+        super::dtype_name(t.0.kind()).into()
+    }
+    /// Where the tensor lives: `"cpu"` or `"cuda:N"`.
+    #[rhai_fn(get = "device", pure)]
+    pub fn device(t: &mut Tensor) -> ImmutableString {
+        crate::device::device_name(t.0.device()).into()
+    }
+    /// Whether autograd records operations on this tensor.
+    #[rhai_fn(get = "requires_grad", pure)]
+    pub fn get_requires_grad(t: &mut Tensor) -> bool {
+        t.0.requires_grad()
+    }
+    /// The value of a one-element tensor as a FLOAT (INT for integer dtypes,
+    /// bool for bool).
+    #[rhai_fn(return_raw, pure)]
+    pub fn item(t: &mut Tensor) -> TensorResult<Dynamic> {
+        if t.0.numel() != 1 {
+            return Err(format!(
+                "Tensor.item: needs exactly one element, this tensor has shape {:?}",
+                t.0.size()
+            )
+            .into());
+        }
+        let one = t.0.f_reshape([-1]).map_err(torch_error("item"))?;
+        to_dynamic(&one).map(|d| d.into_array().ok().and_then(|mut a| a.pop()).unwrap_or_default())
+    }
+    /// The elements as (nested) arrays of numbers; a 0-dim tensor gives a number.
+    #[rhai_fn(return_raw, pure)]
+    pub fn to_array(t: &mut Tensor) -> TensorResult<Dynamic> {
+        to_dynamic(&t.0)
+    }
+    /// Shape, dtype and (up to 100) elements, e.g. `tensor([1.0, 2.0], shape=[2], dtype=float32)`.
+    #[rhai_fn(global, name = "to_string", name = "to_debug", pure)]
+    pub fn to_string(t: &mut Tensor) -> String {
+        super::display(&t.0)
+    }
+
+    // ---- arithmetic (broadcasting; numbers on either side) ---------------
+
+    /// Elementwise sum, broadcasting.
+    #[rhai_fn(name = "+", return_raw)]
+    pub fn add(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_add(&b.0).map(Tensor).map_err(torch_error("add"))
+    }
+    /// Adds a number to every element.
+    #[rhai_fn(name = "+", return_raw)]
+    pub fn add_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_add(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("add"))
+    }
+    /// Adds a number to every element.
+    #[rhai_fn(name = "+", return_raw)]
+    pub fn f_add(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+        scalar_tensor(a, &b.0).f_add(&b.0).map(Tensor).map_err(torch_error("add"))
+    }
+    /// Adds an int to every element.
+    #[rhai_fn(name = "+", return_raw)]
+    pub fn add_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+        a.0.f_add(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("add"))
+    }
+    /// Adds an int to every element.
+    #[rhai_fn(name = "+", return_raw)]
+    pub fn i_add(a: INT, b: Tensor) -> TensorResult<Tensor> {
+        int_tensor(a, &b.0).f_add(&b.0).map(Tensor).map_err(torch_error("add"))
+    }
+    /// Elementwise difference, broadcasting.
+    #[rhai_fn(name = "-", return_raw)]
+    pub fn sub(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
+    }
+    /// Subtracts a number from every element.
+    #[rhai_fn(name = "-", return_raw)]
+    pub fn sub_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_sub(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("sub"))
+    }
+    /// A number minus every element.
+    #[rhai_fn(name = "-", return_raw)]
+    pub fn f_sub(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+        scalar_tensor(a, &b.0).f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
+    }
+    /// Subtracts an int from every element.
+    #[rhai_fn(name = "-", return_raw)]
+    pub fn sub_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+        a.0.f_sub(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("sub"))
+    }
+    /// An int minus every element.
+    #[rhai_fn(name = "-", return_raw)]
+    pub fn i_sub(a: INT, b: Tensor) -> TensorResult<Tensor> {
+        int_tensor(a, &b.0).f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
+    }
+    /// Elementwise product, broadcasting.
+    #[rhai_fn(name = "*", return_raw)]
+    pub fn mul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
+    }
+    /// Multiplies every element by a number.
+    #[rhai_fn(name = "*", return_raw)]
+    pub fn mul_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_mul(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("mul"))
+    }
+    /// Multiplies every element by a number.
+    #[rhai_fn(name = "*", return_raw)]
+    pub fn f_mul(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+        scalar_tensor(a, &b.0).f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
+    }
+    /// Multiplies every element by an int.
+    #[rhai_fn(name = "*", return_raw)]
+    pub fn mul_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+        a.0.f_mul(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("mul"))
+    }
+    /// Multiplies every element by an int.
+    #[rhai_fn(name = "*", return_raw)]
+    pub fn i_mul(a: INT, b: Tensor) -> TensorResult<Tensor> {
+        int_tensor(a, &b.0).f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
+    }
+    /// Elementwise true division (always floating point), broadcasting.
+    #[rhai_fn(name = "/", return_raw)]
+    pub fn div(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_div(&b.0).map(Tensor).map_err(torch_error("div"))
+    }
+    /// Divides every element by a number.
+    #[rhai_fn(name = "/", return_raw)]
+    pub fn div_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_div(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("div"))
+    }
+    /// A number divided by every element.
+    #[rhai_fn(name = "/", return_raw)]
+    pub fn f_div(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+        scalar_tensor(a, &b.0).f_div(&b.0).map(Tensor).map_err(torch_error("div"))
+    }
+    /// Divides every element by an int (true division).
+    #[rhai_fn(name = "/", return_raw)]
+    pub fn div_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+        a.0.f_div(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("div"))
+    }
+    /// An int divided by every element (true division).
+    #[rhai_fn(name = "/", return_raw)]
+    pub fn i_div(a: INT, b: Tensor) -> TensorResult<Tensor> {
+        int_tensor(a, &b.0).f_div(&b.0).map(Tensor).map_err(torch_error("div"))
+    }
+    /// Elementwise negation.
+    #[rhai_fn(name = "-", return_raw)]
+    pub fn neg(a: Tensor) -> TensorResult<Tensor> {
+        a.0.f_neg().map(Tensor).map_err(torch_error("neg"))
+    }
+
+    // ---- comparisons to boolean masks ----------------------------------
+
+    /// Elementwise `a > b` as a bool mask.
+    #[rhai_fn(name = ">", name = "gt", return_raw)]
+    pub fn gt(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_gt_tensor(&b.0).map(Tensor).map_err(torch_error("gt"))
+    }
+    /// Elementwise `a > x` as a bool mask.
+    #[rhai_fn(name = ">", name = "gt", return_raw)]
+    pub fn gt_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_gt(x).map(Tensor).map_err(torch_error("gt"))
+    }
+    /// Elementwise `a >= b` as a bool mask.
+    #[rhai_fn(name = ">=", name = "ge", return_raw)]
+    pub fn ge(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_ge_tensor(&b.0).map(Tensor).map_err(torch_error("ge"))
+    }
+    /// Elementwise `a >= x` as a bool mask.
+    #[rhai_fn(name = ">=", name = "ge", return_raw)]
+    pub fn ge_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_ge(x).map(Tensor).map_err(torch_error("ge"))
+    }
+    /// Elementwise `a < b` as a bool mask.
+    #[rhai_fn(name = "<", name = "lt", return_raw)]
+    pub fn lt(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_lt_tensor(&b.0).map(Tensor).map_err(torch_error("lt"))
+    }
+    /// Elementwise `a < x` as a bool mask.
+    #[rhai_fn(name = "<", name = "lt", return_raw)]
+    pub fn lt_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_lt(x).map(Tensor).map_err(torch_error("lt"))
+    }
+    /// Elementwise `a <= b` as a bool mask.
+    #[rhai_fn(name = "<=", name = "le", return_raw)]
+    pub fn le(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_le_tensor(&b.0).map(Tensor).map_err(torch_error("le"))
+    }
+    /// Elementwise `a <= x` as a bool mask.
+    #[rhai_fn(name = "<=", name = "le", return_raw)]
+    pub fn le_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_le(x).map(Tensor).map_err(torch_error("le"))
+    }
+    /// Elementwise equality as a bool mask (`==` itself compares handles).
+    #[rhai_fn(name = "eq", return_raw)]
+    pub fn eq(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_eq_tensor(&b.0).map(Tensor).map_err(torch_error("eq"))
+    }
+    /// Elementwise equality with a number as a bool mask.
+    #[rhai_fn(name = "eq", return_raw)]
+    pub fn eq_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+        a.0.f_eq(x).map(Tensor).map_err(torch_error("eq"))
+    }
+    /// Picks `a` where `mask` is true, else `b` (broadcasting).
+    #[rhai_fn(name = "where", return_raw)]
+    pub fn where_(mask: Tensor, a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_where_self(&mask.0, &b.0).map(Tensor).map_err(torch_error("where"))
+    }
+
+    // ---- elementwise math ----------------------------------------------
+
+    /// `e^x`.
+    #[rhai_fn(return_raw)]
+    pub fn exp(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_exp().map(Tensor).map_err(torch_error("exp"))
+    }
+    /// Natural logarithm.
+    #[rhai_fn(return_raw)]
+    pub fn log(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_log().map(Tensor).map_err(torch_error("log"))
+    }
+    /// `1 / (1 + e^-x)`.
+    #[rhai_fn(return_raw)]
+    pub fn sigmoid(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_sigmoid().map(Tensor).map_err(torch_error("sigmoid"))
+    }
+    /// Hyperbolic tangent.
+    #[rhai_fn(return_raw)]
+    pub fn tanh(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_tanh().map(Tensor).map_err(torch_error("tanh"))
+    }
+    /// `log(1 + e^x)`, computed stably.
+    #[rhai_fn(return_raw)]
+    pub fn softplus(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_softplus().map(Tensor).map_err(torch_error("softplus"))
+    }
+    /// `max(x, 0)`.
+    #[rhai_fn(return_raw)]
+    pub fn relu(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_relu().map(Tensor).map_err(torch_error("relu"))
+    }
+    /// `x` for x > 0, else `e^x - 1`.
+    #[rhai_fn(return_raw)]
+    pub fn elu(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_elu().map(Tensor).map_err(torch_error("elu"))
+    }
+    /// Square root.
+    #[rhai_fn(return_raw)]
+    pub fn sqrt(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_sqrt().map(Tensor).map_err(torch_error("sqrt"))
+    }
+    /// `x * x`.
+    #[rhai_fn(return_raw)]
+    pub fn square(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_square().map(Tensor).map_err(torch_error("square"))
+    }
+    /// Absolute value.
+    #[rhai_fn(return_raw)]
+    pub fn abs(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_abs().map(Tensor).map_err(torch_error("abs"))
+    }
+    /// Sine.
+    #[rhai_fn(return_raw)]
+    pub fn sin(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_sin().map(Tensor).map_err(torch_error("sin"))
+    }
+    /// Cosine.
+    #[rhai_fn(return_raw)]
+    pub fn cos(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_cos().map(Tensor).map_err(torch_error("cos"))
+    }
+    /// Limits every element to `[min, max]`.
+    #[rhai_fn(return_raw)]
+    pub fn clamp(t: Tensor, min: FLOAT, max: FLOAT) -> TensorResult<Tensor> {
+        t.0.f_clamp(min, max).map(Tensor).map_err(torch_error("clamp"))
+    }
+    /// Limits every element to at least `min`.
+    #[rhai_fn(return_raw)]
+    pub fn clamp_min(t: Tensor, min: FLOAT) -> TensorResult<Tensor> {
+        t.0.f_clamp_min(min).map(Tensor).map_err(torch_error("clamp_min"))
+    }
+    /// Limits every element to at most `max`.
+    #[rhai_fn(return_raw)]
+    pub fn clamp_max(t: Tensor, max: FLOAT) -> TensorResult<Tensor> {
+        t.0.f_clamp_max(max).map(Tensor).map_err(torch_error("clamp_max"))
+    }
+    /// Every element raised to `exponent`.
+    #[rhai_fn(return_raw)]
+    pub fn pow(t: Tensor, exponent: FLOAT) -> TensorResult<Tensor> {
+        t.0.f_pow_tensor_scalar(exponent).map(Tensor).map_err(torch_error("pow"))
+    }
+    /// Every element raised to an int `exponent`.
+    #[rhai_fn(name = "pow", return_raw)]
+    pub fn pow_i(t: Tensor, exponent: INT) -> TensorResult<Tensor> {
+        t.0.f_pow_tensor_scalar(exponent).map(Tensor).map_err(torch_error("pow"))
+    }
+    /// Elementwise power with a tensor of exponents (broadcasting).
+    #[rhai_fn(name = "pow", return_raw)]
+    pub fn pow_t(t: Tensor, exponent: Tensor) -> TensorResult<Tensor> {
+        t.0.f_pow(&exponent.0).map(Tensor).map_err(torch_error("pow"))
+    }
+    /// Softmax along `dim`.
+    #[rhai_fn(return_raw)]
+    pub fn softmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "softmax")?;
+        t.0.f_softmax(d, None::<Kind>).map(Tensor).map_err(torch_error("softmax"))
+    }
+    /// Log-softmax along `dim`.
+    #[rhai_fn(return_raw)]
+    pub fn log_softmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "log_softmax")?;
+        t.0.f_log_softmax(d, None::<Kind>).map(Tensor).map_err(torch_error("log_softmax"))
+    }
+
+    // ---- reductions ----------------------------------------------------
+
+    /// Sum of all elements (a 0-dim tensor).
+    #[rhai_fn(return_raw)]
+    pub fn sum(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_sum(None::<Kind>).map(Tensor).map_err(torch_error("sum"))
+    }
+    /// Sum along a dim (or an array of dims), dropping it.
+    #[rhai_fn(name = "sum", return_raw)]
+    pub fn sum_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+        sum_keepdim(t, dim, false)
+    }
+    /// Sum along a dim (or dims); `keepdim` keeps it with size 1.
+    #[rhai_fn(name = "sum", return_raw)]
+    pub fn sum_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+        t.0.f_sum_dim_intlist(dims_arg(&dim)?.as_slice(), keepdim, None::<Kind>)
+            .map(Tensor)
+            .map_err(torch_error("sum"))
+    }
+    /// Mean of all elements.
+    #[rhai_fn(return_raw)]
+    pub fn mean(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_mean(None::<Kind>).map(Tensor).map_err(torch_error("mean"))
+    }
+    /// Mean along a dim (or an array of dims).
+    #[rhai_fn(name = "mean", return_raw)]
+    pub fn mean_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+        mean_keepdim(t, dim, false)
+    }
+    /// Mean along a dim (or dims); `keepdim` keeps it with size 1.
+    #[rhai_fn(name = "mean", return_raw)]
+    pub fn mean_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+        t.0.f_mean_dim(dims_arg(&dim)?.as_slice(), keepdim, None::<Kind>)
+            .map(Tensor)
+            .map_err(torch_error("mean"))
+    }
+    /// Standard deviation of all elements (unbiased, as PyTorch's default).
+    #[rhai_fn(return_raw)]
+    pub fn std(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_std(true).map(Tensor).map_err(torch_error("std"))
+    }
+    /// Unbiased standard deviation along a dim (or dims).
+    #[rhai_fn(name = "std", return_raw)]
+    pub fn std_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+        std_keepdim(t, dim, false)
+    }
+    /// Unbiased standard deviation along a dim (or dims), optionally keeping it.
+    #[rhai_fn(name = "std", return_raw)]
+    pub fn std_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+        t.0.f_std_dim(dims_arg(&dim)?.as_slice(), true, keepdim)
+            .map(Tensor)
+            .map_err(torch_error("std"))
+    }
+    /// Smallest element.
+    #[rhai_fn(return_raw)]
+    pub fn min(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_min().map(Tensor).map_err(torch_error("min"))
+    }
+    /// Smallest values along `dim`.
+    #[rhai_fn(name = "min", return_raw)]
+    pub fn min_dim(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        min_keepdim(t, dim, false)
+    }
+    /// Smallest values along `dim`, optionally keeping it.
+    #[rhai_fn(name = "min", return_raw)]
+    pub fn min_keepdim(t: Tensor, dim: INT, keepdim: bool) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "min")?;
+        t.0.f_amin(d, keepdim).map(Tensor).map_err(torch_error("min"))
+    }
+    /// Elementwise minimum of two tensors (broadcasting).
+    #[rhai_fn(name = "minimum", return_raw)]
+    pub fn minimum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_minimum(&b.0).map(Tensor).map_err(torch_error("minimum"))
+    }
+    /// Largest element.
+    #[rhai_fn(return_raw)]
+    pub fn max(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_max().map(Tensor).map_err(torch_error("max"))
+    }
+    /// Largest values along `dim`.
+    #[rhai_fn(name = "max", return_raw)]
+    pub fn max_dim(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        max_keepdim(t, dim, false)
+    }
+    /// Largest values along `dim`, optionally keeping it.
+    #[rhai_fn(name = "max", return_raw)]
+    pub fn max_keepdim(t: Tensor, dim: INT, keepdim: bool) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "max")?;
+        t.0.f_amax(d, keepdim).map(Tensor).map_err(torch_error("max"))
+    }
+    /// Elementwise maximum of two tensors (broadcasting).
+    #[rhai_fn(name = "maximum", return_raw)]
+    pub fn maximum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_maximum(&b.0).map(Tensor).map_err(torch_error("maximum"))
+    }
+    /// Index of the largest element along `dim` (int64).
+    #[rhai_fn(return_raw)]
+    pub fn argmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "argmax")?;
+        t.0.f_argmax(d, false).map(Tensor).map_err(torch_error("argmax"))
+    }
+    /// Index of the smallest element along `dim` (int64).
+    #[rhai_fn(return_raw)]
+    pub fn argmin(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "argmin")?;
+        t.0.f_argmin(d, false).map(Tensor).map_err(torch_error("argmin"))
+    }
+    /// `log(sum(exp(x)))` over all elements, computed stably.
+    #[rhai_fn(return_raw)]
+    pub fn logsumexp(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_reshape([-1])
+            .and_then(|f| f.f_logsumexp([0i64].as_slice(), false))
+            .map(Tensor)
+            .map_err(torch_error("logsumexp"))
+    }
+    /// `log(sum(exp(x)))` along a dim (or dims).
+    #[rhai_fn(name = "logsumexp", return_raw)]
+    pub fn logsumexp_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+        logsumexp_keepdim(t, dim, false)
+    }
+    /// `log(sum(exp(x)))` along a dim (or dims), optionally keeping it.
+    #[rhai_fn(name = "logsumexp", return_raw)]
+    pub fn logsumexp_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+        t.0.f_logsumexp(dims_arg(&dim)?.as_slice(), keepdim)
+            .map(Tensor)
+            .map_err(torch_error("logsumexp"))
+    }
+
+    // ---- linear algebra and shape ----------------------------------------
+
+    /// Matrix product with PyTorch's `matmul` broadcasting rules.
+    #[rhai_fn(return_raw)]
+    pub fn matmul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        a.0.f_matmul(&b.0).map(Tensor).map_err(torch_error("matmul"))
+    }
+    /// The same elements in a new shape (one entry may be -1); copies if needed.
+    #[rhai_fn(return_raw)]
+    pub fn reshape(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
+        t.0.f_reshape(shape_arg(&shape)?).map(Tensor).map_err(torch_error("reshape"))
+    }
+    /// A view with a new shape; fails if the memory layout does not allow it.
+    #[rhai_fn(return_raw)]
+    pub fn view(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
+        t.0.f_view(shape_arg(&shape)?.as_slice()).map(Tensor).map_err(torch_error("view"))
+    }
+    /// Swaps two dims.
+    #[rhai_fn(return_raw)]
+    pub fn transpose(t: Tensor, dim0: INT, dim1: INT) -> TensorResult<Tensor> {
+        t.0.f_transpose(dim0, dim1).map(Tensor).map_err(torch_error("transpose"))
+    }
+    /// Reorders the dims, e.g. `t.permute([0, 2, 1])`.
+    #[rhai_fn(return_raw)]
+    pub fn permute(t: Tensor, dims: Array) -> TensorResult<Tensor> {
+        let dims = shape_arg(&Dynamic::from_array(dims))?;
+        t.0.f_permute(dims.as_slice()).map(Tensor).map_err(torch_error("permute"))
+    }
+    /// Removes a size-1 dim.
+    #[rhai_fn(return_raw)]
+    pub fn squeeze(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        t.0.f_squeeze_dim(dim).map(Tensor).map_err(torch_error("squeeze"))
+    }
+    /// Inserts a size-1 dim at `dim`.
+    #[rhai_fn(return_raw)]
+    pub fn unsqueeze(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+        t.0.f_unsqueeze(dim).map(Tensor).map_err(torch_error("unsqueeze"))
+    }
+    /// Flattens to one dim.
+    #[rhai_fn(return_raw)]
+    pub fn flatten(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_reshape([-1]).map(Tensor).map_err(torch_error("flatten"))
+    }
+    /// Broadcasts to a larger shape without copying (-1 keeps a dim).
+    #[rhai_fn(return_raw)]
+    pub fn expand(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
+        t.0.f_expand(shape_arg(&shape)?, false).map(Tensor).map_err(torch_error("expand"))
+    }
+    /// Joins tensors along an existing dim.
+    #[rhai_fn(return_raw)]
+    pub fn cat(tensors: Array, dim: INT) -> TensorResult<Tensor> {
+        let parts = tensors_arg(&tensors, "cat")?;
+        tch::Tensor::f_cat(&parts, dim).map(Tensor).map_err(torch_error("cat"))
+    }
+    /// Joins tensors along a new dim.
+    #[rhai_fn(return_raw)]
+    pub fn stack(tensors: Array, dim: INT) -> TensorResult<Tensor> {
+        let parts = tensors_arg(&tensors, "stack")?;
+        tch::Tensor::f_stack(&parts, dim).map(Tensor).map_err(torch_error("stack"))
+    }
+
+    // ---- indexing ------------------------------------------------------
+
+    /// Elements `start..end` along `dim` (negative values count from the end).
+    #[rhai_fn(return_raw)]
+    pub fn slice(t: Tensor, dim: INT, start: INT, end: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "slice")?;
+        t.0.f_slice(d, start, end, 1).map(Tensor).map_err(torch_error("slice"))
+    }
+    /// Every `step`-th element of `start..end` along `dim`.
+    #[rhai_fn(name = "slice", return_raw)]
+    pub fn slice_step(t: Tensor, dim: INT, start: INT, end: INT, step: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "slice")?;
+        t.0.f_slice(d, start, end, step).map(Tensor).map_err(torch_error("slice"))
+    }
+    /// Entry `i` of dim 0, dropping that dim (negative counts from the end).
+    #[rhai_fn(return_raw)]
+    pub fn index(t: Tensor, i: INT) -> TensorResult<Tensor> {
+        select(t, 0, i)
+    }
+    /// Entry `i` of `dim`, dropping that dim.
+    #[rhai_fn(return_raw)]
+    pub fn select(t: Tensor, dim: INT, i: INT) -> TensorResult<Tensor> {
+        let d = dim_arg(&t.0, dim, "select")?;
+        if t.0.dim() == 0 {
+            return Err("Tensor.select: cannot index a 0-dim tensor".into());
+        }
+        let n = t.0.size()[d as usize];
+        if i < -n || i >= n {
+            return Err(format!("Tensor.index: index {i} is out of range for dim {d} of size {n}").into());
+        }
+        t.0.f_select(d, i).map(Tensor).map_err(torch_error("index"))
+    }
+    /// The entries of `dim` listed in an int64 tensor or an array of ints.
+    #[rhai_fn(return_raw)]
+    pub fn index_select(t: Tensor, dim: INT, indices: Dynamic) -> TensorResult<Tensor> {
+        let idx = from_dynamic(&indices)?;
+        t.0.f_index_select(dim, &idx).map(Tensor).map_err(torch_error("index_select"))
+    }
+    /// `t[i]`: entry `i` of dim 0, as `t.index(i)`.
+    #[rhai_fn(index_get, return_raw)]
+    pub fn index_get(t: &mut Tensor, i: INT) -> TensorResult<Tensor> {
+        select(t.clone(), 0, i)
+    }
+
+    // ---- autograd ------------------------------------------------------
+
+    /// Turns gradient recording on or off for this tensor and returns it.
+    #[rhai_fn(name = "requires_grad", return_raw)]
+    pub fn set_requires_grad(t: Tensor, on: bool) -> TensorResult<Tensor> {
+        if on && !super::is_float(t.0.kind()) {
+            return Err(format!(
+                "Tensor.requires_grad: only floating-point tensors can require gradients, this one is {}",
+                super::dtype_name(t.0.kind())
+            )
+            .into());
+        }
+        Ok(Tensor(t.0.set_requires_grad(on)))
+    }
+    /// Back-propagates from a one-element tensor into the `grad` of its leaves.
+    #[rhai_fn(return_raw)]
+    pub fn backward(t: Tensor) -> TensorResult<()> {
+        if t.0.numel() != 1 {
+            return Err(format!(
+                "Tensor.backward: needs a one-element tensor (a loss), this one has shape {:?}",
+                t.0.size()
+            )
+            .into());
+        }
+        if !t.0.requires_grad() {
+            return Err("Tensor.backward: this tensor does not depend on anything that requires a gradient".into());
+        }
+        t.0.f_backward().map_err(torch_error("backward"))
+    }
+    /// The gradient accumulated by `backward`, or `()` when there is none.
+    #[rhai_fn(get = "grad", pure)]
+    pub fn grad(t: &mut Tensor) -> Dynamic {
+        let g = t.0.grad();
+        if g.defined() {
+            Dynamic::from(Tensor(g))
+        } else {
+            Dynamic::UNIT
+        }
+    }
+    /// Clears the accumulated gradient.
+    #[rhai_fn(pure)]
+    pub fn zero_grad(t: &mut Tensor) {
+        let mut g = t.0.grad();
+        if g.defined() {
+            let _ = g.f_zero_();
+        }
+    }
+    /// The same values cut off from the autograd graph.
+    #[rhai_fn(return_raw)]
+    pub fn detach(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_detach().map(Tensor).map_err(torch_error("detach"))
+    }
+    /// Calls `f` with gradient recording off (data collection, evaluation).
+    #[rhai_fn(return_raw)]
+    pub fn no_grad(context: NativeCallContext, f: FnPtr) -> TensorResult<Dynamic> {
+        let _guard = tch::no_grad_guard();
+        f.call_within_context(&context, ())
+    }
+
+    // ---- conversion ----------------------------------------------------
+
+    /// Moves to a device (`"cpu"`, `"cuda"`, `"cuda:1"`) or converts to a
+    /// dtype (`"float64"`, `"int64"`, ...).
+    #[rhai_fn(return_raw)]
+    pub fn to(t: Tensor, target: &str) -> TensorResult<Tensor> {
+        if let Some(kind) = super::parse_dtype(target) {
+            return t.0.f_to_kind(kind).map(Tensor).map_err(torch_error("to"));
+        }
+        let device = crate::device::parse_device(target).map_err(|e| -> Box<rhai::EvalAltResult> {
+            format!("Tensor.to: `{target}` is neither a dtype nor a usable device ({e})").into()
+        })?;
+        t.0.f_to_device(device).map(Tensor).map_err(torch_error("to"))
+    }
+    /// Converts to float32.
+    #[rhai_fn(return_raw)]
+    pub fn float(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_to_kind(Kind::Float).map(Tensor).map_err(torch_error("float"))
+    }
+    /// Converts to float64.
+    #[rhai_fn(return_raw)]
+    pub fn double(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_to_kind(Kind::Double).map(Tensor).map_err(torch_error("double"))
+    }
+    /// Converts to int64 (truncating).
+    #[rhai_fn(return_raw)]
+    pub fn long(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_to_kind(Kind::Int64).map(Tensor).map_err(torch_error("long"))
+    }
+    /// A copy with its own storage (still in the autograd graph).
+    #[rhai_fn(name = "clone", return_raw)]
+    pub fn deep_clone(t: Tensor) -> TensorResult<Tensor> {
+        t.0.f_clone().map(Tensor).map_err(torch_error("clone"))
+    }
+}
+
+/// Registers the `Tensor` type and its functions.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<Tensor>();
+    engine.register_global_module(rhai::exported_module!(tensor_module).into());
 }

@@ -1,0 +1,327 @@
+//! What a script knows about its run: the `--set` settings, the seed, the
+//! device, the run directory, interrupts, a seeded random generator and
+//! logging.
+//!
+//! Scripts read settings with a default, so the same script runs with and
+//! without `--set`:
+//!
+//! ```rhai
+//! let task = setting("task", "walker-walk");   // string
+//! let steps = setting("steps", 100000);        // int
+//! let lr = setting("lr", 6e-4);                // float (`--set lr=1` gives 1.0)
+//! ```
+
+use anyhow::{bail, Context as _};
+use rand::{Rng, SeedableRng};
+use rand_distr::Distribution;
+use rhai::{Dynamic, Engine, EvalAltResult, FuncRegistration, Map, FLOAT, INT};
+use std::cell::RefCell;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+use std::rc::Rc;
+
+/// The `--set key=value` pairs, typed: `true`/`false` are bools, `12` an
+/// int, `1e-3` a float, anything else (or a quoted value) a string.
+#[derive(Debug, Clone, Default)]
+pub struct Settings {
+    values: BTreeMap<String, Dynamic>,
+}
+
+impl Settings {
+    /// Parses `key=value` items as given on the command line.
+    pub fn parse<S: AsRef<str>>(items: &[S]) -> anyhow::Result<Self> {
+        let mut values = BTreeMap::new();
+        for item in items {
+            let item = item.as_ref();
+            let (key, value) = item
+                .split_once('=')
+                .with_context(|| format!("--set `{item}`: expected key=value"))?;
+            let key = key.trim();
+            if key.is_empty()
+                || !key
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '.' | '-'))
+            {
+                bail!("--set `{item}`: the key `{key}` must be letters, digits, `_`, `.` or `-`");
+            }
+            if values.insert(key.to_string(), parse_value(value)).is_some() {
+                bail!("--set: the key `{key}` is given twice");
+            }
+        }
+        Ok(Settings { values })
+    }
+
+    /// The value given for `key`, if any.
+    pub fn get(&self, key: &str) -> Option<&Dynamic> {
+        self.values.get(key)
+    }
+
+    /// All keys given.
+    pub fn keys(&self) -> impl Iterator<Item = &str> {
+        self.values.keys().map(String::as_str)
+    }
+}
+
+/// Types a command-line value: bool, int, float, else string (quotes strip).
+pub fn parse_value(text: &str) -> Dynamic {
+    let text = text.trim();
+    for quote in ['"', '\''] {
+        if text.len() >= 2 && text.starts_with(quote) && text.ends_with(quote) {
+            return Dynamic::from(text[1..text.len() - 1].to_string());
+        }
+    }
+    match text {
+        "true" => return Dynamic::from_bool(true),
+        "false" => return Dynamic::from_bool(false),
+        _ => {}
+    }
+    if let Ok(i) = text.parse::<INT>() {
+        return Dynamic::from_int(i);
+    }
+    if let Ok(f) = text.parse::<FLOAT>() {
+        return Dynamic::from_float(f);
+    }
+    Dynamic::from(text.to_string())
+}
+
+/// Shared state behind the run-context functions of one engine.
+pub struct RunContext {
+    settings: Settings,
+    /// Keys the script has read, to warn about mistyped `--set` keys.
+    read: RefCell<BTreeSet<String>>,
+    seed: u64,
+    run_dir: RefCell<Option<PathBuf>>,
+    /// Used when no `--run-dir` was given: `runs/<script>/<utc time>`.
+    script_stem: String,
+    rng: RefCell<rand::rngs::StdRng>,
+}
+
+impl RunContext {
+    /// The context of a run of `script_stem` (for the default run dir).
+    pub fn new(settings: Settings, seed: u64, run_dir: Option<PathBuf>, script_stem: &str) -> Self {
+        RunContext {
+            settings,
+            read: RefCell::new(BTreeSet::new()),
+            seed,
+            run_dir: RefCell::new(run_dir),
+            script_stem: script_stem.to_string(),
+            rng: RefCell::new(rand::rngs::StdRng::seed_from_u64(seed)),
+        }
+    }
+
+    /// `--set` keys that the script never read (likely typos).
+    pub fn unread_settings(&self) -> Vec<String> {
+        let read = self.read.borrow();
+        self.settings
+            .keys()
+            .filter(|k| !read.contains(*k))
+            .map(str::to_string)
+            .collect()
+    }
+
+    /// The setting `key` typed like `default` (an int given for a float
+    /// default widens; a mismatch is an error naming the key).
+    fn setting(&self, key: &str, default: Dynamic) -> Result<Dynamic, Box<EvalAltResult>> {
+        self.read.borrow_mut().insert(key.to_string());
+        let Some(given) = self.settings.get(key) else {
+            return Ok(default);
+        };
+        if default.is_unit() || given.type_id() == default.type_id() {
+            return Ok(given.clone());
+        }
+        if default.is::<FLOAT>() {
+            if let Ok(i) = given.as_int() {
+                return Ok(Dynamic::from_float(i as FLOAT));
+            }
+        }
+        if default.is_string() {
+            return Ok(Dynamic::from(given.to_string()));
+        }
+        Err(format!(
+            "--set {key}={given}: expected {} like the script's default `{default}`, got {}",
+            default.type_name(),
+            given.type_name()
+        )
+        .into())
+    }
+
+    /// The run directory, created on first use.
+    fn run_dir(&self) -> Result<String, Box<EvalAltResult>> {
+        let mut slot = self.run_dir.borrow_mut();
+        let dir = slot
+            .get_or_insert_with(|| {
+                PathBuf::from("runs").join(&self.script_stem).join(utc_stamp())
+            })
+            .clone();
+        std::fs::create_dir_all(&dir).map_err(|e| -> Box<EvalAltResult> {
+            format!("run_dir: cannot create {}: {e}", dir.display()).into()
+        })?;
+        Ok(dir.display().to_string())
+    }
+}
+
+/// `YYYYmmdd-HHMMSS` in UTC, for default run directory names.
+pub fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
+
+/// Registers the run-context functions, bound to `ctx`.
+pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
+    let c = ctx.clone();
+    FuncRegistration::new("setting")
+        .with_params_info(["key: &str", "default: Dynamic", "Dynamic"])
+        .with_comments(&[
+            "/// The `--set key=value` given for `key`, typed like `default`; `default` when not given.",
+            "/// An int given for a float default becomes a float; other mismatches are errors.",
+        ])
+        .register_into_engine(engine, move |key: &str, default: Dynamic| c.setting(key, default));
+    let c = ctx.clone();
+    FuncRegistration::new("setting")
+        .with_params_info(["key: &str", "Dynamic"])
+        .with_comments(&["/// The `--set key=value` given for `key`; an error when it was not given."])
+        .register_into_engine(engine, move |key: &str| -> Result<Dynamic, Box<EvalAltResult>> {
+            c.read.borrow_mut().insert(key.to_string());
+            c.settings.get(key).cloned().ok_or_else(|| {
+                format!("setting `{key}` is required: pass --set {key}=VALUE").into()
+            })
+        });
+    let c = ctx.clone();
+    FuncRegistration::new("has_setting")
+        .with_params_info(["key: &str", "bool"])
+        .with_comments(&["/// Whether `--set key=...` was given."])
+        .register_into_engine(engine, move |key: &str| {
+            c.read.borrow_mut().insert(key.to_string());
+            c.settings.get(key).is_some()
+        });
+    let c = ctx.clone();
+    FuncRegistration::new("settings")
+        .with_params_info(["Map"])
+        .with_comments(&["/// Every `--set` value, as a map from key to typed value."])
+        .register_into_engine(engine, move || -> Map {
+            let mut read = c.read.borrow_mut();
+            c.settings
+                .values
+                .iter()
+                .map(|(k, v)| {
+                    read.insert(k.clone());
+                    (k.as_str().into(), v.clone())
+                })
+                .collect()
+        });
+    let seed = ctx.seed;
+    FuncRegistration::new("seed")
+        .with_params_info(["INT"])
+        .with_comments(&["/// The run's seed (`--seed`, default 0); libtorch and `random()` are seeded with it."])
+        .register_into_engine(engine, move || seed as INT);
+    FuncRegistration::new("device")
+        .with_params_info(["String"])
+        .with_comments(&["/// The default device new tensors go to: `\"cpu\"` or `\"cuda:N\"` (`--device`)."])
+        .register_into_engine(engine, || crate::device::device_name(crate::device::default_device()));
+    let c = ctx.clone();
+    FuncRegistration::new("run_dir")
+        .with_params_info(["String"])
+        .with_comments(&[
+            "/// The run's output folder (`--run-dir`, default `runs/<script>/<utc time>`), created on first use.",
+        ])
+        .register_into_engine(engine, move || c.run_dir());
+    FuncRegistration::new("interrupted")
+        .with_params_info(["bool"])
+        .with_comments(&["/// Whether Ctrl-C (or SIGTERM) has been received."])
+        .register_into_engine(engine, crate::runtime::interrupted);
+    FuncRegistration::new("handle_interrupts")
+        .with_params_info(["on: bool", "()"])
+        .with_comments(&[
+            "/// With `true`, the first Ctrl-C only sets `interrupted()` so the script can save and stop;",
+            "/// a second Ctrl-C stops the script. With `false` (the default) the first one stops it.",
+        ])
+        .register_into_engine(engine, crate::runtime::set_handles_interrupts);
+    let c = ctx.clone();
+    FuncRegistration::new("random")
+        .with_params_info(["FLOAT"])
+        .with_comments(&["/// A uniform number in [0, 1) from the run's seeded generator."])
+        .register_into_engine(engine, move || -> FLOAT { c.rng.borrow_mut().random() });
+    let c = ctx.clone();
+    FuncRegistration::new("random_int")
+        .with_params_info(["low: INT", "high: INT", "INT"])
+        .with_comments(&["/// A uniform int in [low, high) from the run's seeded generator."])
+        .register_into_engine(engine, move |low: INT, high: INT| -> Result<INT, Box<EvalAltResult>> {
+            if high <= low {
+                return Err(format!("random_int: empty range [{low}, {high})").into());
+            }
+            Ok(c.rng.borrow_mut().random_range(low..high))
+        });
+    let c = ctx;
+    FuncRegistration::new("random_normal")
+        .with_params_info(["FLOAT"])
+        .with_comments(&["/// A standard Normal number from the run's seeded generator."])
+        .register_into_engine(engine, move || -> FLOAT {
+            rand_distr::StandardNormal.sample(&mut *c.rng.borrow_mut())
+        });
+    FuncRegistration::new("info")
+        .with_params_info(["message: &str", "()"])
+        .with_comments(&["/// Logs `message` at info level (stderr; see `-v` and RUST_LOG)."])
+        .register_into_engine(engine, |message: &str| tracing::info!(target: "script", "{message}"));
+    FuncRegistration::new("warn")
+        .with_params_info(["message: &str", "()"])
+        .with_comments(&["/// Logs `message` at warning level."])
+        .register_into_engine(engine, |message: &str| tracing::warn!(target: "script", "{message}"));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_are_typed() {
+        assert_eq!(parse_value("3").as_int(), Ok(3));
+        assert_eq!(parse_value("-2.5e-3").as_float(), Ok(-2.5e-3));
+        assert_eq!(parse_value("true").as_bool(), Ok(true));
+        assert_eq!(parse_value("walker-walk").into_string().unwrap(), "walker-walk");
+        assert_eq!(parse_value("'12'").into_string().unwrap(), "12");
+    }
+
+    #[test]
+    fn bad_items_are_errors() {
+        assert!(Settings::parse(&["noequals"]).is_err());
+        assert!(Settings::parse(&["a b=1"]).is_err());
+        assert!(Settings::parse(&["a=1", "a=2"]).is_err());
+        assert!(Settings::parse(&["env.task=cheetah-run"]).is_ok());
+    }
+
+    #[test]
+    fn settings_follow_the_default_type() {
+        let ctx = RunContext::new(Settings::parse(&["lr=1", "steps=x", "name=5"]).unwrap(), 0, None, "t");
+        assert_eq!(ctx.setting("lr", Dynamic::from_float(0.1)).unwrap().as_float(), Ok(1.0));
+        assert!(ctx.setting("steps", Dynamic::from_int(10)).is_err());
+        assert_eq!(ctx.setting("name", Dynamic::from("a".to_string())).unwrap().into_string().unwrap(), "5");
+        assert_eq!(ctx.setting("absent", Dynamic::from_int(7)).unwrap().as_int(), Ok(7));
+        assert!(ctx.unread_settings().is_empty());
+    }
+
+    #[test]
+    fn stamp_has_the_expected_shape() {
+        let s = utc_stamp();
+        assert_eq!(s.len(), 15);
+        assert!(s.starts_with("20"));
+    }
+}

@@ -1,0 +1,160 @@
+//! Assertions for scripts and script test fixtures (`tests/scripts/**`).
+//!
+//! A failed assertion is an ordinary script error, so it carries the
+//! file:line:col of the call like any other error.
+
+use super::tensor::from_dynamic;
+use rhai::plugin::*;
+use rhai::{Dynamic, EvalAltResult, FnPtr, NativeCallContext};
+
+/// The message of an error without Rhai's " (line l, position p)" suffix
+/// and without the frames of the functions it passed through.
+pub fn bare_message(err: &EvalAltResult) -> String {
+    match err {
+        EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
+        | EvalAltResult::ErrorInModule(_, inner, _) => bare_message(inner),
+        EvalAltResult::ErrorRuntime(value, _) => value.to_string(),
+        other => {
+            let text = other.to_string();
+            match text.rfind(" (line ") {
+                Some(at) if text.ends_with(')') => text[..at].to_string(),
+                _ => text,
+            }
+        }
+    }
+}
+
+/// Whether an error must pass through `assert_err` untouched: a stop
+/// request or an exhausted sandbox budget is not the error under test.
+fn is_fatal(err: &EvalAltResult) -> bool {
+    match err {
+        EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
+        | EvalAltResult::ErrorInModule(_, inner, _) => is_fatal(inner),
+        EvalAltResult::ErrorTerminated(..) | EvalAltResult::ErrorTooManyOperations(..) => true,
+        _ => false,
+    }
+}
+
+/// The largest absolute difference of two numbers, tensors or arrays, or an
+/// error when their shapes differ.
+fn max_abs_diff(a: &Dynamic, b: &Dynamic) -> Result<(f64, String, String), Box<EvalAltResult>> {
+    if let (Ok(x), Ok(y)) = (number(a), number(b)) {
+        return Ok(((x - y).abs(), x.to_string(), y.to_string()));
+    }
+    let ta = from_dynamic(a)?;
+    let tb = from_dynamic(b)?;
+    if ta.numel() != 1 && tb.numel() != 1 && ta.size() != tb.size() {
+        return Err(format!(
+            "assert_close: shapes differ: {:?} vs {:?}",
+            ta.size(),
+            tb.size()
+        )
+        .into());
+    }
+    let da = ta.detach().to_device(tch::Device::Cpu).to_kind(tch::Kind::Double);
+    let db = tb.detach().to_device(tch::Device::Cpu).to_kind(tch::Kind::Double);
+    let diff = (&da - &db).abs();
+    // NaN anywhere must fail, and max() would hide it behind larger values.
+    let worst = if diff.isnan().any().int64_value(&[]) != 0 {
+        f64::NAN
+    } else {
+        diff.max().double_value(&[])
+    };
+    Ok((
+        worst,
+        super::tensor::display(&ta),
+        super::tensor::display(&tb),
+    ))
+}
+
+fn number(d: &Dynamic) -> Result<f64, ()> {
+    d.as_float()
+        .or_else(|_| d.as_int().map(|i| i as f64))
+        .map_err(|_| ())
+}
+
+#[export_module]
+pub mod testing_module {
+    use super::*;
+
+    /// Fails the script with `message` unless `condition` is true.
+    #[rhai_fn(name = "assert", return_raw)]
+    pub fn assert_msg(condition: bool, message: &str) -> Result<(), Box<EvalAltResult>> {
+        if condition {
+            Ok(())
+        } else {
+            Err(format!("assertion failed: {message}").into())
+        }
+    }
+    /// Fails the script unless `condition` is true.
+    #[rhai_fn(name = "assert", return_raw)]
+    pub fn assert_plain(condition: bool) -> Result<(), Box<EvalAltResult>> {
+        assert_msg(condition, "condition is false")
+    }
+    /// Fails unless `a == b` (any two values Rhai can compare).
+    #[rhai_fn(return_raw)]
+    pub fn assert_eq(
+        context: NativeCallContext,
+        a: Dynamic,
+        b: Dynamic,
+    ) -> Result<(), Box<EvalAltResult>> {
+        let equal = context
+            .call_native_fn::<bool>("==", (a.clone(), b.clone()))
+            .unwrap_or(false);
+        if equal {
+            Ok(())
+        } else {
+            Err(format!("assertion failed: {a:?} != {b:?}").into())
+        }
+    }
+    /// Fails unless numbers, tensors or arrays `a` and `b` differ by at most
+    /// `tol` in every element (absolute difference; NaN always fails).
+    #[rhai_fn(return_raw)]
+    pub fn assert_close(a: Dynamic, b: Dynamic, tol: f64) -> Result<(), Box<EvalAltResult>> {
+        let (worst, sa, sb) = max_abs_diff(&a, &b)?;
+        if worst <= tol {
+            Ok(())
+        } else {
+            Err(format!(
+                "assert_close failed: max |a - b| = {worst:e} > tol {tol:e}\n  a = {sa}\n  b = {sb}"
+            )
+            .into())
+        }
+    }
+    /// Calls `f` and fails unless it raises an error; returns the error's
+    /// message so the script can check it.
+    #[rhai_fn(return_raw)]
+    pub fn assert_err(context: NativeCallContext, f: FnPtr) -> Result<String, Box<EvalAltResult>> {
+        match f.call_within_context::<Dynamic>(&context, ()) {
+            Ok(value) => Err(format!(
+                "assert_err failed: expected an error, but the function returned {value:?}"
+            )
+            .into()),
+            Err(err) if is_fatal(&err) => Err(err),
+            Err(err) => Ok(bare_message(&err)),
+        }
+    }
+    /// Calls `f` and fails unless it raises an error whose message contains
+    /// `expected`; returns the message.
+    #[rhai_fn(name = "assert_err", return_raw)]
+    pub fn assert_err_containing(
+        context: NativeCallContext,
+        f: FnPtr,
+        expected: &str,
+    ) -> Result<String, Box<EvalAltResult>> {
+        let message = assert_err(context, f)?;
+        if message.contains(expected) {
+            Ok(message)
+        } else {
+            Err(format!(
+                "assert_err failed: the error was `{message}`, which does not contain `{expected}`"
+            )
+            .into())
+        }
+    }
+}
+
+/// Registers the assertions.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.register_global_module(rhai::exported_module!(testing_module).into());
+}
