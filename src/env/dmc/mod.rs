@@ -10,8 +10,15 @@
 //!   repeat.
 //! - [`make`] builds a task by name; [`tasks`] lists the names.
 
+pub mod ball_in_cup;
+pub mod finger;
+pub mod cartpole;
+pub mod cheetah;
+pub mod pendulum;
 pub mod physics;
+pub mod quadruped;
 pub mod randomizers;
+pub mod reacher;
 pub mod render;
 pub mod rewards;
 pub mod walker;
@@ -127,6 +134,13 @@ pub struct TaskDef {
 fn registry() -> Vec<TaskDef> {
     let mut all = Vec::new();
     all.extend(walker::tasks());
+    all.extend(cheetah::tasks());
+    all.extend(cartpole::tasks());
+    all.extend(pendulum::tasks());
+    all.extend(reacher::tasks());
+    all.extend(finger::tasks());
+    all.extend(ball_in_cup::tasks());
+    all.extend(quadruped::tasks());
     all
 }
 
@@ -392,10 +406,19 @@ impl DmcEnv {
 
     /// Resets to a recorded physics state instead of a random one (for
     /// parity tests and replays): runs the task's episode initialisation
-    /// (model changes such as target sizes), then overwrites the state and
-    /// recomputes derived quantities.
-    pub fn reset_to_state(&mut self, state: &physics::PhysicsState) -> Result<TimeStep> {
+    /// (deterministic model changes such as target sizes), then writes the
+    /// recorded model fields (`(field, object name, values)`, e.g. a target
+    /// position drawn at reset) and state, and recomputes derived
+    /// quantities.
+    pub fn reset_to_state(
+        &mut self,
+        state: &physics::PhysicsState,
+        model_fields: &[(String, String, Vec<f64>)],
+    ) -> Result<TimeStep> {
         self.reset_physics()?;
+        for (field, name, values) in model_fields {
+            self.physics.set_model_field(field, name, values)?;
+        }
         self.physics.set_state(state)?;
         self.physics.after_reset()?;
         Ok(TimeStep {
@@ -404,6 +427,11 @@ impl DmcEnv {
             discount: 1.0,
             observation: self.observe()?,
         })
+    }
+
+    /// The camera pixel observations come from.
+    pub fn pixel_camera(&self) -> i64 {
+        self.camera
     }
 }
 

@@ -77,6 +77,8 @@ pub const EDITABLE_MODEL_FIELDS: &[&str] = &[
     "geom_rgba",
     "site_size",
     "site_pos",
+    "site_rgba",
+    "dof_damping",
     "body_pos",
     "body_quat",
     "body_mass",
@@ -347,6 +349,11 @@ impl Physics {
             "geom_rgba" => widen(&m.geom_rgba()[self.id(ObjKind::Geom, name)?]),
             "site_size" => m.site_size()[self.id(ObjKind::Site, name)?].to_vec(),
             "site_pos" => m.site_pos()[self.id(ObjKind::Site, name)?].to_vec(),
+            "site_rgba" => widen(&m.site_rgba()[self.id(ObjKind::Site, name)?]),
+            "dof_damping" => {
+                let dofs = self.joint_qvel_range(self.id(ObjKind::Joint, name)?);
+                m.dof_damping()[dofs].to_vec()
+            }
             "body_pos" => m.body_pos()[self.id(ObjKind::Body, name)?].to_vec(),
             "body_quat" => m.body_quat()[self.id(ObjKind::Body, name)?].to_vec(),
             "body_mass" => vec![m.body_mass()[self.id(ObjKind::Body, name)?]],
@@ -406,6 +413,14 @@ impl Physics {
             "site_pos" => {
                 let id = site()?;
                 put(&mut self.model_values_mut().site_pos_mut()[id], values)
+            }
+            "site_rgba" => {
+                let id = site()?;
+                put32(&mut self.model_values_mut().site_rgba_mut()[id], values)
+            }
+            "dof_damping" => {
+                let dofs = self.joint_qvel_range(self.id(ObjKind::Joint, name)?);
+                self.model_values_mut().dof_damping_mut()[dofs].copy_from_slice(values)
             }
             "body_pos" => {
                 let id = body()?;

@@ -1,0 +1,220 @@
+//! Parity with dm_control 1.0.50: replays the golden fixtures written by
+//! `tools/gen_dmc_golden.py` (dm_control's own reset state, a fixed action
+//! sequence partly outside the action bounds, per-step rewards, discounts,
+//! observations and 64x64 frames) and checks the specs, rewards and
+//! observations within 1e-6 and the frames pixel for pixel.
+//!
+//! Run `cargo test --test dmc_parity -- --nocapture` to see the maxima.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, Context, Result};
+use drive::env::dmc::physics::PhysicsState;
+use drive::env::dmc::{make, DmcOptions, ObsMode};
+use drive::env::{Env, Frame, TimeStep};
+use serde_json::Value;
+
+const TOLERANCE: f64 = 1e-6;
+
+fn fixture_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dmc")
+}
+
+fn floats(v: &Value) -> Result<Vec<f64>> {
+    v.as_array()
+        .ok_or_else(|| anyhow!("expected an array, got {v}"))?
+        .iter()
+        .map(|x| x.as_f64().ok_or_else(|| anyhow!("expected a number, got {x}")))
+        .collect()
+}
+
+fn field<'a>(v: &'a Value, key: &str) -> Result<&'a Value> {
+    v.get(key).ok_or_else(|| anyhow!("fixture has no {key:?}"))
+}
+
+/// Largest absolute differences seen in one replay.
+#[derive(Debug, Default)]
+struct Maxima {
+    reward: f64,
+    obs: f64,
+    frames: usize,
+    differing_pixels: usize,
+}
+
+fn max_abs(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+fn compare_obs(step: usize, ts: &TimeStep, want: &Value, maxima: &mut Maxima) -> Result<()> {
+    let want = want.as_array().ok_or_else(|| anyhow!("observations[{step}] is not a list"))?;
+    let got = &ts.observation.fields;
+    assert_eq!(got.len(), want.len(), "step {step}: number of observation fields");
+    for ((name, arr), w) in got.iter().zip(want) {
+        let wname = w[0].as_str().unwrap_or_default();
+        assert_eq!(name, wname, "step {step}: observation order");
+        let wdata = floats(&w[1])?;
+        assert_eq!(arr.data.len(), wdata.len(), "step {step}: size of {name}");
+        let d = max_abs(&arr.data, &wdata);
+        maxima.obs = maxima.obs.max(d);
+        assert!(
+            d <= TOLERANCE,
+            "step {step}: observation {name} differs by {d:e}\n  rust {:?}\n  dm_control {:?}",
+            arr.data,
+            wdata
+        );
+    }
+    Ok(())
+}
+
+fn compare_frame(step: usize, got: &Frame, path: &Path, maxima: &mut Maxima) -> Result<()> {
+    let want = Frame::load_png(path)?;
+    assert_eq!((got.width, got.height), (want.width, want.height), "frame size");
+    let differing = got
+        .rgb
+        .chunks(3)
+        .zip(want.rgb.chunks(3))
+        .filter(|(a, b)| a != b)
+        .count();
+    maxima.frames += 1;
+    maxima.differing_pixels = maxima.differing_pixels.max(differing);
+    if differing > 0 {
+        let out = std::env::temp_dir().join(format!(
+            "drive-parity-{}",
+            path.file_name().and_then(|n| n.to_str()).unwrap_or("frame.png")
+        ));
+        got.save_png(&out)?;
+        panic!(
+            "step {step}: {differing} of {} pixels differ from {} (ours written to {})",
+            got.width * got.height,
+            path.display(),
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+fn replay(task: &str) -> Result<Maxima> {
+    let path = fixture_dir().join(format!("{task}.json"));
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading {}; run tools/gen_dmc_golden.py", path.display()))?;
+    let fx: Value = serde_json::from_str(&text)?;
+    let seed = field(&fx, "seed")?.as_u64().unwrap_or(0);
+    let mut env = make(
+        task,
+        DmcOptions {
+            obs: ObsMode::Dict,
+            action_repeat: 1,
+            seed,
+            ..Default::default()
+        },
+    )?;
+
+    // Specs: timing, episode length, action bounds, observation layout, camera.
+    let ct = field(&fx, "control_timestep")?.as_f64().unwrap();
+    assert!((env.control_timestep() - ct).abs() < 1e-12, "control timestep");
+    assert_eq!(env.step_limit(), field(&fx, "step_limit")?.as_f64().unwrap(), "step limit");
+    let spec = env.action_spec();
+    assert_eq!(spec.minimum, floats(field(&fx, "action_minimum")?)?, "action minimum");
+    assert_eq!(spec.maximum, floats(field(&fx, "action_maximum")?)?, "action maximum");
+    let want_obs: Vec<(String, Vec<usize>)> = field(&fx, "observation_spec")?
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            let shape = e[1].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize);
+            (e[0].as_str().unwrap().to_string(), shape.collect())
+        })
+        .collect();
+    assert_eq!(env.observation_fields(), want_obs, "observation spec");
+    let camera = field(&fx, "pixel_camera")?.as_i64().unwrap();
+    assert_eq!(env.pixel_camera(), camera, "pixel camera");
+
+    // dm_control's reset state and the model fields it drew.
+    let s = field(&fx, "state")?;
+    let state = PhysicsState {
+        time: field(s, "time")?.as_f64().unwrap(),
+        qpos: floats(field(s, "qpos")?)?,
+        qvel: floats(field(s, "qvel")?)?,
+        act: floats(field(s, "act")?)?,
+        qacc_warmstart: floats(field(s, "qacc_warmstart")?)?,
+    };
+    let model_fields: Vec<(String, String, Vec<f64>)> = field(&fx, "model_fields")?
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            Ok((
+                e[0].as_str().unwrap().to_string(),
+                e[1].as_str().unwrap().to_string(),
+                floats(&e[2])?,
+            ))
+        })
+        .collect::<Result<_>>()?;
+
+    let mut maxima = Maxima::default();
+    let observations = field(&fx, "observations")?;
+    let frames = field(&fx, "frames")?;
+    let mut check = |step: usize, ts: &TimeStep, env: &mut drive::env::dmc::DmcEnv, maxima: &mut Maxima| -> Result<()> {
+        if let Some(want) = observations.get(step.to_string()) {
+            compare_obs(step, ts, want, maxima)?;
+        }
+        if let Some(file) = frames.get(step.to_string()).and_then(|f| f.as_str()) {
+            let frame = env.render(64, 64, camera)?;
+            compare_frame(step, &frame, &fixture_dir().join(file), maxima)?;
+        }
+        Ok(())
+    };
+
+    let ts = env.reset_to_state(&state, &model_fields)?;
+    check(0, &ts, &mut env, &mut maxima)?;
+    let actions = field(&fx, "actions")?.as_array().unwrap();
+    let rewards = floats(field(&fx, "rewards")?)?;
+    let discounts = floats(field(&fx, "discounts")?)?;
+    let lasts = field(&fx, "last")?.as_array().unwrap();
+    assert!(actions.len() >= 200, "fixture too short");
+    for (i, a) in actions.iter().enumerate() {
+        let step = i + 1;
+        let ts = env.step(&floats(a)?)?;
+        let r = ts.reward.expect("a step has a reward");
+        let d = (r - rewards[i]).abs();
+        maxima.reward = maxima.reward.max(d);
+        assert!(d <= TOLERANCE, "step {step}: reward {r} vs dm_control {}", rewards[i]);
+        assert_eq!(ts.discount, discounts[i], "step {step}: discount");
+        assert_eq!(ts.last(), lasts[i].as_bool().unwrap(), "step {step}: last");
+        check(step, &ts, &mut env, &mut maxima)?;
+    }
+    println!(
+        "{task}: max |reward diff| {:.3e}, max |obs diff| {:.3e}, {} frames, max differing pixels {}",
+        maxima.reward, maxima.obs, maxima.frames, maxima.differing_pixels
+    );
+    Ok(maxima)
+}
+
+macro_rules! parity {
+    ($($test:ident => $task:literal),* $(,)?) => {
+        $(
+            #[test]
+            fn $test() {
+                replay($task).unwrap();
+            }
+        )*
+    };
+}
+
+parity! {
+    walker_stand => "walker-stand",
+    walker_walk => "walker-walk",
+    walker_run => "walker-run",
+    cheetah_run => "cheetah-run",
+    cartpole_balance => "cartpole-balance",
+    cartpole_swingup => "cartpole-swingup",
+    pendulum_swingup => "pendulum-swingup",
+    reacher_easy => "reacher-easy",
+    reacher_hard => "reacher-hard",
+    finger_spin => "finger-spin",
+    finger_turn_easy => "finger-turn_easy",
+    finger_turn_hard => "finger-turn_hard",
+    ball_in_cup_catch => "ball_in_cup-catch",
+    quadruped_walk => "quadruped-walk",
+    quadruped_run => "quadruped-run",
+}
