@@ -3,3 +3,4 @@
 //! transforms (likelihood models) that shape risk.
 
 pub mod distributions;
+pub mod utility;
