@@ -4,6 +4,8 @@
 //! Every environment speaks the same small interface, modelled on
 //! dm_env: `reset` and `step` return a [`TimeStep`].
 
+pub mod bandit;
+
 use std::collections::BTreeMap;
 
 /// One named observation array, flattened, with its shape (dm_control's
