@@ -1,6 +1,11 @@
 //! Behavior learning of DRIVE (paper sections 3-4, Algorithm 1): the
-//! distributions, the variational objective's terms and the utility
-//! transforms (likelihood models) that shape risk.
+//! distributions, the variational objective's terms, the utility
+//! transforms (likelihood models) that shape risk, and the world-model
+//! interface the imagination runs on.
 
 pub mod distributions;
+pub mod dynamics;
+pub mod objective;
 pub mod utility;
+
+pub use dynamics::{Latent, LatentDynamics};
