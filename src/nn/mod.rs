@@ -1,1 +1,10 @@
-//! (filled in by its issue)
+//! Shared neural-network building blocks: the MLP, Adam with exportable
+//! state, Normal closed forms, and named-tensor checkpoints.
+
+pub mod adam;
+pub mod checkpoint;
+pub mod dist;
+pub mod mlp;
+
+pub use adam::{Adam, AdamConfig};
+pub use mlp::{linear, LayerNormAt, Mlp, MlpConfig};
