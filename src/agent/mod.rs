@@ -1,1 +1,459 @@
-//! (filled in by its issue)
+//! The DRIVE agent: variational posterior q_phi(a|O=1,x), policy
+//! pi_theta(a|x) and value distribution p_psi(U|x,a), with behavior learning
+//! as in Algorithm 1 of the paper.
+
+pub mod config;
+
+pub use config::{parse_device, AgentConfig, ValueLoss};
+
+use crate::behavior::distributions::{Beta, Normal};
+use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
+use crate::behavior::objective;
+use crate::behavior::utility::{LogUtility, Utility};
+use crate::nn::checkpoint;
+use crate::nn::{Adam, AdamConfig, LayerNormAt, Mlp, MlpConfig};
+use anyhow::{bail, Context, Result};
+use std::path::Path;
+use tch::nn::{Module, VarStore};
+use tch::{Kind, Tensor};
+
+/// What one behavior update measured (all means over the start states).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BehaviorStats {
+    /// J_KL1, the Beta KL between posterior and policy at the start states.
+    pub kl1: f64,
+    /// J_U, the mean log-utility of the H-step targets.
+    pub j_u: f64,
+    /// J_KL2, the KL between q(U|x,a) and p_psi(U|x,a) (0 when switched off).
+    pub kl2: f64,
+    /// The posterior-and-policy loss of eq. 14.
+    pub policy_loss: f64,
+    /// The value loss of eq. 13.
+    pub value_loss: f64,
+    /// Entropy of pi_theta (summed over action dimensions) at the imagined
+    /// states where it acts.
+    pub policy_entropy: f64,
+    /// Entropy of the distribution the first action is drawn from (q_phi,
+    /// or pi_theta under the posterior=policy ablation) at the start states.
+    pub posterior_entropy: f64,
+    /// Mean of q(U|x,a) (eq. 12), averaged over start states.
+    pub u_mean: f64,
+    /// Standard deviation of q(U|x,a) (eq. 12), averaged over start states.
+    pub u_std: f64,
+    /// Global gradient norm of the posterior and policy before clipping.
+    pub actor_grad_norm: f64,
+    /// Global gradient norm of the value distribution before clipping.
+    pub value_grad_norm: f64,
+}
+
+impl BehaviorStats {
+    /// The statistics as `(name, value)` pairs, in a fixed order.
+    pub fn entries(&self) -> [(&'static str, f64); 11] {
+        [
+            ("kl1", self.kl1),
+            ("j_u", self.j_u),
+            ("kl2", self.kl2),
+            ("policy_loss", self.policy_loss),
+            ("value_loss", self.value_loss),
+            ("policy_entropy", self.policy_entropy),
+            ("posterior_entropy", self.posterior_entropy),
+            ("u_mean", self.u_mean),
+            ("u_std", self.u_std),
+            ("actor_grad_norm", self.actor_grad_norm),
+            ("value_grad_norm", self.value_grad_norm),
+        ]
+    }
+}
+
+/// One imagination of Algorithm 1, graph attached.
+#[derive(Debug)]
+pub struct Imagination {
+    /// Features of the start states x_t `[B, F]` (detached data).
+    pub start_features: Tensor,
+    /// The first action a_t `[B, A]`.
+    pub first_action: Tensor,
+    /// J_KL1 per start `[B]` (zeros under the posterior=policy ablation).
+    pub kl1: Tensor,
+    /// Entropy of the first action's distribution per start `[B]`.
+    pub first_entropy: Tensor,
+    /// Entropy of pi_theta at each imagined state `[H, N * B]`.
+    pub policy_entropy: Tensor,
+    /// R_<H per trajectory `[N, B]` (eq. 10).
+    pub reward_sum: Tensor,
+    /// Features x_{t+H} `[N * B, F]`, trajectory-major.
+    pub last_features: Tensor,
+    /// The action a_{t+H} `[N * B, A]`.
+    pub last_action: Tensor,
+}
+
+/// How `act` picks an action from the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActMode {
+    /// A draw from pi_theta (collection: the paper adds no other noise).
+    Sample,
+    /// The mean of pi_theta (evaluation).
+    Mean,
+}
+
+impl ActMode {
+    /// Parses `"sample"` or `"mean"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "sample" => Ok(ActMode::Sample),
+            "mean" => Ok(ActMode::Mean),
+            other => bail!("unknown act mode '{other}' (expected sample or mean)"),
+        }
+    }
+}
+
+/// The checkpoint tag of agent files.
+const CHECKPOINT_WHAT: &str = "drive_agent";
+
+/// The DRIVE agent.
+pub struct Agent {
+    /// The settings it was built with; ablation switches and `horizon`,
+    /// `trajectories`, `gamma` may be changed between updates.
+    pub cfg: AgentConfig,
+    /// The likelihood model `p(O=1|U) ∝ u(U)` used in J_U.
+    pub utility: Utility,
+    actor_vars: VarStore,
+    value_vars: VarStore,
+    policy: Mlp,
+    posterior: Mlp,
+    value: Mlp,
+    actor_opt: Adam,
+    value_opt: Adam,
+}
+
+impl std::fmt::Debug for Agent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent")
+            .field("cfg", &self.cfg)
+            .field("utility", &self.utility)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Agent {
+    /// Builds the three heads (paper App. B.1): posterior and policy Beta
+    /// heads with LayerNorm on every hidden layer, the Normal value head with
+    /// LayerNorm on the first only; one Adam for posterior+policy, one for
+    /// the value distribution.
+    pub fn new(cfg: AgentConfig) -> Result<Self> {
+        cfg.validate()?;
+        let actor_vars = VarStore::new(cfg.device);
+        let value_vars = VarStore::new(cfg.device);
+        let beta_head = MlpConfig {
+            layers: cfg.layers,
+            units: cfg.units,
+            layer_norm: LayerNormAt::All,
+        };
+        let value_head = MlpConfig {
+            layers: cfg.layers,
+            units: cfg.units,
+            layer_norm: LayerNormAt::First,
+        };
+        let (features, actions) = (cfg.feature_size, cfg.action_size);
+        let policy = Mlp::new(
+            actor_vars.root() / "policy",
+            features,
+            2 * actions,
+            &beta_head,
+        );
+        let posterior = Mlp::new(
+            actor_vars.root() / "posterior",
+            features,
+            2 * actions,
+            &beta_head,
+        );
+        let value = Mlp::new(
+            value_vars.root() / "value",
+            features + actions,
+            2,
+            &value_head,
+        );
+        let adam = |lr, clip| AdamConfig {
+            lr,
+            eps: cfg.adam_eps,
+            clip_norm: Some(clip),
+            ..Default::default()
+        };
+        let actor_opt = Adam::new(&actor_vars, adam(cfg.actor_lr, cfg.actor_clip));
+        let value_opt = Adam::new(&value_vars, adam(cfg.value_lr, cfg.value_clip));
+        Ok(Agent {
+            cfg,
+            utility: Utility::Exp,
+            actor_vars,
+            value_vars,
+            policy,
+            posterior,
+            value,
+            actor_opt,
+            value_opt,
+        })
+    }
+
+    /// The policy pi_theta(a|x) on features `[.., feature_size]`.
+    pub fn policy_dist(&self, features: &Tensor) -> Beta {
+        Beta::from_raw(&self.policy.forward(features))
+    }
+
+    /// The variational posterior q_phi(a|O=1,x).
+    pub fn posterior_dist(&self, features: &Tensor) -> Beta {
+        Beta::from_raw(&self.posterior.forward(features))
+    }
+
+    /// The value distribution p_psi(U|x,a) (std = softplus + `value_min_std`).
+    pub fn value_dist(&self, features: &Tensor, action: &Tensor) -> Normal {
+        let input = Tensor::cat(&[features, action], -1);
+        Normal::from_raw(&self.value.forward(&input), self.cfg.value_min_std)
+    }
+
+    fn check_features(&self, features: &Tensor, what: &str) -> Result<()> {
+        let size = features.size();
+        if size.len() < 2 || size[size.len() - 1] != self.cfg.feature_size {
+            bail!(
+                "{what}: expected features of shape [batch, {}], got {size:?}",
+                self.cfg.feature_size
+            );
+        }
+        if features.device() != self.cfg.device {
+            bail!(
+                "{what}: features are on {:?}, the agent on {:?}",
+                features.device(),
+                self.cfg.device
+            );
+        }
+        Ok(())
+    }
+
+    fn check_action(&self, action: &Tensor, features: &Tensor, what: &str) -> Result<()> {
+        let mut expect = features.size();
+        let last = expect.len() - 1;
+        expect[last] = self.cfg.action_size;
+        if action.size() != expect {
+            bail!(
+                "{what}: expected actions of shape {expect:?}, got {:?}",
+                action.size()
+            );
+        }
+        Ok(())
+    }
+
+    /// An action for each row of `features`, without gradients.
+    pub fn act(&self, features: &Tensor, mode: ActMode) -> Result<Tensor> {
+        self.check_features(features, "agent.act")?;
+        let features = features.to_kind(Kind::Float);
+        Ok(tch::no_grad(|| {
+            let dist = self.policy_dist(&features);
+            match mode {
+                ActMode::Sample => dist.rsample(),
+                ActMode::Mean => dist.mean(),
+            }
+        }))
+    }
+
+    /// Mean and std of p_psi(U|x,a) for each row, without gradients.
+    pub fn return_dist(&self, features: &Tensor, action: &Tensor) -> Result<Normal> {
+        self.check_features(features, "agent.return_dist")?;
+        self.check_action(action, features, "agent.return_dist")?;
+        let (features, action) = (features.to_kind(Kind::Float), action.to_kind(Kind::Float));
+        Ok(tch::no_grad(|| self.value_dist(&features, &action)))
+    }
+
+    /// One behavior update with the agent's own built-in utility.
+    pub fn behavior_step(
+        &mut self,
+        world: &dyn LatentDynamics,
+        starts: &Latent,
+    ) -> Result<BehaviorStats> {
+        let utility = self.utility;
+        self.behavior_step_with(world, starts, &utility)
+    }
+
+    /// Imagination of Algorithm 1 with the current networks, keeping the
+    /// autograd graph: from every start state draw the first action from
+    /// q_phi (or pi_theta under the posterior=policy ablation), then roll
+    /// `N` trajectories of `H` steps through the world model with actions
+    /// from pi_theta, summing the rewards of the reward head.
+    pub fn imagine(&self, world: &dyn LatentDynamics, starts: &Latent) -> Result<Imagination> {
+        let cfg = &self.cfg;
+        cfg.validate()?;
+        if world.feature_size() != cfg.feature_size || world.action_size() != cfg.action_size {
+            bail!(
+                "agent: the agent expects features {} and actions {}, the world model has {} and {}",
+                cfg.feature_size,
+                cfg.action_size,
+                world.feature_size(),
+                world.action_size()
+            );
+        }
+        if world.device() != cfg.device {
+            bail!(
+                "agent: the world model is on {:?}, the agent on {:?}",
+                world.device(),
+                cfg.device
+            );
+        }
+        let starts = starts.detach();
+        let start_features = starts.features();
+        self.check_features(&start_features, "agent: start states")?;
+        let (batch, n, horizon) = (starts.batch_size(), cfg.trajectories, cfg.horizon);
+
+        let first_policy = self.policy_dist(&start_features);
+        let (first_action, kl1, first_entropy) = if cfg.posterior_is_policy {
+            let entropy = first_policy.entropy().sum_dim_intlist(-1, false, None);
+            (first_policy.rsample(), entropy.zeros_like(), entropy)
+        } else {
+            let posterior = self.posterior_dist(&start_features);
+            let kl1 = objective::complexity_kl(&posterior, &first_policy); // eq. 9, J_KL1
+            let entropy = posterior.entropy().sum_dim_intlist(-1, false, None);
+            (posterior.rsample(), kl1, entropy)
+        };
+
+        let mut state = starts.repeat(n);
+        let mut action = first_action.repeat([n, 1]);
+        let mut rewards = Vec::with_capacity(horizon as usize);
+        let mut policy_entropy = Vec::with_capacity(horizon as usize);
+        for _ in 0..horizon {
+            let (reward_mean, reward_std) = world.reward(&state.features());
+            rewards.push(if cfg.sample_rewards {
+                &reward_mean + &reward_std * reward_std.randn_like()
+            } else {
+                reward_mean
+            });
+            state = world.img_step(&state, &action);
+            let policy = self.policy_dist(&state.features());
+            policy_entropy.push(policy.entropy().sum_dim_intlist(-1, false, None));
+            action = policy.rsample();
+        }
+        let reward_sum = objective::discounted_reward_sum(&Tensor::stack(&rewards, 0), cfg.gamma)
+            .reshape([n, batch]);
+        Ok(Imagination {
+            start_features,
+            first_action,
+            kl1,
+            first_entropy,
+            policy_entropy: Tensor::stack(&policy_entropy, 0),
+            reward_sum,
+            last_features: state.features(),
+            last_action: action,
+        })
+    }
+
+    /// One behavior update (Algorithm 1) with any likelihood model: imagine
+    /// (see [`Agent::imagine`]), form the H-step targets and q(U|x,a), then
+    /// update posterior and policy by eq. 14 and the value distribution by
+    /// eq. 13. The world model's parameters are frozen throughout: gradients
+    /// pass through it into the actions and never reach its parameters.
+    pub fn behavior_step_with(
+        &mut self,
+        world: &dyn LatentDynamics,
+        starts: &Latent,
+        utility: &dyn LogUtility,
+    ) -> Result<BehaviorStats> {
+        let frozen_world = FrozenParameters::new(world.parameters());
+        let rollout = self.imagine(world, starts)?;
+        let (gamma, horizon, n) = (self.cfg.gamma, self.cfg.horizon, self.cfg.trajectories);
+        let batch = rollout.start_features.size()[0];
+
+        // psi is frozen for the actor's loss: gradients pass through p_psi into the actions.
+        let frozen_value = FrozenParameters::new(self.value_vars.trainable_variables());
+        let end = self.value_dist(&rollout.last_features, &rollout.last_action);
+        let end = Normal::new(end.mean.reshape([n, batch]), end.std.reshape([n, batch]));
+        let targets = objective::h_step_target(&rollout.reward_sum, gamma, horizon, &end.rsample()); // eq. 10
+        let bootstrapped = objective::bootstrapped_return(
+            &rollout.reward_sum,
+            &end.mean,
+            &end.std,
+            gamma,
+            horizon,
+        ); // eq. 12
+        let j_u = objective::return_utility(&targets, utility)?; // eq. 9-10, J_U
+        let kl2 = if self.cfg.regularizer {
+            let start_value = self.value_dist(&rollout.start_features, &rollout.first_action);
+            objective::regularizer_kl(&bootstrapped, &start_value) // eq. 9, J_KL2
+        } else {
+            j_u.zeros_like()
+        };
+        let policy_loss = objective::policy_posterior_loss(&j_u, &rollout.kl1, &kl2); // eq. 14
+        let actor_grad_norm = self.actor_opt.backward_step(&policy_loss);
+        drop(frozen_value);
+        drop(frozen_world);
+
+        // The value distribution fits q(U|x_t, a_t) at the action taken (eq. 13).
+        let start_value = self.value_dist(&rollout.start_features, &rollout.first_action.detach());
+        let value_loss = match self.cfg.value_loss {
+            ValueLoss::ClosedForm => objective::value_cross_entropy(&bootstrapped, &start_value),
+            ValueLoss::Sample => objective::value_sample_nll(&targets, &start_value),
+        }
+        .mean(Kind::Float);
+        let value_grad_norm = self.value_opt.backward_step(&value_loss);
+
+        let mean = |t: &Tensor| {
+            t.detach()
+                .to_kind(Kind::Double)
+                .mean(Kind::Double)
+                .double_value(&[])
+        };
+        let stats = BehaviorStats {
+            kl1: mean(&rollout.kl1),
+            j_u: mean(&j_u),
+            kl2: mean(&kl2),
+            policy_loss: mean(&policy_loss),
+            value_loss: mean(&value_loss),
+            policy_entropy: mean(&rollout.policy_entropy),
+            posterior_entropy: mean(&rollout.first_entropy),
+            u_mean: mean(&bootstrapped.mean),
+            u_std: mean(&bootstrapped.std),
+            actor_grad_norm,
+            value_grad_norm,
+        };
+        for (name, value) in stats.entries() {
+            if !value.is_finite() {
+                bail!("agent.behavior_step: {name} is not finite ({value}); the update diverged");
+            }
+        }
+        Ok(stats)
+    }
+
+    /// All parameters and both optimisers' states as named tensors.
+    fn state_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "actor.");
+        out.extend(checkpoint::var_store_tensors(&self.value_vars, "value."));
+        out.extend(self.actor_opt.state_tensors("actor_opt"));
+        out.extend(self.value_opt.state_tensors("value_opt"));
+        out
+    }
+
+    /// Writes parameters and optimiser states to `path`.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        checkpoint::save_tensors(path, CHECKPOINT_WHAT, &self.state_tensors())
+            .with_context(|| format!("saving the agent to {}", path.display()))
+    }
+
+    /// Restores parameters and optimiser states written by [`Agent::save`]
+    /// for an agent of the same sizes.
+    pub fn load(&mut self, path: &Path) -> Result<()> {
+        let tensors = checkpoint::load_tensors(path, CHECKPOINT_WHAT, self.cfg.device)
+            .with_context(|| format!("loading the agent from {}", path.display()))?;
+        let ctx = || format!("loading the agent from {}", path.display());
+        checkpoint::copy_into_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
+        checkpoint::copy_into_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
+        self.actor_opt
+            .load_state(&tensors, "actor_opt")
+            .with_context(ctx)?;
+        self.value_opt
+            .load_state(&tensors, "value_opt")
+            .with_context(ctx)?;
+        Ok(())
+    }
+
+    /// The trainable parameters of posterior and policy (names `policy.*`,
+    /// `posterior.*`) and of the value distribution (`value.*`).
+    pub fn named_parameters(&self) -> Vec<(String, Tensor)> {
+        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "");
+        out.extend(checkpoint::var_store_tensors(&self.value_vars, ""));
+        out
+    }
+}

@@ -124,15 +124,19 @@ impl Drop for FrozenParameters {
     }
 }
 
-/// A small stochastic latent dynamics for tests: `h' = tanh(W [h, s, a])`,
-/// `s' = mu(h') + sigma(h') eps`, reward `w . [h, s]`, all learnable.
-#[cfg(test)]
-pub(crate) mod testing {
+/// A small differentiable latent dynamics with learnable weights, for tests
+/// and examples that exercise behavior learning without training a world
+/// model: `h' = tanh(W [h, s, a])`, `s' = mu(h') + sigma(h') eps` with
+/// `sigma = softplus + 0.1`, reward mean `w . [h, s]` with std 1.
+pub mod toy {
     use super::*;
     use tch::nn::{self, Module};
+    use tch::Kind;
 
-    pub(crate) struct TinyDynamics {
-        pub vs: nn::VarStore,
+    /// See the module docs.
+    pub struct ToyDynamics {
+        /// The weights (public so tests can inspect their gradients).
+        pub vars: nn::VarStore,
         transition: nn::Linear,
         prior: nn::Linear,
         reward_head: nn::Linear,
@@ -141,10 +145,11 @@ pub(crate) mod testing {
         action: i64,
     }
 
-    impl TinyDynamics {
-        pub(crate) fn new(belief: i64, stoch: i64, action: i64) -> Self {
-            let vs = nn::VarStore::new(Device::Cpu);
-            let root = vs.root();
+    impl ToyDynamics {
+        /// Random weights (from libtorch's global generator) of the given sizes.
+        pub fn new(belief: i64, stoch: i64, action: i64) -> Self {
+            let vars = nn::VarStore::new(Device::Cpu);
+            let root = vars.root();
             let transition = nn::linear(
                 &root / "transition",
                 belief + stoch + action,
@@ -153,8 +158,8 @@ pub(crate) mod testing {
             );
             let prior = nn::linear(&root / "prior", belief, 2 * stoch, Default::default());
             let reward_head = nn::linear(&root / "reward", belief + stoch, 1, Default::default());
-            TinyDynamics {
-                vs,
+            ToyDynamics {
+                vars,
                 transition,
                 prior,
                 reward_head,
@@ -164,15 +169,16 @@ pub(crate) mod testing {
             }
         }
 
-        pub(crate) fn start_states(&self, batch: i64) -> Latent {
+        /// `batch` start states drawn from a standard Normal.
+        pub fn start_states(&self, batch: i64) -> Latent {
             Latent {
-                belief: Tensor::randn([batch, self.belief], (tch::Kind::Float, Device::Cpu)),
-                stoch: Tensor::randn([batch, self.stoch], (tch::Kind::Float, Device::Cpu)),
+                belief: Tensor::randn([batch, self.belief], (Kind::Float, Device::Cpu)),
+                stoch: Tensor::randn([batch, self.stoch], (Kind::Float, Device::Cpu)),
             }
         }
     }
 
-    impl LatentDynamics for TinyDynamics {
+    impl LatentDynamics for ToyDynamics {
         fn belief_size(&self) -> i64 {
             self.belief
         }
@@ -196,7 +202,7 @@ pub(crate) mod testing {
             (mean, std)
         }
         fn parameters(&self) -> Vec<Tensor> {
-            self.vs.trainable_variables()
+            self.vars.trainable_variables()
         }
         fn device(&self) -> Device {
             Device::Cpu

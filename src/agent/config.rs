@@ -1,0 +1,155 @@
+//! Settings of the DRIVE agent: network sizes, the behavior hyperparameters
+//! of Table 2, and the ablation switches of Fig. 4.
+
+use anyhow::{bail, Result};
+use tch::Device;
+
+/// How the value distribution p_psi(U|x,a) is fitted (eq. 13).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ValueLoss {
+    /// The exact cross-entropy `E_q[-log p_psi]` for the Normal q of eq. 12.
+    #[default]
+    ClosedForm,
+    /// `-log p_psi(U_hat)` at the sampled H-step targets, as the reference
+    /// PyTorch code does (a one-sample estimate of the same expectation).
+    Sample,
+}
+
+impl ValueLoss {
+    /// Parses the script-facing names `"closed_form"` and `"sample"`.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "closed_form" => Ok(ValueLoss::ClosedForm),
+            "sample" => Ok(ValueLoss::Sample),
+            other => bail!("unknown value_loss '{other}' (expected closed_form or sample)"),
+        }
+    }
+
+    /// The script-facing name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ValueLoss::ClosedForm => "closed_form",
+            ValueLoss::Sample => "sample",
+        }
+    }
+}
+
+/// Everything that shapes a DRIVE agent. Defaults are the paper's (Table 2,
+/// App. B.1); sizes other than the features and actions are configurable.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentConfig {
+    /// Width of the latent features `x = [h, s]` the heads read.
+    pub feature_size: i64,
+    /// Width of the action.
+    pub action_size: i64,
+    /// Hidden layers of each head (3).
+    pub layers: usize,
+    /// Units of each hidden layer (300).
+    pub units: i64,
+    /// Imagination horizon H (15).
+    pub horizon: i64,
+    /// Trajectories per start state N (1).
+    pub trajectories: i64,
+    /// Discount gamma (0.99).
+    pub gamma: f64,
+    /// Learning rate of the posterior and the policy (8e-5).
+    pub actor_lr: f64,
+    /// Learning rate of the value distribution (8e-5).
+    pub value_lr: f64,
+    /// Gradient-norm clip of the posterior and policy (100).
+    pub actor_clip: f64,
+    /// Gradient-norm clip of the value distribution (100).
+    pub value_clip: f64,
+    /// Adam epsilon (1e-7).
+    pub adam_eps: f64,
+    /// Added to softplus of the value head's std output (1e-3).
+    pub value_min_std: f64,
+    /// Ablation: draw the first action from the policy, not the posterior
+    /// (no branching, J_KL1 = 0).
+    pub posterior_is_policy: bool,
+    /// Ablation: keep the regularizer J_KL2 in the loss (`false` sets it to 0).
+    pub regularizer: bool,
+    /// Sample imagined rewards from the reward head's Normal (Algorithm 1's
+    /// wording) instead of using its mean (the reference code).
+    pub sample_rewards: bool,
+    /// How the value distribution is fitted.
+    pub value_loss: ValueLoss,
+    /// Where the networks live.
+    pub device: Device,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig {
+            feature_size: 230,
+            action_size: 6,
+            layers: 3,
+            units: 300,
+            horizon: 15,
+            trajectories: 1,
+            gamma: 0.99,
+            actor_lr: 8e-5,
+            value_lr: 8e-5,
+            actor_clip: 100.0,
+            value_clip: 100.0,
+            adam_eps: 1e-7,
+            value_min_std: 1e-3,
+            posterior_is_policy: false,
+            regularizer: true,
+            sample_rewards: false,
+            value_loss: ValueLoss::ClosedForm,
+            device: Device::Cpu,
+        }
+    }
+}
+
+impl AgentConfig {
+    /// Rejects settings that cannot work, naming the key.
+    pub fn validate(&self) -> Result<()> {
+        let positive_int = |key: &str, v: i64| -> Result<()> {
+            if v < 1 {
+                bail!("agent config: {key} must be at least 1, got {v}");
+            }
+            Ok(())
+        };
+        positive_int("feature_size", self.feature_size)?;
+        positive_int("action_size", self.action_size)?;
+        positive_int("units", self.units)?;
+        positive_int("horizon", self.horizon)?;
+        positive_int("trajectories", self.trajectories)?;
+        if self.layers < 1 {
+            bail!(
+                "agent config: layers must be at least 1, got {}",
+                self.layers
+            );
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            bail!("agent config: gamma must be in (0, 1], got {}", self.gamma);
+        }
+        for (key, v) in [
+            ("actor_lr", self.actor_lr),
+            ("value_lr", self.value_lr),
+            ("actor_clip", self.actor_clip),
+            ("value_clip", self.value_clip),
+            ("adam_eps", self.adam_eps),
+            ("value_min_std", self.value_min_std),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("agent config: {key} must be a positive finite number, got {v}");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Parses `"cpu"`, `"cuda"` or `"cuda:N"`.
+pub fn parse_device(name: &str) -> Result<Device> {
+    match name {
+        "cpu" => Ok(Device::Cpu),
+        "cuda" => Ok(Device::Cuda(0)),
+        other => match other.strip_prefix("cuda:").map(str::parse::<usize>) {
+            Some(Ok(index)) => Ok(Device::Cuda(index)),
+            _ => bail!("unknown device '{other}' (expected cpu, cuda or cuda:N)"),
+        },
+    }
+}
