@@ -3,6 +3,7 @@
 //! transforms (likelihood models) that shape risk, and the world-model
 //! interface the imagination runs on.
 
+pub mod bandit;
 pub mod distributions;
 pub mod dynamics;
 pub mod objective;

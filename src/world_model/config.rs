@@ -1,0 +1,120 @@
+//! Sizes and hyperparameters of the world model, paper values by default
+//! (Table 2 and Dreamer's RSSM).
+
+use crate::nn::{AdamConfig, MlpConfig};
+use serde::{Deserialize, Serialize};
+
+/// What the world model observes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum ObservationConfig {
+    /// Images `[3, size, size]` as uint8; conv encoder and deconv decoder.
+    /// Only `size = 64` fits the paper's conv stack.
+    Pixels {
+        /// Image height and width (64).
+        size: i64,
+    },
+    /// State vectors of `dim` floats; MLP encoder and decoder.
+    Proprio {
+        /// Width of the observation vector.
+        dim: i64,
+        /// Width of the embedding the encoder hands to the posterior.
+        embed: i64,
+        /// Hidden layers of the encoder and decoder MLPs.
+        mlp: MlpConfig,
+    },
+}
+
+/// How the decoder's Normal (sigma 1) log-likelihood is scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ReconstructionLoss {
+    /// `-sum (x - mu)^2`, as in the PyTorch code the paper built on (and
+    /// `ref_drive_torch.py`): the sigma-1 log-likelihood scaled by 2, no constant.
+    #[default]
+    SquaredError,
+    /// The exact `sum log N(x; mu, 1)`.
+    NormalLogLik,
+}
+
+/// Every size and hyperparameter of [`crate::world_model::WorldModel`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldModelConfig {
+    /// Observation space and the encoder/decoder that go with it.
+    pub observation: ObservationConfig,
+    /// Width of the action vector.
+    pub action_dim: i64,
+    /// Width of the stochastic state `s` (30).
+    pub stoch: i64,
+    /// Width of the deterministic belief `h` (200).
+    pub belief: i64,
+    /// Hidden units of the RSSM's transition, prior and posterior nets (200).
+    pub hidden: i64,
+    /// Minimum std of the prior and posterior (0.1).
+    pub min_std: f64,
+    /// Reward head shape (3 x 300 ELU).
+    pub reward_mlp: MlpConfig,
+    /// Free nats: the mean KL is clamped below at this value (3).
+    pub free_nats: f64,
+    /// Std kappa of the Normal noise added to the reward targets (0 dense, 0.3 sparse).
+    pub reward_noise: f64,
+    /// Scoring of the reconstruction term.
+    pub reconstruction: ReconstructionLoss,
+    /// Adam for all world-model parameters (lr 6e-4, eps 1e-7, clip 150).
+    pub optimizer: AdamConfig,
+}
+
+impl Default for WorldModelConfig {
+    fn default() -> Self {
+        Self {
+            observation: ObservationConfig::Pixels { size: 64 },
+            action_dim: 6,
+            stoch: 30,
+            belief: 200,
+            hidden: 200,
+            min_std: 0.1,
+            reward_mlp: MlpConfig::default(),
+            free_nats: 3.0,
+            reward_noise: 0.0,
+            reconstruction: ReconstructionLoss::default(),
+            optimizer: AdamConfig { lr: 6e-4, eps: 1e-7, clip_norm: Some(150.0), ..AdamConfig::default() },
+        }
+    }
+}
+
+impl WorldModelConfig {
+    /// Checks the sizes, naming the offending key.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let positive = [
+            ("action_dim", self.action_dim),
+            ("stoch", self.stoch),
+            ("belief", self.belief),
+            ("hidden", self.hidden),
+            ("reward_mlp.units", self.reward_mlp.units),
+        ];
+        for (key, v) in positive {
+            anyhow::ensure!(v > 0, "world model config: '{key}' must be positive, got {v}");
+        }
+        match &self.observation {
+            ObservationConfig::Pixels { size } => anyhow::ensure!(
+                *size == 64,
+                "world model config: pixel observations must be 64x64 for the paper's conv stack, got {size}"
+            ),
+            ObservationConfig::Proprio { dim, embed, mlp } => {
+                anyhow::ensure!(*dim > 0, "world model config: 'obs_dim' must be positive, got {dim}");
+                anyhow::ensure!(*embed > 0, "world model config: 'embed' must be positive, got {embed}");
+                anyhow::ensure!(mlp.units > 0, "world model config: 'proprio_mlp.units' must be positive");
+            }
+        }
+        anyhow::ensure!(self.min_std >= 0.0, "world model config: 'min_std' must be >= 0");
+        anyhow::ensure!(self.reward_noise >= 0.0, "world model config: 'reward_noise' (kappa) must be >= 0");
+        anyhow::ensure!(self.optimizer.lr > 0.0, "world model config: 'lr' must be positive");
+        Ok(())
+    }
+
+    /// Width of the features `[h, s]` the heads read.
+    pub fn feature_size(&self) -> i64 {
+        self.belief + self.stoch
+    }
+}

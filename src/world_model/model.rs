@@ -1,0 +1,408 @@
+//! The world model: encoder, RSSM, decoder and reward head, trained together
+//! by maximising the ELBO of Dreamer (eq. 16) with free nats.
+
+use super::codec::{PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder, PIXEL_EMBED};
+use super::config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
+use super::rssm::{NormalStats, Observed, Rssm};
+use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
+use crate::nn::{checkpoint, dist, Adam, Mlp};
+use anyhow::{bail, ensure, Context, Result};
+use std::path::Path;
+use tch::nn::{Module, VarStore};
+use tch::{Device, Kind, Reduction, Tensor};
+
+const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
+/// Minimum std of the reward head's Normal, as in the reference code.
+const REWARD_MIN_STD: f64 = 0.1;
+/// The `what` tag of world-model checkpoints.
+const CHECKPOINT_KIND: &str = "world_model";
+
+/// One training batch of `L` steps for `B` sequences.
+#[derive(Debug)]
+pub struct Batch {
+    /// Pixels `[L, B, 3, 64, 64]` uint8, or state vectors `[L, B, dim]` float.
+    pub obs: Tensor,
+    /// `actions[t]` is the action taken just before `obs[t]`: `[L, B, A]` float.
+    pub actions: Tensor,
+    /// `rewards[t]` came with `obs[t]`: `[L, B]` float.
+    pub rewards: Tensor,
+}
+
+/// Every loss term of one update, as plain numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainStats {
+    /// Reconstruction log-likelihood per sequence step (summed over pixels or dims).
+    pub recon_log_lik: f64,
+    /// Reward log-likelihood per step.
+    pub reward_log_lik: f64,
+    /// Mean KL(posterior || prior) per step, summed over the state.
+    pub kl: f64,
+    /// The KL after the free-nats clamp (what the loss uses).
+    pub kl_clamped: f64,
+    /// The loss `-(recon + reward) + kl_clamped`.
+    pub loss: f64,
+    /// Global gradient norm before clipping (0 for evaluation without an update).
+    pub grad_norm: f64,
+}
+
+/// The result of [`WorldModel::train_step`].
+#[derive(Debug)]
+pub struct TrainOutput {
+    /// The loss terms.
+    pub stats: TrainStats,
+    /// Posterior states of every step, detached, flattened to `[L * B, ..]`:
+    /// the start states of behavior learning.
+    pub posterior: Latent,
+}
+
+/// The loss tensors of one batch (kept for the gradient step).
+struct Losses {
+    recon: Tensor,
+    reward: Tensor,
+    kl: Tensor,
+    kl_clamped: Tensor,
+    total: Tensor,
+}
+
+enum Encoder {
+    Pixels(PixelEncoder),
+    Proprio(ProprioEncoder),
+}
+
+enum Decoder {
+    Pixels(PixelDecoder),
+    Proprio(ProprioDecoder),
+}
+
+/// Dreamer's world model with its own Adam optimiser.
+pub struct WorldModel {
+    cfg: WorldModelConfig,
+    device: Device,
+    vs: VarStore,
+    encoder: Encoder,
+    decoder: Decoder,
+    rssm: Rssm,
+    reward_head: Mlp,
+    opt: Adam,
+}
+
+impl std::fmt::Debug for WorldModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WorldModel").field("cfg", &self.cfg).field("device", &self.device).finish()
+    }
+}
+
+impl WorldModel {
+    /// Builds a freshly initialised model on `device` (uses the global
+    /// libtorch RNG: call `tch::manual_seed` first for a reproducible start).
+    pub fn new(cfg: WorldModelConfig, device: Device) -> Result<Self> {
+        cfg.validate()?;
+        let vs = VarStore::new(device);
+        let root = vs.root();
+        let features = cfg.feature_size();
+        let (encoder, decoder, embed) = match &cfg.observation {
+            ObservationConfig::Pixels { .. } => (
+                Encoder::Pixels(PixelEncoder::new(&root / "encoder")),
+                Decoder::Pixels(PixelDecoder::new(&root / "decoder", features)),
+                PIXEL_EMBED,
+            ),
+            ObservationConfig::Proprio { dim, embed, mlp } => (
+                Encoder::Proprio(ProprioEncoder::new(&root / "encoder", *dim, *embed, mlp)),
+                Decoder::Proprio(ProprioDecoder::new(&root / "decoder", features, *dim, mlp)),
+                *embed,
+            ),
+        };
+        let rssm =
+            Rssm::new(&root / "rssm", cfg.stoch, cfg.belief, cfg.hidden, cfg.action_dim, embed, cfg.min_std);
+        let reward_head = Mlp::new(&root / "reward", features, 2, &cfg.reward_mlp);
+        let opt = Adam::new(&vs, cfg.optimizer);
+        Ok(Self { cfg, device, vs, encoder, decoder, rssm, reward_head, opt })
+    }
+
+    /// The configuration the model was built with.
+    pub fn config(&self) -> &WorldModelConfig {
+        &self.cfg
+    }
+
+    /// Where the parameters live.
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// The parameters (read-only use: gradients, counts, copies).
+    pub fn var_store(&self) -> &VarStore {
+        &self.vs
+    }
+
+    /// Number of scalar parameters.
+    pub fn parameter_count(&self) -> i64 {
+        self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+    }
+
+    /// Updates taken so far.
+    pub fn updates(&self) -> i64 {
+        self.opt.step_count()
+    }
+
+    /// Width of the features `[h, s]`.
+    pub fn feature_size(&self) -> i64 {
+        self.cfg.feature_size()
+    }
+
+    /// Checks a batch's observations against the config and converts them to
+    /// floats on the model's device: pixels `x / 255 - 0.5`, once per batch.
+    /// Returns `[L, B, ..]`.
+    pub fn preprocess(&self, obs: &Tensor) -> Result<Tensor> {
+        let size = obs.size();
+        match &self.cfg.observation {
+            ObservationConfig::Pixels { size: side } => {
+                ensure!(
+                    size.len() == 5 && size[2..] == [3, *side, *side],
+                    "pixel observations must be [L, B, 3, {side}, {side}], got {size:?}"
+                );
+                ensure!(obs.kind() == Kind::Uint8, "pixel observations must be uint8, got {:?}", obs.kind());
+                let mut x = obs.to_device(self.device).to_kind(Kind::Float);
+                let _ = x.g_div_scalar_(255.0).g_sub_scalar_(0.5);
+                Ok(x)
+            }
+            ObservationConfig::Proprio { dim, .. } => {
+                ensure!(
+                    size.len() == 3 && size[2] == *dim,
+                    "state observations must be [L, B, {dim}], got {size:?}"
+                );
+                ensure!(obs.is_floating_point(), "state observations must be floats, got {:?}", obs.kind());
+                Ok(obs.to_device(self.device).to_kind(Kind::Float))
+            }
+        }
+    }
+
+    fn check_sequence(&self, obs: &Tensor, actions: &Tensor) -> Result<(i64, i64)> {
+        let (o, a) = (obs.size(), actions.size());
+        ensure!(o.len() >= 2, "observations must be [L, B, ..], got {o:?}");
+        ensure!(
+            a == [o[0], o[1], self.cfg.action_dim],
+            "actions must be [L, B, {}] = {:?}, got {a:?}",
+            self.cfg.action_dim,
+            [o[0], o[1], self.cfg.action_dim]
+        );
+        ensure!(actions.is_floating_point(), "actions must be floats, got {:?}", actions.kind());
+        Ok((o[0], o[1]))
+    }
+
+    /// Encodes preprocessed observations `[L, B, ..]` to `[L, B, E]`.
+    fn embed(&self, x: &Tensor) -> Tensor {
+        let size = x.size();
+        let flat = x.flatten(0, 1);
+        let e = match &self.encoder {
+            Encoder::Pixels(enc) => enc.forward(&flat),
+            Encoder::Proprio(enc) => enc.forward(&flat),
+        };
+        e.unflatten(0, [size[0], size[1]])
+    }
+
+    /// Decodes features `[L, B, F]` to observation means `[L, B, ..]`.
+    fn decode(&self, features: &Tensor) -> Tensor {
+        let size = features.size();
+        let flat = features.flatten(0, 1);
+        let out = match &self.decoder {
+            Decoder::Pixels(dec) => dec.forward(&flat),
+            Decoder::Proprio(dec) => dec.forward(&flat),
+        };
+        out.unflatten(0, [size[0], size[1]])
+    }
+
+    /// The posterior rollout over raw observations (uint8 pixels or float
+    /// states) `[L, B, ..]` and actions `[L, B, A]`, from the zero state.
+    pub fn observe(&self, obs: &Tensor, actions: &Tensor) -> Result<Observed> {
+        let (_, batch) = self.check_sequence(obs, actions)?;
+        let x = self.preprocess(obs)?;
+        Ok(self.observe_preprocessed(&x, &actions.to_device(self.device).to_kind(Kind::Float), batch))
+    }
+
+    fn observe_preprocessed(&self, x: &Tensor, actions: &Tensor, batch: i64) -> Observed {
+        let embed = self.embed(x);
+        let opts = (Kind::Float, self.device);
+        let h0 = Tensor::zeros([batch, self.cfg.belief], opts);
+        let s0 = Tensor::zeros([batch, self.cfg.stoch], opts);
+        self.rssm.observe(&embed, actions, &h0, &s0)
+    }
+
+    /// The reward head's Normal on features `[.., F]`: mean and std `[..]`.
+    pub fn reward_dist(&self, features: &Tensor) -> (Tensor, Tensor) {
+        let out = self.reward_head.forward(features);
+        let parts = out.chunk(2, -1);
+        (parts[0].squeeze_dim(-1), parts[1].squeeze_dim(-1).softplus() + REWARD_MIN_STD)
+    }
+
+    /// The mean reward predicted from features `[.., F]`.
+    pub fn reward_mean(&self, features: &Tensor) -> Tensor {
+        self.reward_dist(features).0
+    }
+
+    /// One prior step from `(h, s)` under `action`, sampled by
+    /// reparameterisation: returns `(h', s', prior mean, prior std)`.
+    pub fn img_step(&self, h: &Tensor, s: &Tensor, action: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+        let (h, s, NormalStats { mean, std }) = self.rssm.img_step(h, s, action);
+        (h, s, mean, std)
+    }
+
+    /// Prior rollout of `horizon` steps from `start` under `policy`, which
+    /// maps features `[B, F]` to actions `[B, A]`. Returns the `horizon`
+    /// imagined states after `start` and the actions taken, stacked `[H, B, ..]`.
+    pub fn imagine(
+        &self,
+        start: &Latent,
+        horizon: i64,
+        mut policy: impl FnMut(&Tensor) -> Result<Tensor>,
+    ) -> Result<(Latent, Tensor)> {
+        let (mut h, mut s) = (start.belief.shallow_clone(), start.stoch.shallow_clone());
+        let (mut hs, mut ss, mut acts) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..horizon {
+            let features = Tensor::cat(&[&h, &s], -1);
+            let a = policy(&features).with_context(|| format!("policy at imagination step {k}"))?;
+            ensure!(
+                a.size() == [h.size()[0], self.cfg.action_dim],
+                "policy returned actions {:?}, expected [{}, {}]",
+                a.size(),
+                h.size()[0],
+                self.cfg.action_dim
+            );
+            (h, s, _) = self.rssm.img_step(&h, &s, &a);
+            hs.push(h.shallow_clone());
+            ss.push(s.shallow_clone());
+            acts.push(a);
+        }
+        ensure!(horizon > 0, "imagination horizon must be positive, got {horizon}");
+        Ok((Latent { belief: Tensor::stack(&hs, 0), stoch: Tensor::stack(&ss, 0) }, Tensor::stack(&acts, 0)))
+    }
+
+    fn losses(&self, batch: &Batch) -> Result<(Losses, Observed)> {
+        let (steps, size) = self.check_sequence(&batch.obs, &batch.actions)?;
+        ensure!(
+            batch.rewards.size() == [steps, size],
+            "rewards must be [L, B] = [{steps}, {size}], got {:?}",
+            batch.rewards.size()
+        );
+        let x = self.preprocess(&batch.obs)?;
+        let actions = batch.actions.to_device(self.device).to_kind(Kind::Float);
+        let obs = self.observe_preprocessed(&x, &actions, size);
+        let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1);
+        let per_step = 1.0 / (steps * size) as f64;
+        // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16).
+        let squared = self.decode(&features).mse_loss(&x, Reduction::Sum) * per_step;
+        let recon = match self.cfg.reconstruction {
+            ReconstructionLoss::SquaredError => -squared,
+            ReconstructionLoss::NormalLogLik => {
+                let dims = x.numel() as f64 * per_step;
+                -(squared * 0.5) - HALF_LOG_2PI * dims
+            }
+        };
+        // Reward head: Normal log-likelihood of the targets plus N(0, kappa^2) noise.
+        let rewards = batch.rewards.to_device(self.device).to_kind(Kind::Float);
+        let targets = if self.cfg.reward_noise > 0.0 {
+            &rewards + rewards.randn_like() * self.cfg.reward_noise
+        } else {
+            rewards
+        };
+        let (r_mean, r_std) = self.reward_dist(&features);
+        let reward = dist::normal_log_prob(&targets, &r_mean, &r_std).mean(Kind::Float);
+        // KL(q || p) summed over the state, mean over steps, then clamped at the free nats.
+        let kl = dist::normal_kl(&obs.posterior.mean, &obs.posterior.std, &obs.prior.mean, &obs.prior.std)
+            .sum_dim_intlist(-1, false, Kind::Float)
+            .mean(Kind::Float);
+        let kl_clamped = kl.clamp_min(self.cfg.free_nats);
+        let total = -(&recon + &reward) + &kl_clamped;
+        Ok((Losses { recon, reward, kl, kl_clamped, total }, obs))
+    }
+
+    fn stats(losses: &Losses, grad_norm: f64) -> TrainStats {
+        let v = |t: &Tensor| t.double_value(&[]);
+        TrainStats {
+            recon_log_lik: v(&losses.recon),
+            reward_log_lik: v(&losses.reward),
+            kl: v(&losses.kl),
+            kl_clamped: v(&losses.kl_clamped),
+            loss: v(&losses.total),
+            grad_norm,
+        }
+    }
+
+    /// One Adam update on `batch`. Returns every loss term and the posterior
+    /// states (detached) for behavior learning.
+    pub fn train_step(&mut self, batch: &Batch) -> Result<TrainOutput> {
+        let (losses, obs) = self.losses(batch)?;
+        let grad_norm = self.opt.backward_step(&losses.total);
+        let posterior = Latent {
+            belief: obs.beliefs.detach().flatten(0, 1),
+            stoch: obs.stochs.detach().flatten(0, 1),
+        };
+        Ok(TrainOutput { stats: Self::stats(&losses, grad_norm), posterior })
+    }
+
+    /// The loss terms on `batch` without an update (no gradients).
+    pub fn evaluate(&self, batch: &Batch) -> Result<TrainStats> {
+        tch::no_grad(|| Ok(Self::stats(&self.losses(batch)?.0, 0.0)))
+    }
+
+    /// Turns `requires_grad` off for every parameter while the guard lives,
+    /// so gradients flow through the model into its inputs (the actions) but
+    /// never into its parameters.
+    pub fn freeze(&self) -> FrozenParameters {
+        FrozenParameters::new(self.vs.trainable_variables())
+    }
+
+    /// Writes the parameters and the optimiser state (step, moments) to `path`.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let mut tensors = checkpoint::var_store_tensors(&self.vs, "model.");
+        tensors.extend(self.opt.state_tensors("opt"));
+        checkpoint::save_tensors(path, CHECKPOINT_KIND, &tensors)
+    }
+
+    /// Restores parameters and optimiser state from `path`. The file must
+    /// match this model's sizes; on error the model is left unchanged.
+    pub fn load(&mut self, path: &Path) -> Result<()> {
+        let tensors = checkpoint::load_tensors(path, CHECKPOINT_KIND, self.device)?;
+        let ctx = || format!("loading world model from {}", path.display());
+        checkpoint::copy_into_var_store(&self.vs, &tensors, "model.").with_context(ctx)?;
+        self.opt.load_state(&tensors, "opt").with_context(ctx)?;
+        Ok(())
+    }
+
+    /// Checks a latent state's widths.
+    pub fn check_latent(&self, latent: &Latent) -> Result<()> {
+        let (h, s) = (latent.belief.size(), latent.stoch.size());
+        if h.last() != Some(&self.cfg.belief) || s.last() != Some(&self.cfg.stoch) {
+            bail!(
+                "latent state must have belief width {} and stoch width {}, got {h:?} and {s:?}",
+                self.cfg.belief,
+                self.cfg.stoch
+            );
+        }
+        Ok(())
+    }
+}
+
+impl LatentDynamics for WorldModel {
+    fn belief_size(&self) -> i64 {
+        self.cfg.belief
+    }
+    fn stoch_size(&self) -> i64 {
+        self.cfg.stoch
+    }
+    fn action_size(&self) -> i64 {
+        self.cfg.action_dim
+    }
+    fn img_step(&self, state: &Latent, action: &Tensor) -> Latent {
+        let (belief, stoch, _) = self.rssm.img_step(&state.belief, &state.stoch, action);
+        Latent { belief, stoch }
+    }
+    fn reward(&self, features: &Tensor) -> (Tensor, Tensor) {
+        self.reward_dist(features)
+    }
+    fn parameters(&self) -> Vec<Tensor> {
+        self.vs.trainable_variables()
+    }
+    fn device(&self) -> Device {
+        self.device
+    }
+}
