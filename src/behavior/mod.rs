@@ -1,1 +1,12 @@
-//! (filled in by its issue)
+//! Behavior learning of DRIVE (paper sections 3-4, Algorithm 1): the
+//! distributions, the variational objective's terms, the utility
+//! transforms (likelihood models) that shape risk, and the world-model
+//! interface the imagination runs on.
+
+pub mod bandit;
+pub mod distributions;
+pub mod dynamics;
+pub mod objective;
+pub mod utility;
+
+pub use dynamics::{Latent, LatentDynamics};

@@ -4,6 +4,7 @@
 //! Every environment speaks the same small interface, modelled on
 //! dm_env: `reset` and `step` return a [`TimeStep`].
 
+pub mod bandit;
 pub mod dmc;
 
 use std::collections::BTreeMap;
