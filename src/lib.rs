@@ -20,6 +20,7 @@ pub mod env;
 pub mod nn;
 pub mod repl;
 pub mod replay;
+pub mod run;
 pub mod runtime;
 pub mod script;
 pub mod world_model;

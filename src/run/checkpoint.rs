@@ -1,0 +1,396 @@
+//! Checkpoints: numbered folders `ckpt-<n>` under a run's `checkpoints/`,
+//! each with a `MANIFEST.json` of every file's size and CRC-32.
+//!
+//! Writing is atomic: parts go into `.tmp-ckpt-<n>`, every file and folder is
+//! fsynced, the manifest is written last, and one rename publishes the
+//! folder. Older checkpoints are pruned only after that, so the previous one
+//! always survives a crash mid-write. Numbers only grow, so no checkpoint, a
+//! corrupted one included, is ever written over.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, ensure, Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::replay::persist::{checksum_file, write_synced, SavedFile};
+use crate::replay::ReplayBuffer;
+
+const MANIFEST: &str = "MANIFEST.json";
+const FORMAT: u32 = 1;
+/// The folder a replay buffer is saved under inside a checkpoint.
+pub const REPLAY_PART: &str = "replay";
+
+/// What a checkpoint holds, written last.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: u32,
+    /// The checkpoint's number (`ckpt-<sequence>`).
+    pub sequence: u64,
+    /// Caller's description: counters, the settings it must match, ...
+    pub meta: Value,
+    /// Every file but the manifest, with its size and CRC-32.
+    pub files: Vec<SavedFile>,
+}
+
+/// The checkpoints folder of a run.
+#[derive(Debug, Clone)]
+pub struct Checkpoints {
+    dir: PathBuf,
+    keep: usize,
+}
+
+/// A checkpoint that was found but not used, and why.
+#[derive(Debug, Clone)]
+pub struct Refusal {
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+fn sequence_of(name: &str) -> Option<u64> {
+    name.strip_prefix("ckpt-").and_then(|n| n.parse().ok())
+}
+
+fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("syncing folder {}", dir.display()))
+}
+
+/// Checks a part name: a relative path of plain components.
+fn check_name(name: &str) -> Result<()> {
+    let ok = !name.is_empty()
+        && name != MANIFEST
+        && name
+            .split('/')
+            .all(|c| !c.is_empty() && c != "." && c != ".." && !c.contains('\\'));
+    ensure!(ok, "checkpoint part name {name:?} must be a relative path without '..' (and not {MANIFEST})");
+    Ok(())
+}
+
+impl Checkpoints {
+    /// The checkpoints under `dir` (created if missing), keeping the newest
+    /// `keep` (at least 2: the new one and the previous).
+    pub fn new(dir: impl Into<PathBuf>, keep: usize) -> Result<Self> {
+        let dir = dir.into();
+        fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(Self { dir, keep: keep.max(2) })
+    }
+
+    /// The folder holding the checkpoints.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Published checkpoints, oldest first, as `(sequence, path)`.
+    pub fn list(&self) -> Result<Vec<(u64, PathBuf)>> {
+        let mut found = Vec::new();
+        for entry in fs::read_dir(&self.dir).with_context(|| format!("reading {}", self.dir.display()))? {
+            let entry = entry?;
+            if let Some(seq) = entry.file_name().to_str().and_then(sequence_of) {
+                if entry.path().is_dir() {
+                    found.push((seq, entry.path()));
+                }
+            }
+        }
+        found.sort();
+        Ok(found)
+    }
+
+    /// Starts checkpoint number `max existing + 1`, described by `meta`.
+    pub fn begin(&self, meta: Value) -> Result<CheckpointWriter> {
+        let mut next = 0;
+        for entry in fs::read_dir(&self.dir)? {
+            let name = entry?.file_name().to_string_lossy().into_owned();
+            let seq = sequence_of(&name).or_else(|| name.strip_prefix(".tmp-").and_then(sequence_of));
+            if let Some(seq) = seq {
+                next = next.max(seq + 1);
+            }
+        }
+        // Leftovers of writes that never finished (a crash mid-checkpoint).
+        for entry in fs::read_dir(&self.dir)? {
+            let entry = entry?;
+            if entry.file_name().to_string_lossy().starts_with(".tmp-ckpt-") {
+                fs::remove_dir_all(entry.path())
+                    .with_context(|| format!("removing unfinished {}", entry.path().display()))?;
+            }
+        }
+        let tmp = self.dir.join(format!(".tmp-ckpt-{next:06}"));
+        fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        Ok(CheckpointWriter {
+            checkpoints: self.clone(),
+            sequence: next,
+            tmp,
+            files: BTreeMap::new(),
+            meta,
+        })
+    }
+
+    /// The newest checkpoint that verifies, with the newer ones refused on
+    /// the way (each with its reason). `None` when there is none at all.
+    pub fn latest(&self) -> Result<(Option<Checkpoint>, Vec<Refusal>)> {
+        let mut refused = Vec::new();
+        for (_, path) in self.list()?.into_iter().rev() {
+            match Checkpoint::open(&path) {
+                Ok(ckpt) => return Ok((Some(ckpt), refused)),
+                Err(err) => refused.push(Refusal { path, reason: format!("{err:#}") }),
+            }
+        }
+        Ok((None, refused))
+    }
+
+    /// Removes published checkpoints beyond the newest `keep`, but only
+    /// those whose manifest parses and whose files have the recorded sizes;
+    /// anything else is left in place for inspection.
+    fn prune(&self) -> Result<()> {
+        let all = self.list()?;
+        let excess = all.len().saturating_sub(self.keep);
+        for (_, path) in all.into_iter().take(excess) {
+            match Checkpoint::read_manifest(&path).and_then(|m| Checkpoint::check_sizes(&path, &m)) {
+                Ok(()) => fs::remove_dir_all(&path).with_context(|| format!("removing old {}", path.display()))?,
+                Err(err) => tracing::warn!("leaving damaged checkpoint {} in place: {err:#}", path.display()),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A checkpoint being written. Nothing is visible until [`CheckpointWriter::commit`].
+#[derive(Debug)]
+pub struct CheckpointWriter {
+    checkpoints: Checkpoints,
+    sequence: u64,
+    tmp: PathBuf,
+    files: BTreeMap<String, SavedFile>,
+    meta: Value,
+}
+
+impl CheckpointWriter {
+    /// The number this checkpoint will have.
+    pub fn sequence(&self) -> u64 {
+        self.sequence
+    }
+
+    /// Where a part that writes itself (e.g. the learner's `save(path)`)
+    /// should write the file `name`; it is checksummed at commit.
+    pub fn path(&self, name: &str) -> Result<PathBuf> {
+        check_name(name)?;
+        let path = self.tmp.join(name);
+        if let Some(parent) = path.parent() {
+            fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
+        Ok(path)
+    }
+
+    /// Stores a named blob.
+    pub fn put_bytes(&mut self, name: &str, bytes: &[u8]) -> Result<()> {
+        let path = self.path(name)?;
+        ensure!(!self.files.contains_key(name), "checkpoint part {name:?} was already written");
+        let saved = write_synced(&path, name, bytes)?;
+        self.files.insert(name.to_string(), saved);
+        Ok(())
+    }
+
+    /// Stores a JSON document (counters, RNG states, ...).
+    pub fn put_json(&mut self, name: &str, value: &Value) -> Result<()> {
+        self.put_bytes(name, &serde_json::to_vec_pretty(value)?)
+    }
+
+    /// Stores the whole replay buffer (with its RNG) under `replay/`.
+    pub fn put_replay(&mut self, replay: &ReplayBuffer) -> Result<()> {
+        let dir = self.tmp.join(REPLAY_PART);
+        ensure!(!dir.exists(), "this checkpoint already holds a replay buffer");
+        for mut saved in replay.save(&dir).context("saving the replay buffer into the checkpoint")? {
+            saved.path = format!("{REPLAY_PART}/{}", saved.path);
+            self.files.insert(saved.path.clone(), saved);
+        }
+        Ok(())
+    }
+
+    /// Checksums the files parts wrote themselves, writes the manifest, and
+    /// publishes the checkpoint with one rename; then prunes old ones.
+    pub fn commit(mut self) -> Result<Checkpoint> {
+        let mut dirs = vec![self.tmp.clone()];
+        let mut stack = vec![self.tmp.clone()];
+        while let Some(dir) = stack.pop() {
+            for entry in fs::read_dir(&dir)? {
+                let entry = entry?;
+                let path = entry.path();
+                if entry.file_type()?.is_dir() {
+                    dirs.push(path.clone());
+                    stack.push(path);
+                    continue;
+                }
+                let rel = path
+                    .strip_prefix(&self.tmp)
+                    .expect("under the checkpoint")
+                    .to_string_lossy()
+                    .replace('\\', "/");
+                if !self.files.contains_key(&rel) {
+                    File::open(&path)
+                        .and_then(|f| f.sync_all())
+                        .with_context(|| format!("syncing {}", path.display()))?;
+                    let (bytes, crc32) = checksum_file(&path)?;
+                    self.files.insert(rel.clone(), SavedFile { path: rel, bytes, crc32 });
+                }
+            }
+        }
+        let manifest = Manifest {
+            format: FORMAT,
+            sequence: self.sequence,
+            meta: self.meta.clone(),
+            files: self.files.values().cloned().collect(),
+        };
+        write_synced(&self.tmp.join(MANIFEST), MANIFEST, &serde_json::to_vec_pretty(&manifest)?)?;
+        for dir in dirs.iter().rev() {
+            sync_dir(dir)?;
+        }
+        let dest = self.checkpoints.dir.join(format!("ckpt-{:06}", self.sequence));
+        ensure!(!dest.exists(), "{} already exists; refusing to overwrite it", dest.display());
+        fs::rename(&self.tmp, &dest)
+            .with_context(|| format!("publishing checkpoint {} as {}", self.tmp.display(), dest.display()))?;
+        sync_dir(&self.checkpoints.dir)?;
+        self.checkpoints.prune()?;
+        Ok(Checkpoint { path: dest, manifest })
+    }
+}
+
+/// A published checkpoint whose files all match its manifest.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    path: PathBuf,
+    manifest: Manifest,
+}
+
+impl Checkpoint {
+    fn read_manifest(dir: &Path) -> Result<Manifest> {
+        let path = dir.join(MANIFEST);
+        let bytes = fs::read(&path).with_context(|| format!("checkpoint {} has no readable {MANIFEST}", dir.display()))?;
+        let manifest: Manifest = serde_json::from_slice(&bytes)
+            .with_context(|| format!("checkpoint {}: {MANIFEST} does not parse", dir.display()))?;
+        ensure!(
+            manifest.format == FORMAT,
+            "checkpoint {} has format {}, this drive reads format {FORMAT}",
+            dir.display(),
+            manifest.format
+        );
+        Ok(manifest)
+    }
+
+    fn check_sizes(dir: &Path, manifest: &Manifest) -> Result<()> {
+        for f in &manifest.files {
+            let path = dir.join(&f.path);
+            let bytes = fs::metadata(&path)
+                .with_context(|| format!("checkpoint {}: part {} is missing", dir.display(), f.path))?
+                .len();
+            ensure!(
+                bytes == f.bytes,
+                "checkpoint {}: part {} has {bytes} bytes, the manifest records {}",
+                dir.display(),
+                f.path,
+                f.bytes
+            );
+        }
+        Ok(())
+    }
+
+    /// Opens the checkpoint folder `dir`, verifying every file's size and
+    /// CRC-32 against the manifest; the error names the first bad part.
+    pub fn open(dir: impl AsRef<Path>) -> Result<Checkpoint> {
+        let dir = dir.as_ref();
+        let manifest = Self::read_manifest(dir)?;
+        Self::check_sizes(dir, &manifest)?;
+        for f in &manifest.files {
+            let (_, crc) = checksum_file(&dir.join(&f.path))?;
+            ensure!(
+                crc == f.crc32,
+                "checkpoint {}: part {} is corrupted (CRC-32 {crc:08x}, the manifest records {:08x})",
+                dir.display(),
+                f.path,
+                f.crc32
+            );
+        }
+        Ok(Checkpoint { path: dir.to_path_buf(), manifest })
+    }
+
+    /// The checkpoint's folder.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Its number.
+    pub fn sequence(&self) -> u64 {
+        self.manifest.sequence
+    }
+
+    /// The `meta` it was written with.
+    pub fn meta(&self) -> &Value {
+        &self.manifest.meta
+    }
+
+    /// The names of its parts.
+    pub fn parts(&self) -> Vec<String> {
+        self.manifest.files.iter().map(|f| f.path.clone()).collect()
+    }
+
+    /// The path of part `name`, which must be in the manifest.
+    pub fn file(&self, name: &str) -> Result<PathBuf> {
+        ensure!(
+            self.manifest.files.iter().any(|f| f.path == name),
+            "checkpoint {} has no part {name:?} (it has: {})",
+            self.path.display(),
+            self.parts().join(", ")
+        );
+        Ok(self.path.join(name))
+    }
+
+    /// Part `name`'s bytes.
+    pub fn bytes(&self, name: &str) -> Result<Vec<u8>> {
+        let path = self.file(name)?;
+        fs::read(&path).with_context(|| format!("reading {}", path.display()))
+    }
+
+    /// Part `name` parsed as JSON.
+    pub fn json(&self, name: &str) -> Result<Value> {
+        serde_json::from_slice(&self.bytes(name)?)
+            .with_context(|| format!("checkpoint {}: part {name} is not JSON", self.path.display()))
+    }
+
+    /// Whether it holds a replay buffer.
+    pub fn has_replay(&self) -> bool {
+        self.manifest.files.iter().any(|f| f.path.starts_with("replay/"))
+    }
+
+    /// The replay buffer it holds (pixels into a disk store at `disk_dir`, or
+    /// memory). The manifest was verified on open, so pixels are not re-hashed.
+    pub fn replay(&self, disk_dir: Option<&Path>) -> Result<ReplayBuffer> {
+        ensure!(self.has_replay(), "checkpoint {} holds no replay buffer", self.path.display());
+        ReplayBuffer::load(&self.path.join(REPLAY_PART), disk_dir, false)
+            .with_context(|| format!("loading the replay buffer of checkpoint {}", self.path.display()))
+    }
+
+    /// Checks that the checkpoint's `meta` agrees with `expected` on every
+    /// key `expected` has; the error names each key that differs.
+    pub fn check_meta(&self, expected: &Value) -> Result<()> {
+        let Some(expected) = expected.as_object() else {
+            bail!("expected checkpoint meta must be a map");
+        };
+        let differing: Vec<String> = expected
+            .iter()
+            .filter(|(k, v)| self.manifest.meta.get(k.as_str()) != Some(v))
+            .map(|(k, v)| {
+                let found = self.manifest.meta.get(k.as_str()).map_or("nothing".into(), Value::to_string);
+                format!("{k}: checkpoint has {found}, this run has {v}")
+            })
+            .collect();
+        ensure!(
+            differing.is_empty(),
+            "checkpoint {} does not match this run ({})",
+            self.path.display(),
+            differing.join("; ")
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,251 @@
+//! A training run's folder:
+//!
+//! ```text
+//! <run dir>/
+//!   config.json      resolved settings and versions (written once)
+//!   metrics.jsonl    one JSON object per line, append-only
+//!   checkpoints/     ckpt-<n>/ with MANIFEST.json (see `checkpoint`)
+//!   plots/           PNG figures
+//!   videos/          eval GIFs
+//! ```
+//!
+//! Opening an existing run folder resumes it: the settings must agree with
+//! `config.json` (except the keys allowed to change), and `metrics.jsonl` is
+//! cut back to what the checkpoint resumed from had seen, so a resumed run
+//! writes the same lines an uninterrupted one would.
+
+pub mod checkpoint;
+pub mod hist;
+pub mod plot;
+pub mod video;
+
+use std::fs::{self, File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{ensure, Context, Result};
+use serde_json::{json, Map, Value};
+
+pub use checkpoint::{Checkpoint, CheckpointWriter, Checkpoints, Refusal};
+
+/// Settings a resumed run may change (a longer run, another device, ...).
+pub const RESUME_MAY_CHANGE: &[&str] = &["steps", "device", "run_dir", "log_every", "threads", "checkpoint"];
+/// The key under which checkpoints written through a [`RunDir`] record the
+/// length of `metrics.jsonl`.
+pub const METRICS_BYTES: &str = "metrics_bytes";
+
+/// An append-only JSON-lines writer; every line is flushed as written.
+#[derive(Debug)]
+pub struct MetricsWriter {
+    path: PathBuf,
+    file: File,
+    bytes: u64,
+}
+
+impl MetricsWriter {
+    /// Opens `path` for appending (created if missing).
+    pub fn open(path: impl Into<PathBuf>) -> Result<Self> {
+        let path = path.into();
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        let bytes = file.metadata()?.len();
+        Ok(Self { path, file, bytes })
+    }
+
+    /// Appends one record (a JSON object) as one line.
+    pub fn write(&mut self, record: &Value) -> Result<()> {
+        ensure!(record.is_object(), "a metrics record must be a map, got {record}");
+        let mut line = serde_json::to_vec(record)?;
+        line.push(b'\n');
+        self.file
+            .write_all(&line)
+            .with_context(|| format!("appending to {}", self.path.display()))?;
+        self.file.flush()?;
+        self.bytes += line.len() as u64;
+        Ok(())
+    }
+
+    /// Bytes written so far (the file's length).
+    pub fn len_bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// Forces the lines to disk.
+    pub fn sync(&self) -> Result<()> {
+        self.file.sync_data().with_context(|| format!("syncing {}", self.path.display()))
+    }
+
+    /// Cuts the file back to `bytes` (lines written after a checkpoint).
+    pub fn truncate(&mut self, bytes: u64) -> Result<()> {
+        ensure!(
+            bytes <= self.bytes,
+            "{} has {} bytes, fewer than the {bytes} the checkpoint recorded",
+            self.path.display(),
+            self.bytes
+        );
+        self.file.set_len(bytes)?;
+        self.bytes = bytes;
+        Ok(())
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// Reads every record of a metrics file (blank lines skipped; a final
+/// partial line, as a kill can leave, is ignored).
+pub fn read_metrics(path: &Path) -> Result<Vec<Map<String, Value>>> {
+    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let complete = text.rfind('\n').map_or("", |end| &text[..end]);
+    let mut records = Vec::new();
+    for (i, line) in complete.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let value: Value = serde_json::from_str(line).with_context(|| format!("{}:{}: not JSON", path.display(), i + 1))?;
+        match value {
+            Value::Object(map) => records.push(map),
+            other => anyhow::bail!("{}:{}: expected a map, got {other}", path.display(), i + 1),
+        }
+    }
+    Ok(records)
+}
+
+/// An open run folder.
+#[derive(Debug)]
+pub struct RunDir {
+    root: PathBuf,
+    metrics: MetricsWriter,
+    checkpoints: Checkpoints,
+    resumed: bool,
+}
+
+impl RunDir {
+    /// Opens (creating) the run folder `root` for the resolved `settings`
+    /// (a map). A new folder gets `config.json` with the settings and the
+    /// versions; an existing one must have been made with the same settings
+    /// (keys in [`RESUME_MAY_CHANGE`] may differ).
+    pub fn open(root: impl Into<PathBuf>, settings: &Value, versions: &Value) -> Result<Self> {
+        let root = root.into();
+        ensure!(settings.is_object(), "run settings must be a map, got {settings}");
+        for sub in ["checkpoints", "plots", "videos"] {
+            fs::create_dir_all(root.join(sub)).with_context(|| format!("creating {}", root.join(sub).display()))?;
+        }
+        let config_path = root.join("config.json");
+        let resumed = config_path.exists();
+        if resumed {
+            let old: Value = serde_json::from_slice(&fs::read(&config_path)?)
+                .with_context(|| format!("parsing {}", config_path.display()))?;
+            let old_settings = old.get("settings").cloned().unwrap_or(Value::Null);
+            let differing = differing_settings(&old_settings, settings);
+            ensure!(
+                differing.is_empty(),
+                "run folder {} was made with other settings ({}); resume with the same settings or pick another --run-dir",
+                root.display(),
+                differing.join("; ")
+            );
+        } else {
+            let mut all_versions = json!({ "drive": env!("CARGO_PKG_VERSION") });
+            if let (Some(dst), Some(src)) = (all_versions.as_object_mut(), versions.as_object()) {
+                dst.extend(src.clone());
+            }
+            let config = json!({ "settings": settings, "versions": all_versions });
+            let tmp = root.join(".config.json.tmp");
+            crate::replay::persist::write_synced(&tmp, "config.json", &serde_json::to_vec_pretty(&config)?)?;
+            fs::rename(&tmp, &config_path)?;
+        }
+        let metrics = MetricsWriter::open(root.join("metrics.jsonl"))?;
+        let checkpoints = Checkpoints::new(root.join("checkpoints"), 2)?;
+        Ok(Self { root, metrics, checkpoints, resumed })
+    }
+
+    /// The folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// True when the folder existed (this run continues an earlier one).
+    pub fn resumed(&self) -> bool {
+        self.resumed
+    }
+
+    /// `plots/<name>`.
+    pub fn plot_path(&self, name: &str) -> PathBuf {
+        self.root.join("plots").join(name)
+    }
+
+    /// `videos/<name>`.
+    pub fn video_path(&self, name: &str) -> PathBuf {
+        self.root.join("videos").join(name)
+    }
+
+    /// The metrics writer.
+    pub fn metrics(&mut self) -> &mut MetricsWriter {
+        &mut self.metrics
+    }
+
+    /// The checkpoints folder.
+    pub fn checkpoints(&self) -> &Checkpoints {
+        &self.checkpoints
+    }
+
+    /// Starts a checkpoint; `meta` (a map) gets the metrics length added, so
+    /// resuming can cut `metrics.jsonl` back to it.
+    pub fn begin_checkpoint(&mut self, meta: Value) -> Result<CheckpointWriter> {
+        let mut meta = match meta {
+            Value::Object(m) => m,
+            Value::Null => Map::new(),
+            other => anyhow::bail!("checkpoint meta must be a map, got {other}"),
+        };
+        self.metrics.sync()?;
+        meta.insert(METRICS_BYTES.into(), json!(self.metrics.len_bytes()));
+        self.checkpoints.begin(Value::Object(meta))
+    }
+
+    /// The newest complete checkpoint, with the newer ones refused (each is
+    /// logged as a warning naming what is wrong). Cuts `metrics.jsonl` back
+    /// to the checkpoint's length.
+    pub fn resume_point(&mut self) -> Result<Option<Checkpoint>> {
+        let (found, refused) = self.checkpoints.latest()?;
+        for r in &refused {
+            tracing::warn!("refusing checkpoint {}: {}", r.path.display(), r.reason);
+        }
+        if let Some(ckpt) = &found {
+            if let Some(bytes) = ckpt.meta().get(METRICS_BYTES).and_then(Value::as_u64) {
+                self.metrics.truncate(bytes)?;
+            }
+        } else if let Some(r) = refused.first() {
+            anyhow::bail!(
+                "run folder {} has checkpoints but none is usable; newest refused: {}",
+                self.root.display(),
+                r.reason
+            );
+        }
+        Ok(found)
+    }
+}
+
+/// `key: old -> new` for each setting that differs and may not change.
+fn differing_settings(old: &Value, new: &Value) -> Vec<String> {
+    let empty = Map::new();
+    let old = old.as_object().unwrap_or(&empty);
+    let new = new.as_object().unwrap_or(&empty);
+    let mut keys: Vec<&String> = old.keys().chain(new.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| !RESUME_MAY_CHANGE.contains(&k.as_str()) && old.get(*k) != new.get(*k))
+        .map(|k| {
+            let show = |v: Option<&Value>| v.map_or("unset".to_string(), Value::to_string);
+            format!("{k}: {} -> {}", show(old.get(k)), show(new.get(k)))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;

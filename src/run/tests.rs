@@ -1,0 +1,206 @@
+use super::*;
+use crate::replay::{Pixels, ReplayBuffer, Step};
+
+fn tempdir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("drive-run-{tag}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn small_replay() -> ReplayBuffer {
+    let mut rb = ReplayBuffer::new(100, 2).unwrap();
+    for t in 0..12 {
+        let frame = [t as u8; 12];
+        rb.add(Step {
+            pixels: Some(Pixels { data: &frame, shape: [3, 2, 2] }),
+            proprio: None,
+            action: &[t as f32],
+            reward: 1.0,
+            discount: 1.0,
+            first: t == 0,
+            last: t == 11,
+        })
+        .unwrap();
+    }
+    rb
+}
+
+/// Writes a checkpoint holding a blob, a JSON part, a file written by a
+/// "learner" and the replay buffer.
+fn write_checkpoint(ck: &Checkpoints, step: u64) -> Checkpoint {
+    let mut w = ck.begin(json!({ "env_steps": step, "task": "walker-walk" })).unwrap();
+    w.put_bytes("model.pt", &[step as u8; 100]).unwrap();
+    w.put_json("state.json", &json!({ "env_steps": step })).unwrap();
+    fs::write(w.path("agent/optim.pt").unwrap(), [7u8; 33]).unwrap();
+    w.put_replay(&small_replay()).unwrap();
+    w.commit().unwrap()
+}
+
+#[test]
+fn checkpoint_round_trip() {
+    let dir = tempdir("round-trip");
+    let ck = Checkpoints::new(dir.join("checkpoints"), 2).unwrap();
+    let written = write_checkpoint(&ck, 5000);
+    let back = Checkpoint::open(written.path()).unwrap();
+    assert_eq!(back.bytes("model.pt").unwrap(), vec![136u8; 100]);
+    assert_eq!(back.json("state.json").unwrap()["env_steps"], 5000);
+    assert_eq!(fs::read(back.file("agent/optim.pt").unwrap()).unwrap(), vec![7u8; 33]);
+    let mut rb = back.replay(None).unwrap();
+    let mut orig = small_replay();
+    assert_eq!(rb.episode_lengths(), vec![12]);
+    let (a, b) = (rb.sample(4, 3).unwrap(), orig.sample(4, 3).unwrap());
+    assert!(a.pixels.unwrap().equal(&b.pixels.unwrap()));
+    let err = back.file("missing.pt").unwrap_err().to_string();
+    assert!(err.contains("no part \"missing.pt\""), "{err}");
+    back.check_meta(&json!({ "task": "walker-walk" })).unwrap();
+    let err = back.check_meta(&json!({ "task": "cheetah-run" })).unwrap_err().to_string();
+    assert!(err.contains("task: checkpoint has \"walker-walk\", this run has \"cheetah-run\""), "{err}");
+    assert!(ck.begin(json!({})).unwrap().path("../escape").is_err());
+    let _ = fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn checkpoint_write_is_atomic_and_keeps_the_previous() {
+    let dir = tempdir("atomic");
+    let ck = Checkpoints::new(dir.join("checkpoints"), 2).unwrap();
+    write_checkpoint(&ck, 1000);
+    // A write that dies before commit: nothing published, the old one intact.
+    {
+        let mut w = ck.begin(json!({ "env_steps": 2000 })).unwrap();
+        w.put_bytes("model.pt", &[1u8; 10]).unwrap();
+        // dropped without commit, as a crash would leave it
+    }
+    let (latest, refused) = ck.latest().unwrap();
+    assert!(refused.is_empty());
+    assert_eq!(latest.unwrap().meta()["env_steps"], 1000);
+    assert_eq!(ck.list().unwrap().len(), 1);
+    // The next write clears the leftover, numbers past it, keeps 2.
+    write_checkpoint(&ck, 2000);
+    write_checkpoint(&ck, 3000);
+    let names: Vec<u64> = ck.list().unwrap().iter().map(|(s, _)| *s).collect();
+    assert_eq!(names, vec![2, 3]);
+    let leftovers = fs::read_dir(ck.dir()).unwrap().filter(|e| {
+        e.as_ref().unwrap().file_name().to_string_lossy().starts_with(".tmp")
+    });
+    assert_eq!(leftovers.count(), 0);
+    assert_eq!(ck.latest().unwrap().0.unwrap().meta()["env_steps"], 3000);
+    let _ = fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn corrupted_checkpoint_is_refused_and_the_older_survives() {
+    let dir = tempdir("corrupt");
+    let ck = Checkpoints::new(dir.join("checkpoints"), 2).unwrap();
+    write_checkpoint(&ck, 1000);
+    let newest = write_checkpoint(&ck, 2000);
+    // Flip one byte of the newest checkpoint's replay pixels.
+    let victim = newest.path().join("replay/replay-pixels/ep-0000000000.u8");
+    let mut bytes = fs::read(&victim).unwrap();
+    bytes[5] ^= 0x40;
+    fs::write(&victim, &bytes).unwrap();
+    let err = Checkpoint::open(newest.path()).unwrap_err().to_string();
+    assert!(err.contains("replay/replay-pixels/ep-0000000000.u8 is corrupted"), "{err}");
+    let (latest, refused) = ck.latest().unwrap();
+    assert_eq!(latest.unwrap().meta()["env_steps"], 1000);
+    assert_eq!(refused.len(), 1);
+    assert!(refused[0].reason.contains("corrupted"));
+    // A truncated manifest is refused too, naming the manifest.
+    let third = write_checkpoint(&ck, 3000);
+    fs::write(third.path().join("MANIFEST.json"), b"{ \"format\": 1,").unwrap();
+    let err = Checkpoint::open(third.path()).unwrap_err().to_string();
+    assert!(err.contains("MANIFEST.json does not parse"), "{err}");
+    // Neither damaged checkpoint was overwritten or removed.
+    assert_eq!(fs::read(&victim).unwrap(), bytes);
+    assert!(third.path().exists());
+    let _ = fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn run_dir_writes_config_and_refuses_other_settings() {
+    let dir = tempdir("config").join("run");
+    let settings = json!({ "task": "walker-walk", "seed": 0, "steps": 1000 });
+    let run = RunDir::open(&dir, &settings, &json!({ "mujoco": "3.17.0" })).unwrap();
+    assert!(!run.resumed());
+    for sub in ["checkpoints", "plots", "videos"] {
+        assert!(dir.join(sub).is_dir());
+    }
+    let config: Value = serde_json::from_slice(&fs::read(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["settings"]["task"], "walker-walk");
+    assert_eq!(config["versions"]["mujoco"], "3.17.0");
+    assert_eq!(config["versions"]["drive"], env!("CARGO_PKG_VERSION"));
+    drop(run);
+    // A longer run may resume; another task may not.
+    let longer = json!({ "task": "walker-walk", "seed": 0, "steps": 5000 });
+    assert!(RunDir::open(&dir, &longer, &json!({})).unwrap().resumed());
+    let other = json!({ "task": "cheetah-run", "seed": 0, "steps": 1000 });
+    let err = RunDir::open(&dir, &other, &json!({})).unwrap_err().to_string();
+    assert!(err.contains("task: \"walker-walk\" -> \"cheetah-run\""), "{err}");
+    let _ = fs::remove_dir_all(dir.parent().unwrap());
+}
+
+#[test]
+fn resume_cuts_metrics_back_to_the_checkpoint() {
+    let dir = tempdir("resume").join("run");
+    let settings = json!({ "task": "cartpole-swingup" });
+    let mut run = RunDir::open(&dir, &settings, &json!({})).unwrap();
+    run.metrics().write(&json!({ "env_steps": 1, "loss": 0.5 })).unwrap();
+    let w = run.begin_checkpoint(json!({ "env_steps": 1 })).unwrap();
+    w.commit().unwrap();
+    // Lines after the checkpoint, then a kill.
+    run.metrics().write(&json!({ "env_steps": 2, "loss": 0.4 })).unwrap();
+    assert!(run.metrics().write(&json!([1, 2])).is_err());
+    drop(run);
+    let mut run = RunDir::open(&dir, &settings, &json!({})).unwrap();
+    let ckpt = run.resume_point().unwrap().unwrap();
+    assert_eq!(ckpt.meta()["env_steps"], 1);
+    let records = read_metrics(&dir.join("metrics.jsonl")).unwrap();
+    assert_eq!(records.len(), 1);
+    assert_eq!(records[0]["env_steps"], 1);
+    // Appending continues after the cut.
+    run.metrics().write(&json!({ "env_steps": 2, "loss": 0.4 })).unwrap();
+    assert_eq!(read_metrics(&dir.join("metrics.jsonl")).unwrap().len(), 2);
+    let _ = fs::remove_dir_all(dir.parent().unwrap());
+}
+
+#[test]
+fn a_partial_last_metrics_line_is_ignored() {
+    let dir = tempdir("partial");
+    let path = dir.join("metrics.jsonl");
+    fs::write(&path, "{\"a\": 1}\n{\"a\": 2}\n{\"a\": 3").unwrap();
+    assert_eq!(read_metrics(&path).unwrap().len(), 2);
+    fs::write(&path, "{\"a\": 1}\nnot json\n").unwrap();
+    let err = read_metrics(&path).unwrap_err().to_string();
+    assert!(err.contains("metrics.jsonl:2"), "{err}");
+    let _ = fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn plots_are_written_as_png() {
+    let dir = tempdir("plots");
+    let metrics = dir.join("metrics.jsonl");
+    let mut w = MetricsWriter::open(&metrics).unwrap();
+    for i in 0..20 {
+        let step = i as f64 * 1000.0;
+        w.write(&json!({ "env_steps": step, "model_loss": 50.0 / (1.0 + i as f64), "kl1": 0.1 * i as f64 }))
+            .unwrap();
+        if i % 5 == 4 {
+            w.write(&json!({ "env_steps": step, "eval_return": 10.0 * i as f64 })).unwrap();
+        }
+    }
+    let png_header = |p: &Path| fs::read(p).unwrap()[..8].to_vec();
+    let magic = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    let curve = dir.join("curve.png");
+    plot::plot_learning_curve(&metrics, &curve, "env_steps", "eval_return", "walker-walk").unwrap();
+    assert_eq!(png_header(&curve), magic);
+    let terms = dir.join("terms.png");
+    plot::plot_terms(&metrics, &terms, "env_steps", &[]).unwrap();
+    assert_eq!(png_header(&terms), magic);
+    let dist = dir.join("dist.png");
+    plot::plot_return_dist(&dist, &[10.0, 12.0, 30.0], &[2.0, 1.0, 4.0], "p(U|x,a) at 3 states").unwrap();
+    assert_eq!(png_header(&dist), magic);
+    let err = plot::plot_learning_curve(&metrics, &curve, "env_steps", "nope", "t").unwrap_err().to_string();
+    assert!(err.contains("\"nope\""), "{err}");
+    assert!(plot::plot_return_dist(&dir.join("no/such/dir.png"), &[0.0], &[1.0], "t").is_err());
+    let _ = fs::remove_dir_all(&dir);
+}
