@@ -35,6 +35,18 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// A short axis label: `15k` for 15000, `0.25` for 0.25.
+fn tick(v: f64) -> String {
+    if v.abs() >= 1e6 {
+        format!("{:.3}M", v / 1e6).trim_end_matches('0').trim_end_matches('.').to_string()
+    } else if v.abs() >= 1e4 {
+        format!("{:.2}k", v / 1e3).trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
 /// `(x, y)` for every record holding both keys as finite numbers.
 pub fn series(records: &[Map<String, Value>], x_key: &str, y_key: &str) -> Vec<(f64, f64)> {
     records
@@ -68,6 +80,8 @@ fn line_chart(
         .y_desc(y_desc)
         .x_labels(6)
         .y_labels(6)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .draw()
         .map_err(plot_err(path))?;
     chart
