@@ -12,7 +12,11 @@
 
 use crate::script::context::{RunContext, Settings};
 use rhai::module_resolvers::ModuleResolver;
-use rhai::{Dynamic, Engine, EvalAltResult, Module, ParseError, Position, Scope, SharedModule, AST};
+use rhai::{Dynamic, Engine, EvalAltResult, Module, ParseError, Position, Scope, AST};
+use rhai::Shared;
+
+/// A compiled module as Rhai shares it between imports.
+type SharedModule = Shared<Module>;
 use std::cell::RefCell;
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::fmt;
@@ -715,7 +719,7 @@ mod tests {
     #[test]
     fn print_is_captured() {
         let (rt, out) = runtime(Limits::default());
-        eval(&rt, "print(`x = ${1 + 1}`);").unwrap();
+        let _ = eval(&rt, "print(`x = ${1 + 1}`);").unwrap();
         assert_eq!(out.borrow().as_str(), "x = 2\n");
     }
 }

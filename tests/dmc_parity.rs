@@ -154,7 +154,7 @@ fn replay(task: &str) -> Result<Maxima> {
     let mut maxima = Maxima::default();
     let observations = field(&fx, "observations")?;
     let frames = field(&fx, "frames")?;
-    let mut check = |step: usize, ts: &TimeStep, env: &mut drive::env::dmc::DmcEnv, maxima: &mut Maxima| -> Result<()> {
+    let check = |step: usize, ts: &TimeStep, env: &mut drive::env::dmc::DmcEnv, maxima: &mut Maxima| -> Result<()> {
         if let Some(want) = observations.get(step.to_string()) {
             compare_obs(step, ts, want, maxima)?;
         }

@@ -6,7 +6,7 @@
 //! fallible `f_*` variants.
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, TypeBuilder, FLOAT, INT};
+use rhai::{Array, CustomType, Dynamic, EvalAltResult, TypeBuilder, INT};
 use tch::{Kind, TchError};
 
 /// An opaque handle to a libtorch tensor. Cloning shares storage and the
@@ -1173,7 +1173,7 @@ pub mod tensor_module {
     /// A copy with its own storage (still in the autograd graph).
     #[rhai_fn(name = "clone", return_raw)]
     pub fn deep_clone(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_clone().map(Tensor).map_err(torch_error("clone"))
+        Ok(Tensor(t.0.copy()))
     }
 }
 

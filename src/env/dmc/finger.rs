@@ -219,7 +219,8 @@ impl DmcTask for Finger {
         let ids = &self.ids;
         match self.task {
             FingerTask::Spin => {
-                let model = physics.model_mut();
+                // SAFETY: value edits of existing fields only; the model is not replaced.
+                let model = unsafe { physics.model_mut() };
                 model.site_rgba_mut()[ids.target_site][3] = 0.0;
                 model.site_rgba_mut()[ids.tip_site][3] = 0.0;
                 model.dof_damping_mut()[ids.hinge_dof] = SPIN_HINGE_DAMPING;
@@ -229,7 +230,8 @@ impl DmcTask for Finger {
                 let anchor = physics.data().xanchor()[ids.hinge_joint];
                 // The tip's circle: the capsule's radius plus half-length.
                 let radius: f64 = physics.model().geom_size()[ids.cap1_geom].iter().sum();
-                let model = physics.model_mut();
+                // SAFETY: value edits of existing fields only; the model is not replaced.
+                let model = unsafe { physics.model_mut() };
                 let site_pos = &mut model.site_pos_mut()[ids.target_site];
                 site_pos[0] = anchor[0] + radius * target_angle.sin();
                 site_pos[2] = anchor[2] + radius * target_angle.cos();
