@@ -415,16 +415,65 @@ impl Runtime {
         self.resolver_dirs.as_deref()
     }
 
-    /// Reads and compiles a script file.
+    /// Reads and compiles a script file against the `--set` constants
+    /// (see [`Runtime::settings_scope`]).
     pub fn compile_file(&self, path: &Path) -> Result<AST, ScriptError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScriptError {
-            kind: ErrorKind::Io,
-            message: format!("cannot read {name}: {e}"),
-            location: None,
-            report: format!("error: cannot read script {name}: {e}"),
-        })?;
-        self.compile_source(&name, &text, &Scope::new())
+        let text = read_script(path)?;
+        let ast = self.compile_source(&name, &text, &self.settings_scope())?;
+        self.mark_constants_read(&text);
+        Ok(ast)
+    }
+
+    /// A scope holding every `--set key=value` whose key is a valid name as
+    /// the typed constant `key`; main scripts run in it.
+    pub fn settings_scope(&self) -> Scope<'static> {
+        let mut scope = Scope::new();
+        for (key, value) in self.context.settings().iter() {
+            if crate::script::context::is_identifier(key) {
+                scope.push_constant_dynamic(key.to_string(), value.clone());
+            }
+        }
+        scope
+    }
+
+    /// Counts a `--set` constant as read when the script names it (the
+    /// typo guard; the optimiser folds constants away, so the AST cannot tell).
+    fn mark_constants_read(&self, text: &str) {
+        for key in self.context.settings().keys() {
+            if crate::script::context::is_identifier(key) && mentions(text, key) {
+                self.context.mark_read(key);
+            }
+        }
+    }
+
+    /// The run context (settings, seed, run dir) scripts see.
+    pub fn context(&self) -> &RunContext {
+        &self.context
+    }
+
+    /// Makes the top-level `import "m" as name;` of an evaluated AST
+    /// visible to later inputs (the REPL keeps imports across lines).
+    /// Returns the aliases kept.
+    pub fn keep_imports(&mut self, ast: &AST) -> Result<Vec<String>, ScriptError> {
+        use rhai::{Expr, Stmt};
+        let source = ast.source().unwrap_or("<repl>").to_string();
+        let mut kept = Vec::new();
+        for stmt in ast.statements() {
+            let Stmt::Import(import, pos) = stmt else { continue };
+            let (Expr::StringConstant(path, _), alias) = (&import.0, &import.1) else { continue };
+            if alias.name.is_empty() {
+                continue;
+            }
+            let module = self
+                .engine
+                .module_resolver()
+                .resolve(&self.engine, Some(&source), path, *pos)
+                .map_err(|e| self.script_error(&source, &e))?;
+            self.engine.register_static_module(alias.name.as_str(), module);
+            kept.push(alias.name.to_string());
+        }
+        Ok(kept)
     }
 
     /// Compiles `text` (named `name` in errors) against the variables of `scope`.
@@ -449,7 +498,7 @@ impl Runtime {
     /// Compiles and runs a script file; warns about `--set` keys it never read.
     pub fn run_file(&self, path: &Path) -> Result<Dynamic, ScriptError> {
         let ast = self.compile_file(path)?;
-        let result = self.eval_ast(&mut Scope::new(), &ast);
+        let result = self.eval_ast(&mut self.settings_scope(), &ast);
         for key in self.context.unread_settings() {
             tracing::warn!("--set {key}=... was never read by the script (a typo?)");
         }
@@ -599,6 +648,34 @@ impl Runtime {
     }
 }
 
+/// Reads a script, with a clear error for a missing or unreadable file.
+pub fn read_script(path: &Path) -> Result<String, ScriptError> {
+    let name = path.display().to_string();
+    std::fs::read_to_string(path).map_err(|e| {
+        let why = if e.kind() == std::io::ErrorKind::NotFound {
+            "no such file".to_string()
+        } else {
+            e.to_string()
+        };
+        ScriptError {
+            kind: ErrorKind::Io,
+            message: format!("cannot read script {name}: {why}"),
+            location: None,
+            report: format!("error: cannot read script {name}: {why}"),
+        }
+    })
+}
+
+/// Whether `text` contains `word` as a whole identifier.
+fn mentions(text: &str, word: &str) -> bool {
+    let is_ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    text.match_indices(word).any(|(at, _)| {
+        let before = text[..at].chars().next_back();
+        let after = text[at + word.len()..].chars().next();
+        !before.is_some_and(is_ident) && !after.is_some_and(is_ident)
+    })
+}
+
 fn at(file: &str, pos: Position) -> String {
     match (pos.line(), pos.position()) {
         (Some(l), Some(c)) => format!("{file}:{l}:{c}"),
@@ -714,6 +791,42 @@ mod tests {
         assert_eq!(v.as_float(), Ok(2.0));
         let err = eval(&rt, "import \"no_such_module\" as m;\n1").unwrap_err();
         assert!(err.to_string().contains("no_such_module"), "{err}");
+    }
+
+    #[test]
+    fn settings_are_typed_constants() {
+        let dir = std::env::temp_dir().join(format!("drive-rt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let script = dir.join("s.rhai");
+        std::fs::write(&script, "if type_of(steps) != \"i64\" { throw \"type\"; }\nsteps * 2 + setting(\"lr\", 0.5)").unwrap();
+        let rt = Runtime::new(RuntimeOptions {
+            settings: Settings::parse(&["steps=3", "lr=1", "stpes=4", "env.task=x"]).unwrap(),
+            ..Default::default()
+        });
+        let v = rt.run_file(&script).unwrap();
+        assert_eq!(v.as_float(), Ok(7.0));
+        let unread = rt.context().unread_settings();
+        assert_eq!(unread, vec!["env.task".to_string(), "stpes".to_string()]);
+        assert!(mentions("a steps b", "steps") && !mentions("a_steps", "steps") && !mentions("stepsx", "steps"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn kept_imports_outlive_their_input() {
+        let (mut rt, _) = runtime(Limits::default());
+        let ast = rt.compile_source("<repl:1>", "import \"util\" as u;", &Scope::new()).unwrap();
+        rt.eval_ast(&mut Scope::new(), &ast).unwrap();
+        assert_eq!(rt.keep_imports(&ast).unwrap(), vec!["u".to_string()]);
+        let v = eval(&rt, "u::mean([2.0, 4.0])").unwrap();
+        assert_eq!(v.as_float(), Ok(3.0));
+    }
+
+    #[test]
+    fn missing_file_is_a_clear_error() {
+        let (rt, _) = runtime(Limits::default());
+        let err = rt.run_file(Path::new("/no/such/script.rhai")).unwrap_err();
+        assert_eq!(err.kind, ErrorKind::Io);
+        assert!(err.to_string().contains("cannot read script /no/such/script.rhai: no such file"), "{err}");
     }
 
     #[test]

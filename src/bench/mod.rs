@@ -1,1 +1,24 @@
-//! (filled in by its issue)
+//! `drive bench WHAT [ARGS]...`: native benchmarks, one module per area.
+//!
+//! Each bench is `fn run(args: &[String]) -> anyhow::Result<()>` in its own
+//! module; this dispatcher is the one list of them.
+
+use anyhow::bail;
+
+/// The benchmarks `drive bench` knows, for `--help`-style messages.
+pub const BENCHES: &[(&str, &str)] = &[
+    ("env", "environment stepping and rendering throughput"),
+    ("learner", "world-model and behaviour update throughput"),
+];
+
+/// Runs bench `what` with its command-line `args`.
+pub fn run(what: &str, args: &[String]) -> anyhow::Result<()> {
+    let _ = args;
+    match what {
+        "env" | "learner" => bail!("bench `{what}` is not built into this binary yet"),
+        other => {
+            let known: Vec<String> = BENCHES.iter().map(|(n, d)| format!("  {n:<8} {d}")).collect();
+            bail!("unknown bench `{other}`; the benches are:\n{}", known.join("\n"))
+        }
+    }
+}

@@ -1,1 +1,322 @@
-//! (filled in by its issue)
+//! The `drive` command line: a thin front end over [`crate::runtime`].
+//!
+//! ```text
+//! drive run SCRIPT [--set k=v]... [--seed N] [--device cpu|cuda|auto] [--run-dir DIR]
+//! drive repl [--script FILE]
+//! drive check SCRIPT
+//! drive doc [--json] [FILTER]
+//! drive bench WHAT [ARGS]...
+//! drive --version
+//! ```
+//!
+//! Exit status: 0 on success, 1 for a script error (reported with
+//! file:line:col and the source line), 2 for bad command-line input, 130
+//! when stopped by Ctrl-C.
+
+use crate::runtime::{Limits, Runtime, RuntimeOptions};
+use crate::script::context::Settings;
+use anyhow::Context as _;
+use clap::{Args, Parser, Subcommand};
+use std::path::{Path, PathBuf};
+
+/// drive: a scriptable runtime for DRIVE (distributional model-based RL).
+#[derive(Parser, Debug)]
+#[command(name = "drive", disable_version_flag = true, arg_required_else_help = true)]
+pub struct Cli {
+    /// Print the version, the libtorch and MuJoCo versions, and the devices found.
+    #[arg(short = 'V', long)]
+    pub version: bool,
+    /// More log output (-v debug, -vv trace); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run a script.
+    Run {
+        /// The script file (.rhai).
+        script: PathBuf,
+        #[command(flatten)]
+        opts: ScriptOpts,
+    },
+    /// An interactive session (reads piped stdin line by line too).
+    Repl {
+        /// Load this file into the session first.
+        #[arg(long)]
+        script: Option<PathBuf>,
+        #[command(flatten)]
+        opts: ScriptOpts,
+    },
+    /// Compile a script and the modules it imports, without running them.
+    Check {
+        /// The script file (.rhai).
+        script: PathBuf,
+        #[command(flatten)]
+        opts: ScriptOpts,
+    },
+    /// Print the script API reference, generated from the registrations.
+    Doc {
+        /// The raw registration metadata as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Keep only functions and types whose name contains this.
+        filter: Option<String>,
+    },
+    /// Run a benchmark (`drive bench env ...`, `drive bench learner ...`).
+    Bench {
+        /// Which benchmark.
+        what: String,
+        /// Its arguments.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+}
+
+/// What shapes the engine for run, repl and check.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ScriptOpts {
+    /// A setting for the script, `key=value` (typed: bool, int, float, else
+    /// string). Read with `setting("key", default)`; a key that is a valid
+    /// name is also the constant `key`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// The run's seed (libtorch and `random()`).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Where new tensors go: cpu, cuda, cuda:N or auto (CUDA when available).
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+    /// The run's output folder (default runs/<script>/<utc time>).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Module override folder, searched before the embedded stdlib (also DRIVE_STDLIB).
+    #[arg(long, value_name = "DIR")]
+    pub stdlib: Option<PathBuf>,
+    /// Stop the script after this many operations (0 = no limit).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub max_operations: u64,
+    /// Deepest nesting of function calls.
+    #[arg(long, default_value_t = Limits::default().max_call_depth, value_name = "N")]
+    pub max_call_depth: usize,
+}
+
+impl ScriptOpts {
+    /// Checks the options and applies the device and seed (process-wide).
+    pub fn prepare(&self) -> anyhow::Result<()> {
+        Settings::parse(&self.set)?;
+        let device = crate::device::parse_device(&self.device).context("--device")?;
+        crate::device::set_default_device(device);
+        crate::device::set_seed(self.seed);
+        tracing::debug!(
+            "device {}, seed {}",
+            crate::device::device_name(device),
+            self.seed
+        );
+        Ok(())
+    }
+
+    /// The runtime options (built on the script thread: they are not `Send`).
+    pub fn runtime_options(&self, script: Option<&Path>) -> anyhow::Result<RuntimeOptions> {
+        let settings = Settings::parse(&self.set)?;
+        Ok(RuntimeOptions {
+            limits: Limits {
+                max_operations: self.max_operations,
+                max_call_depth: self.max_call_depth,
+                ..Limits::default()
+            },
+            stdlib_dir: self.stdlib.clone(),
+            settings,
+            seed: self.seed,
+            run_dir: self.run_dir.clone(),
+            script_stem: script
+                .and_then(|p| p.file_stem())
+                .map(|s| s.to_string_lossy().into_owned()),
+            output: Default::default(),
+        })
+    }
+}
+
+/// Sets up logging to stderr: RUST_LOG if set, else info (-v debug, -vv trace).
+pub fn init_logging(verbose: u8) {
+    use tracing_subscriber::EnvFilter;
+    let default = match verbose {
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(verbose > 0)
+        .try_init();
+}
+
+/// The `--version` text.
+pub fn version_text() -> String {
+    format!(
+        "drive {}\nlibtorch {}\nMuJoCo {}\ndevices: {}\n",
+        env!("CARGO_PKG_VERSION"),
+        crate::device::libtorch_version(),
+        crate::device::mujoco_version(),
+        crate::device::devices_found()
+    )
+}
+
+/// Parses the command line, runs it, and returns the exit status.
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    init_logging(cli.verbose);
+    if cli.version {
+        print!("{}", version_text());
+        return 0;
+    }
+    let Some(command) = cli.command else {
+        eprintln!("drive: no command given (see drive --help)");
+        return 2;
+    };
+    match dispatch(command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            2
+        }
+    }
+}
+
+/// Runs one command; `Err` is a usage problem (exit 2), script errors come
+/// back as their exit status.
+fn dispatch(command: Command) -> anyhow::Result<i32> {
+    match command {
+        Command::Run { script, opts } => {
+            opts.prepare()?;
+            Ok(crate::runtime::with_large_stack(move || {
+                let options = match opts.runtime_options(Some(&script)) {
+                    Ok(options) => options,
+                    Err(e) => {
+                        eprintln!("error: {e:#}");
+                        return 2;
+                    }
+                };
+                let started = std::time::Instant::now();
+                let rt = Runtime::new(options);
+                let result = rt.run_file(&script);
+                tracing::debug!("{} finished in {:.1?}", script.display(), started.elapsed());
+                match result {
+                    Ok(_) => 0,
+                    Err(e) => {
+                        eprintln!("{e}");
+                        e.exit_code()
+                    }
+                }
+            }))
+        }
+        Command::Check { script, opts } => {
+            opts.prepare()?;
+            Ok(crate::runtime::with_large_stack(move || {
+                let options = match opts.runtime_options(Some(&script)) {
+                    Ok(options) => options,
+                    Err(e) => {
+                        eprintln!("error: {e:#}");
+                        return 2;
+                    }
+                };
+                let rt = Runtime::new(options);
+                match rt.check_file(&script) {
+                    Ok(files) => {
+                        println!(
+                            "ok: {} ({} file{} compiled)",
+                            script.display(),
+                            files.len(),
+                            if files.len() == 1 { "" } else { "s" }
+                        );
+                        0
+                    }
+                    Err(e) => {
+                        eprintln!("{e}");
+                        e.exit_code()
+                    }
+                }
+            }))
+        }
+        Command::Repl { script, opts } => {
+            opts.prepare()?;
+            let file = script.clone();
+            crate::repl::run(move || opts.runtime_options(file.as_deref()), script)
+        }
+        Command::Doc { json, filter } => {
+            let rt = Runtime::new(RuntimeOptions::default());
+            if json {
+                println!("{}", doc_json(rt.engine(), filter.as_deref())?);
+            } else {
+                print!("{}", crate::script::docs::markdown(rt.engine(), filter.as_deref()));
+            }
+            Ok(0)
+        }
+        Command::Bench { what, args } => {
+            crate::bench::run(&what, &args)?;
+            Ok(0)
+        }
+    }
+}
+
+/// The metadata JSON, keeping only functions whose name contains `filter`.
+fn doc_json(engine: &rhai::Engine, filter: Option<&str>) -> anyhow::Result<String> {
+    let text = crate::script::docs::json(engine);
+    let Some(filter) = filter else { return Ok(text) };
+    let mut value: serde_json::Value = serde_json::from_str(&text)?;
+    if let Some(functions) = value.get_mut("functions").and_then(|f| f.as_array_mut()) {
+        functions.retain(|f| f["name"].as_str().is_some_and(|n| n.contains(filter)));
+    }
+    if let Some(types) = value.get_mut("customTypes").and_then(|f| f.as_array_mut()) {
+        types.retain(|t| t["displayName"].as_str().is_some_and(|n| n.contains(filter)));
+    }
+    Ok(serde_json::to_string_pretty(&value)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_run_with_settings() {
+        let cli = Cli::try_parse_from([
+            "drive", "run", "a.rhai", "--set", "lr=1e-3", "--set", "task=walker-walk", "--seed", "7",
+            "--device", "cpu", "-v",
+        ])
+        .unwrap();
+        assert_eq!(cli.verbose, 1);
+        let Some(Command::Run { script, opts }) = cli.command else { panic!("not run") };
+        assert_eq!(script, PathBuf::from("a.rhai"));
+        assert_eq!(opts.set, ["lr=1e-3", "task=walker-walk"]);
+        assert_eq!(opts.seed, 7);
+    }
+
+    #[test]
+    fn bench_takes_trailing_args() {
+        let cli = Cli::try_parse_from(["drive", "bench", "env", "--steps", "10", "walker"]).unwrap();
+        let Some(Command::Bench { what, args }) = cli.command else { panic!("not bench") };
+        assert_eq!(what, "env");
+        assert_eq!(args, ["--steps", "10", "walker"]);
+    }
+
+    #[test]
+    fn bad_settings_are_usage_errors() {
+        let opts = ScriptOpts {
+            set: vec!["novalue".into()],
+            device: "cpu".into(),
+            ..Default::default()
+        };
+        assert!(opts.prepare().is_err());
+        assert!(opts.runtime_options(None).is_err());
+    }
+}

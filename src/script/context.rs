@@ -60,6 +60,26 @@ impl Settings {
     pub fn keys(&self) -> impl Iterator<Item = &str> {
         self.values.keys().map(String::as_str)
     }
+
+    /// Every `(key, typed value)` pair given.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, &Dynamic)> {
+        self.values.iter().map(|(k, v)| (k.as_str(), v))
+    }
+
+    /// Whether no `--set` was given.
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+}
+
+/// Whether `key` can be a script variable name (then `--set key=v` also
+/// defines the constant `key`).
+pub fn is_identifier(key: &str) -> bool {
+    let mut chars = key.chars();
+    chars
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// Types a command-line value: bool, int, float, else string (quotes strip).
@@ -107,6 +127,16 @@ impl RunContext {
             script_stem: script_stem.to_string(),
             rng: RefCell::new(rand::rngs::StdRng::seed_from_u64(seed)),
         }
+    }
+
+    /// The `--set` values of this run.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// Records that the script uses `key` (directly as a constant).
+    pub fn mark_read(&self, key: &str) {
+        self.read.borrow_mut().insert(key.to_string());
     }
 
     /// `--set` keys that the script never read (likely typos).

@@ -63,21 +63,103 @@ fn doc_text(comments: &[String]) -> Vec<String> {
         .collect()
 }
 
+/// A Rust type as scripts see it: fallible results by their value type,
+/// Rhai's aliases by their script names.
+fn script_type(rust: &str) -> String {
+    let t = rust.trim();
+    for wrapper in ["TensorResult<", "RhaiResultOf<", "Result<"] {
+        if let Some(inner) = t.strip_prefix(wrapper).and_then(|r| r.strip_suffix('>')) {
+            // `Result<T, E>`: keep T (the first top-level argument).
+            let mut depth = 0;
+            let end = inner
+                .char_indices()
+                .find(|&(_, c)| {
+                    match c {
+                        '<' | '(' => depth += 1,
+                        '>' | ')' => depth -= 1,
+                        ',' if depth == 0 => return true,
+                        _ => {}
+                    }
+                    false
+                })
+                .map(|(i, _)| i)
+                .unwrap_or(inner.len());
+            return script_type(&inner[..end]);
+        }
+    }
+    match t {
+        "INT" | "i64" => "int".into(),
+        "FLOAT" | "f64" => "float".into(),
+        "ImmutableString" | "String" | "&str" => "string".into(),
+        "Array" => "array".into(),
+        "Map" => "map".into(),
+        "Dynamic" => "any".into(),
+        "FnPtr" => "Fn".into(),
+        other => other.to_string(),
+    }
+}
+
+/// `name(a: T, ...) -> R` with every type in script terms.
+fn clean_signature(sig: &str) -> String {
+    let sig = sig.replace("&mut ", "");
+    let (head, ret) = match sig.rsplit_once(") -> ") {
+        Some((h, r)) => (format!("{h})"), Some(r.to_string())),
+        None => (sig.clone(), None),
+    };
+    let (name, params) = head.split_once('(').unwrap_or((head.as_str(), ")"));
+    let params = params.strip_suffix(')').unwrap_or(params);
+    let params: Vec<String> = if params.trim().is_empty() {
+        Vec::new()
+    } else {
+        split_top(params)
+            .into_iter()
+            .map(|p| match p.split_once(':') {
+                Some((n, t)) => format!("{}: {}", n.trim(), script_type(t)),
+                None => script_type(p),
+            })
+            .collect()
+    };
+    let mut out = format!("{name}({})", params.join(", "));
+    if let Some(ret) = ret.map(|r| script_type(&r)).filter(|r| r != "()") {
+        out += &format!(" -> {ret}");
+    }
+    out
+}
+
+/// Splits `a: X<B, C>, d: E` at top-level commas.
+fn split_top(text: &str) -> Vec<&str> {
+    let mut parts = Vec::new();
+    let (mut depth, mut start) = (0i32, 0);
+    for (i, c) in text.char_indices() {
+        match c {
+            '<' | '(' | '[' => depth += 1,
+            '>' | ')' | ']' => depth -= 1,
+            ',' if depth == 0 => {
+                parts.push(text[start..i].trim());
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    parts.push(text[start..].trim());
+    parts
+}
+
 /// How a function is called from a script: properties and indexers read
 /// as `t.shape` and `t[i]`, the rest as written.
 fn display_signature(f: &FnDoc) -> String {
     if let Some(prop) = f.name.strip_prefix("get$") {
-        let ret = f.signature.rsplit_once("->").map(|(_, r)| r.trim()).unwrap_or("?");
+        let ret = f.signature.rsplit_once("->").map(|(_, r)| script_type(r)).unwrap_or("?".into());
         return format!(".{prop} -> {ret}  (property)");
     }
     if let Some(prop) = f.name.strip_prefix("set$") {
         return format!(".{prop} = value  (property)");
     }
     if f.name == "index$get$" {
-        let ret = f.signature.rsplit_once("->").map(|(_, r)| r.trim()).unwrap_or("?");
+        let ret = f.signature.rsplit_once("->").map(|(_, r)| script_type(r)).unwrap_or("?".into());
         return format!("[index] -> {ret}  (indexer)");
     }
-    f.signature.replace("&mut ", "")
+    clean_signature(&f.signature)
 }
 
 fn is_operator(name: &str) -> bool {
@@ -146,4 +228,24 @@ pub fn json(engine: &Engine) -> String {
     engine
         .gen_fn_metadata_to_json(false)
         .expect("Rhai metadata serialises to JSON")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signatures_read_in_script_terms() {
+        assert_eq!(
+            clean_signature("sum(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor>"),
+            "sum(t: Tensor, dim: any, keepdim: bool) -> Tensor"
+        );
+        assert_eq!(
+            clean_signature("assert_err(f: FnPtr, expected: &str) -> Result<String, Box<EvalAltResult>>"),
+            "assert_err(f: Fn, expected: string) -> string"
+        );
+        assert_eq!(clean_signature("finish(p: &mut Progress)"), "finish(p: Progress)");
+        assert_eq!(clean_signature("seed() -> INT"), "seed() -> int");
+        assert_eq!(clean_signature("backward(t: Tensor) -> TensorResult<()>"), "backward(t: Tensor)");
+    }
 }

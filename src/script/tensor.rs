@@ -170,22 +170,33 @@ fn tensors_arg(items: &Array, op: &str) -> TensorResult<Vec<tch::Tensor>> {
 /// PyTorch, ints give int64, any float gives float32, bools give bool; an
 /// array of tensors is stacked.
 pub fn from_dynamic(value: &Dynamic) -> TensorResult<tch::Tensor> {
+    from_dynamic_as(value, None)
+}
+
+/// As [`from_dynamic`]; numbers become `kind` directly when given (so
+/// float64 tensors keep every digit of the script's floats).
+pub fn from_dynamic_as(value: &Dynamic, kind: Option<Kind>) -> TensorResult<tch::Tensor> {
+    let convert = |t: tch::Tensor| match kind {
+        Some(k) if t.kind() != k => t.f_to_kind(k).map_err(torch_error("tensor")),
+        _ => Ok(t),
+    };
     if let Some(t) = value.clone().try_cast::<Tensor>() {
-        return Ok(t.0);
+        return convert(t.0);
     }
     if let Some(items) = value.clone().try_cast::<Array>() {
         if !items.is_empty() && items.iter().all(|d| d.is::<Tensor>()) {
             let parts = tensors_arg(&items, "tensor")?;
-            return tch::Tensor::f_stack(&parts, 0).map_err(torch_error("tensor"));
+            return tch::Tensor::f_stack(&parts, 0).map_err(torch_error("tensor")).and_then(convert);
         }
     }
     let mut shape = Vec::new();
     let mut flat = Vec::new();
-    let mut kind = Flat::Bool;
-    flatten(value, 0, &mut shape, &mut flat, &mut kind)?;
+    let mut kind_seen = Flat::Bool;
+    flatten(value, 0, &mut shape, &mut flat, &mut kind_seen)?;
     let device = crate::device::default_device();
-    let t = match kind {
-        Flat::Float => tch::Tensor::from_slice(&flat).to_kind(Kind::Float),
+    let target = kind;
+    let t = match kind_seen {
+        Flat::Float => tch::Tensor::from_slice(&flat).to_kind(target.unwrap_or(Kind::Float)),
         Flat::Int => {
             let ints: Vec<i64> = flat.iter().map(|&x| x as i64).collect();
             tch::Tensor::from_slice(&ints)
@@ -196,6 +207,10 @@ pub fn from_dynamic(value: &Dynamic) -> TensorResult<tch::Tensor> {
         }
     };
     t.f_reshape(&shape)
+        .and_then(|t| match target {
+            Some(k) if t.kind() != k => t.f_to_kind(k),
+            _ => Ok(t),
+        })
         .and_then(|t| t.f_to_device(device))
         .map_err(torch_error("tensor"))
 }
@@ -452,10 +467,7 @@ pub mod tensor_module {
     /// A tensor from a number or (nested) arrays, converted to `dtype`.
     #[rhai_fn(name = "tensor", return_raw)]
     pub fn tensor_dtype(value: Dynamic, dtype: &str) -> TensorResult<Tensor> {
-        from_dynamic(&value)?
-            .f_to_kind(dtype_arg(dtype)?)
-            .map(Tensor)
-            .map_err(torch_error("tensor"))
+        super::from_dynamic_as(&value, Some(dtype_arg(dtype)?)).map(Tensor)
     }
     /// `0, 1, ..., end-1` as int64.
     #[rhai_fn(return_raw)]
@@ -728,6 +740,31 @@ pub mod tensor_module {
     pub fn le_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
         a.0.f_le(x).map(Tensor).map_err(torch_error("le"))
     }
+    /// Elementwise `a > n` as a bool mask.
+    #[rhai_fn(name = ">", name = "gt", return_raw)]
+    pub fn gt_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+        a.0.f_gt(n).map(Tensor).map_err(torch_error("gt"))
+    }
+    /// Elementwise `a >= n` as a bool mask.
+    #[rhai_fn(name = ">=", name = "ge", return_raw)]
+    pub fn ge_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+        a.0.f_ge(n).map(Tensor).map_err(torch_error("ge"))
+    }
+    /// Elementwise `a < n` as a bool mask.
+    #[rhai_fn(name = "<", name = "lt", return_raw)]
+    pub fn lt_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+        a.0.f_lt(n).map(Tensor).map_err(torch_error("lt"))
+    }
+    /// Elementwise `a <= n` as a bool mask.
+    #[rhai_fn(name = "<=", name = "le", return_raw)]
+    pub fn le_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+        a.0.f_le(n).map(Tensor).map_err(torch_error("le"))
+    }
+    /// Elementwise equality with an int as a bool mask.
+    #[rhai_fn(name = "eq", return_raw)]
+    pub fn eq_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+        a.0.f_eq(n).map(Tensor).map_err(torch_error("eq"))
+    }
     /// Elementwise equality as a bool mask (`==` itself compares handles).
     #[rhai_fn(name = "eq", return_raw)]
     pub fn eq(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
@@ -811,6 +848,11 @@ pub mod tensor_module {
     pub fn clamp(t: Tensor, min: FLOAT, max: FLOAT) -> TensorResult<Tensor> {
         t.0.f_clamp(min, max).map(Tensor).map_err(torch_error("clamp"))
     }
+    /// Limits every element to `[min, max]` (int bounds).
+    #[rhai_fn(name = "clamp", return_raw)]
+    pub fn clamp_i(t: Tensor, min: INT, max: INT) -> TensorResult<Tensor> {
+        t.0.f_clamp(min, max).map(Tensor).map_err(torch_error("clamp"))
+    }
     /// Limits every element to at least `min`.
     #[rhai_fn(return_raw)]
     pub fn clamp_min(t: Tensor, min: FLOAT) -> TensorResult<Tensor> {
@@ -825,6 +867,16 @@ pub mod tensor_module {
     #[rhai_fn(return_raw)]
     pub fn pow(t: Tensor, exponent: FLOAT) -> TensorResult<Tensor> {
         t.0.f_pow_tensor_scalar(exponent).map(Tensor).map_err(torch_error("pow"))
+    }
+    /// `t ** exponent`: every element raised to `exponent`.
+    #[rhai_fn(name = "**", return_raw)]
+    pub fn pow_op(t: Tensor, exponent: FLOAT) -> TensorResult<Tensor> {
+        pow(t, exponent)
+    }
+    /// `t ** exponent`: every element raised to an int `exponent`.
+    #[rhai_fn(name = "**", return_raw)]
+    pub fn pow_op_i(t: Tensor, exponent: INT) -> TensorResult<Tensor> {
+        pow_i(t, exponent)
     }
     /// Every element raised to an int `exponent`.
     #[rhai_fn(name = "pow", return_raw)]

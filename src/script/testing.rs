@@ -3,7 +3,7 @@
 //! A failed assertion is an ordinary script error, so it carries the
 //! file:line:col of the call like any other error.
 
-use super::tensor::from_dynamic;
+use super::tensor::from_dynamic_as;
 use rhai::plugin::*;
 use rhai::{Dynamic, EvalAltResult, FnPtr, NativeCallContext};
 
@@ -41,8 +41,13 @@ fn max_abs_diff(a: &Dynamic, b: &Dynamic) -> Result<(f64, String, String), Box<E
     if let (Ok(x), Ok(y)) = (number(a), number(b)) {
         return Ok(((x - y).abs(), x.to_string(), y.to_string()));
     }
-    let ta = from_dynamic(a)?;
-    let tb = from_dynamic(b)?;
+    // Arrays become float64 directly, so expected values keep every digit.
+    let as_tensor = |d: &Dynamic| match d.clone().try_cast::<super::tensor::Tensor>() {
+        Some(t) => Ok(t.0),
+        None => from_dynamic_as(d, Some(tch::Kind::Double)),
+    };
+    let ta = as_tensor(a)?;
+    let tb = as_tensor(b)?;
     if ta.numel() != 1 && tb.numel() != 1 && ta.size() != tb.size() {
         return Err(format!(
             "assert_close: shapes differ: {:?} vs {:?}",

@@ -1,0 +1,235 @@
+//! The `drive` binary end to end: version, check, run, --set, doc, bench.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn drive(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_drive"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env_remove("RUST_LOG")
+        .env_remove("DRIVE_STDLIB")
+        .output()
+        .expect("run the drive binary")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// A scratch folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("drive-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write(dir: &Path, name: &str, body: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, body).unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn version_lists_native_libraries_and_devices() {
+    let out = drive(&["--version"]);
+    assert!(out.status.success());
+    let stdout = text(&out.stdout);
+    assert!(stdout.starts_with(&format!("drive {}\n", env!("CARGO_PKG_VERSION"))), "{stdout}");
+    assert!(stdout.contains("libtorch 2.13.0"), "{stdout}");
+    assert!(stdout.contains("MuJoCo 3.17.0"), "{stdout}");
+    assert!(stdout.contains("devices: cpu"), "{stdout}");
+}
+
+#[test]
+fn check_reports_file_line_col_and_source_line() {
+    let dir = scratch("check-bad");
+    let bad = write(&dir, "bad.rhai", "let a = 1;\nprint(b);\n");
+    let out = drive(&["check", &bad]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains(&format!("--> {bad}:2:7")), "{stderr}");
+    assert!(stderr.contains("Undefined variable: b"), "{stderr}");
+    assert!(stderr.contains("2 | print(b);"), "{stderr}");
+
+    let syntax = write(&dir, "syntax.rhai", "let a = 1;\n\nlet b = (a + ;\n");
+    let out = drive(&["check", &syntax]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains(&format!("{syntax}:3:")), "{stderr}");
+    assert!(stderr.contains("let b = (a + ;"), "{stderr}");
+}
+
+#[test]
+fn check_compiles_imports_without_running() {
+    let dir = scratch("check-ok");
+    write(&dir, "helper.rhai", "fn f(x) { x + 1 }\n");
+    let main = write(
+        &dir,
+        "main.rhai",
+        "import \"helper\" as h;\nimport \"util\" as u;\nthrow \"check must not run this\";\n",
+    );
+    let out = drive(&["check", &main]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("(3 files compiled)"), "{}", text(&out.stdout));
+
+    write(&dir, "broken.rhai", "fn f(x) { x + }\n");
+    let uses_broken = write(&dir, "uses.rhai", "import \"broken\" as b;\n");
+    let out = drive(&["check", &uses_broken]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("broken.rhai:1:"), "{}", text(&out.stderr));
+
+    let missing = write(&dir, "missing.rhai", "\nimport \"nowhere_to_be_found\" as m;\n");
+    let out = drive(&["check", &missing]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("module `nowhere_to_be_found` not found"), "{stderr}");
+    assert!(stderr.contains(&format!("{missing}:2:")), "{stderr}");
+}
+
+#[test]
+fn run_on_a_missing_file_fails_clearly() {
+    let out = drive(&["run", "/no/such/dir/script.rhai"]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("cannot read script /no/such/dir/script.rhai: no such file"), "{stderr}");
+}
+
+#[test]
+fn run_reports_syntax_and_runtime_errors_with_location() {
+    let dir = scratch("run-errors");
+    let syntax = write(&dir, "syntax.rhai", "print(\"a\");\nlet = 3;\n");
+    let out = drive(&["run", &syntax]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stdout).is_empty(), "nothing runs when it does not compile");
+    assert!(text(&out.stderr).contains(&format!("{syntax}:2:")), "{}", text(&out.stderr));
+
+    let runtime = write(
+        &dir,
+        "runtime.rhai",
+        "print(\"before\");\nlet t = zeros([2, 3]);\nlet u = t.matmul(t);\nprint(\"after\");\n",
+    );
+    let out = drive(&["run", &runtime]);
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(text(&out.stdout), "before\n");
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("Tensor.matmul"), "{stderr}");
+    assert!(stderr.contains(&format!("--> {runtime}:3:")), "{stderr}");
+    assert!(stderr.contains("3 | let u = t.matmul(t);"), "{stderr}");
+
+    let assert_fails = write(&dir, "assert.rhai", "let x = 1;\n\nassert(x == 2, \"x is two\");\n");
+    let out = drive(&["run", &assert_fails]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("assertion failed: x is two"), "{stderr}");
+    assert!(stderr.contains(&format!("--> {assert_fails}:3:1")), "{stderr}");
+}
+
+#[test]
+fn operation_limit_stops_a_runaway_loop() {
+    let dir = scratch("runaway");
+    let script = write(&dir, "loop.rhai", "let n = 0;\nwhile true { n += 1; }\n");
+    let out = drive(&["run", &script, "--max-operations", "10000"]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("exceeded its operation limit of 10000 operations"), "{stderr}");
+    assert!(stderr.contains(&format!("--> {script}:2:")), "{stderr}");
+}
+
+#[test]
+fn set_values_reach_the_script_typed() {
+    let dir = scratch("set");
+    let script = write(
+        &dir,
+        "set.rhai",
+        "print(type_of(steps));\nprint(steps * 2);\nprint(setting(\"lr\", 0.1));\nprint(type_of(fast));\nprint(setting(\"env.task\", \"none\"));\nprint(name);\n",
+    );
+    let out = drive(&[
+        "run", &script, "--set", "steps=21", "--set", "lr=1", "--set", "fast=true", "--set",
+        "env.task=cheetah-run", "--set", "name='12'",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), "i64\n42\n1.0\nbool\ncheetah-run\n12\n");
+    assert!(!text(&out.stderr).contains("never read"), "{}", text(&out.stderr));
+
+    // A key the script never reads is most likely a typo: warn.
+    let out = drive(&["run", &script, "--set", "steps=1", "--set", "fast=false", "--set", "stpes=3", "--set", "name=x"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("--set stpes=... was never read"), "{stderr}");
+
+    // Malformed settings are usage errors.
+    let out = drive(&["run", &script, "--set", "novalue"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("expected key=value"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn seed_device_and_run_dir_reach_the_script() {
+    let dir = scratch("ctx");
+    let run_dir = dir.join("out");
+    let script = write(&dir, "ctx.rhai", "print(seed());\nprint(device());\nprint(run_dir());\n");
+    let out = drive(&["run", &script, "--seed", "42", "--device", "cpu", "--run-dir", run_dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), format!("42\ncpu\n{}\n", run_dir.display()));
+    assert!(run_dir.is_dir());
+
+    let out = drive(&["run", &script, "--device", "tpu"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("unknown device `tpu`"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn doc_lists_every_registered_function_with_its_docs() {
+    let rt = drive::runtime::Runtime::new(Default::default());
+    let names = rt.function_names();
+    assert!(names.len() > 100, "only {} functions registered", names.len());
+    let out = drive(&["doc"]);
+    assert!(out.status.success());
+    let doc = text(&out.stdout);
+    for name in &names {
+        let key = name.trim_start_matches("get$").trim_start_matches("set$");
+        assert!(doc.contains(&format!("### `{key}`")), "`drive doc` misses {name}");
+    }
+    // Every registered function says what it does (`///` comments).
+    let undocumented: Vec<String> = drive::script::docs::functions(rt.engine())
+        .into_iter()
+        .filter(|f| f.doc_comments.iter().all(|c| c.trim_start_matches('/').trim().is_empty()))
+        .map(|f| f.signature)
+        .collect();
+    assert!(undocumented.is_empty(), "functions without doc comments: {undocumented:#?}");
+    for expected in ["### `sigmoid`", "### `setting`", "### `assert_close`", "### Tensor", "`.shape -> array"] {
+        assert!(doc.contains(expected), "`drive doc` lacks {expected}");
+    }
+    assert!(!doc.contains("TensorResult"), "Rust type names leak into the docs");
+
+    let out = drive(&["doc", "logsumexp"]);
+    let filtered = text(&out.stdout);
+    assert!(filtered.contains("### `logsumexp`"), "{filtered}");
+    assert!(!filtered.contains("### `matmul`"), "{filtered}");
+
+    let out = drive(&["doc", "--json"]);
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("doc --json is JSON");
+    let listed = json["functions"].as_array().unwrap().len();
+    assert_eq!(listed, drive::script::docs::functions(rt.engine()).len());
+}
+
+#[test]
+fn bench_dispatch_reports_unknown_benches() {
+    let out = drive(&["bench", "no-such-bench"]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("unknown bench `no-such-bench`"), "{stderr}");
+    assert!(stderr.contains("env") && stderr.contains("learner"), "{stderr}");
+}
+
+#[test]
+fn no_command_prints_help() {
+    let out = drive(&[]);
+    assert_eq!(out.status.code(), Some(2));
+    let all = text(&out.stdout) + text(&out.stderr).as_str();
+    for command in ["run", "repl", "check", "doc", "bench"] {
+        assert!(all.contains(command), "{all}");
+    }
+}
