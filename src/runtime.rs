@@ -815,7 +815,7 @@ mod tests {
     fn kept_imports_outlive_their_input() {
         let (mut rt, _) = runtime(Limits::default());
         let ast = rt.compile_source("<repl:1>", "import \"util\" as u;", &Scope::new()).unwrap();
-        rt.eval_ast(&mut Scope::new(), &ast).unwrap();
+        let _ = rt.eval_ast(&mut Scope::new(), &ast).unwrap();
         assert_eq!(rt.keep_imports(&ast).unwrap(), vec!["u".to_string()]);
         let v = eval(&rt, "u::mean([2.0, 4.0])").unwrap();
         assert_eq!(v.as_float(), Ok(3.0));
