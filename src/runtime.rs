@@ -3,8 +3,9 @@
 //!
 //! [`Runtime::new`] builds it once: strict variables, sandbox [`Limits`],
 //! the script API of every layer (`script::register_all`), the run context
-//! (`--set`, seed, run dir), module imports, and Ctrl-C handling. The
-//! engine is not changed after that.
+//! (`--set`, seed, run dir), module imports, and Ctrl-C handling. After
+//! that only the REPL changes it, to keep its imports across inputs
+//! ([`Runtime::keep_imports`]).
 //!
 //! `import "name" as m;` looks for `name.rhai` in the importing file's
 //! folder, then in the override folder (`--stdlib DIR` or `DRIVE_STDLIB`),

@@ -233,3 +233,92 @@ fn no_command_prints_help() {
         assert!(all.contains(command), "{all}");
     }
 }
+
+/// Starts `drive run script`, waits for its first stdout line, sends
+/// `signal`, and returns (exit code, stdout, stderr).
+fn interrupt(script: &str, signal: &str) -> (Option<i32>, String, String) {
+    use std::io::{BufRead, BufReader, Read};
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_drive"))
+        .args(["run", script])
+        .env_remove("RUST_LOG")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    assert_eq!(first, "started\n");
+    let sent = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let status = child.wait().unwrap();
+    let mut rest = String::new();
+    stdout.read_to_string(&mut rest).unwrap();
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    (status.code(), first + rest.as_str(), stderr)
+}
+
+#[test]
+fn ctrl_c_stops_a_running_script_cleanly() {
+    let dir = scratch("sigint");
+    let script = write(&dir, "spin.rhai", "print(\"started\");\nlet n = 0;\nloop { n += 1; }\n");
+    let (code, _, stderr) = interrupt(&script, "-INT");
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted (Ctrl-C / SIGTERM); stopped between operations"), "{stderr}");
+    assert!(stderr.contains(&format!("--> {script}:3:")), "{stderr}");
+
+    // SIGTERM (a batch scheduler's stop) is handled the same way.
+    let (code, _, stderr) = interrupt(&script, "-TERM");
+    assert_eq!(code, Some(130), "{stderr}");
+}
+
+#[test]
+fn a_script_that_handles_interrupts_finishes_its_own_way() {
+    let dir = scratch("sigint-handled");
+    let script = write(
+        &dir,
+        "save.rhai",
+        "handle_interrupts(true);\nprint(\"started\");\nwhile !interrupted() { }\nprint(\"saved\");\n",
+    );
+    let (code, stdout, stderr) = interrupt(&script, "-INT");
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(stdout, "started\nsaved\n");
+}
+
+#[test]
+fn stdlib_override_folder_comes_before_the_embedded_one() {
+    let dir = scratch("stdlib");
+    let lib = dir.join("lib");
+    std::fs::create_dir_all(&lib).unwrap();
+    write(&lib, "util.rhai", "fn mean(xs) { -1.0 }\n");
+    let script = write(&dir, "s.rhai", "import \"util\" as u;\nprint(u::mean([1.0, 3.0]));\n");
+    let out = drive(&["run", &script]);
+    assert_eq!(text(&out.stdout), "2.0\n", "{}", text(&out.stderr));
+    let out = drive(&["run", &script, "--stdlib", lib.to_str().unwrap()]);
+    assert_eq!(text(&out.stdout), "-1.0\n", "{}", text(&out.stderr));
+}
+
+#[test]
+fn every_script_and_stdlib_module_compiles() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut checked = 0;
+    for dir in ["scripts", "stdlib"] {
+        let mut paths: Vec<PathBuf> = std::fs::read_dir(root.join(dir))
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "rhai"))
+            .collect();
+        paths.sort();
+        for path in paths {
+            let out = drive(&["check", path.to_str().unwrap()]);
+            assert!(out.status.success(), "{}:\n{}", path.display(), text(&out.stderr));
+            checked += 1;
+        }
+    }
+    assert!(checked >= 2, "scripts/walker.rhai and stdlib/util.rhai at least");
+}

@@ -220,7 +220,7 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
     FuncRegistration::new("setting")
         .with_params_info(["key: &str", "default: Dynamic", "Dynamic"])
-        .with_comments(&[
+        .with_comments([
             "/// The `--set key=value` given for `key`, typed like `default`; `default` when not given.",
             "/// An int given for a float default becomes a float; other mismatches are errors.",
         ])
@@ -228,7 +228,7 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
     FuncRegistration::new("setting")
         .with_params_info(["key: &str", "Dynamic"])
-        .with_comments(&["/// The `--set key=value` given for `key`; an error when it was not given."])
+        .with_comments(["/// The `--set key=value` given for `key`; an error when it was not given."])
         .register_into_engine(engine, move |key: &str| -> Result<Dynamic, Box<EvalAltResult>> {
             c.read.borrow_mut().insert(key.to_string());
             c.settings.get(key).cloned().ok_or_else(|| {
@@ -238,7 +238,7 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
     FuncRegistration::new("has_setting")
         .with_params_info(["key: &str", "bool"])
-        .with_comments(&["/// Whether `--set key=...` was given."])
+        .with_comments(["/// Whether `--set key=...` was given."])
         .register_into_engine(engine, move |key: &str| {
             c.read.borrow_mut().insert(key.to_string());
             c.settings.get(key).is_some()
@@ -246,7 +246,7 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
     FuncRegistration::new("settings")
         .with_params_info(["Map"])
-        .with_comments(&["/// Every `--set` value, as a map from key to typed value."])
+        .with_comments(["/// Every `--set` value, as a map from key to typed value."])
         .register_into_engine(engine, move || -> Map {
             let mut read = c.read.borrow_mut();
             c.settings
@@ -261,26 +261,26 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let seed = ctx.seed;
     FuncRegistration::new("seed")
         .with_params_info(["INT"])
-        .with_comments(&["/// The run's seed (`--seed`, default 0); libtorch and `random()` are seeded with it."])
+        .with_comments(["/// The run's seed (`--seed`, default 0); libtorch and `random()` are seeded with it."])
         .register_into_engine(engine, move || seed as INT);
     FuncRegistration::new("device")
         .with_params_info(["String"])
-        .with_comments(&["/// The default device new tensors go to: `\"cpu\"` or `\"cuda:N\"` (`--device`)."])
+        .with_comments(["/// The default device new tensors go to: `\"cpu\"` or `\"cuda:N\"` (`--device`)."])
         .register_into_engine(engine, || crate::device::device_name(crate::device::default_device()));
     let c = ctx.clone();
     FuncRegistration::new("run_dir")
         .with_params_info(["String"])
-        .with_comments(&[
+        .with_comments([
             "/// The run's output folder (`--run-dir`, default `runs/<script>/<utc time>`), created on first use.",
         ])
         .register_into_engine(engine, move || c.run_dir());
     FuncRegistration::new("interrupted")
         .with_params_info(["bool"])
-        .with_comments(&["/// Whether Ctrl-C (or SIGTERM) has been received."])
+        .with_comments(["/// Whether Ctrl-C (or SIGTERM) has been received."])
         .register_into_engine(engine, crate::runtime::interrupted);
     FuncRegistration::new("handle_interrupts")
         .with_params_info(["on: bool", "()"])
-        .with_comments(&[
+        .with_comments([
             "/// With `true`, the first Ctrl-C only sets `interrupted()` so the script can save and stop;",
             "/// a second Ctrl-C stops the script. With `false` (the default) the first one stops it.",
         ])
@@ -288,12 +288,12 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
     FuncRegistration::new("random")
         .with_params_info(["FLOAT"])
-        .with_comments(&["/// A uniform number in [0, 1) from the run's seeded generator."])
+        .with_comments(["/// A uniform number in [0, 1) from the run's seeded generator."])
         .register_into_engine(engine, move || -> FLOAT { c.rng.borrow_mut().random() });
     let c = ctx.clone();
     FuncRegistration::new("random_int")
         .with_params_info(["low: INT", "high: INT", "INT"])
-        .with_comments(&["/// A uniform int in [low, high) from the run's seeded generator."])
+        .with_comments(["/// A uniform int in [low, high) from the run's seeded generator."])
         .register_into_engine(engine, move |low: INT, high: INT| -> Result<INT, Box<EvalAltResult>> {
             if high <= low {
                 return Err(format!("random_int: empty range [{low}, {high})").into());
@@ -303,17 +303,17 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx;
     FuncRegistration::new("random_normal")
         .with_params_info(["FLOAT"])
-        .with_comments(&["/// A standard Normal number from the run's seeded generator."])
+        .with_comments(["/// A standard Normal number from the run's seeded generator."])
         .register_into_engine(engine, move || -> FLOAT {
             rand_distr::StandardNormal.sample(&mut *c.rng.borrow_mut())
         });
     FuncRegistration::new("info")
         .with_params_info(["message: &str", "()"])
-        .with_comments(&["/// Logs `message` at info level (stderr; see `-v` and RUST_LOG)."])
+        .with_comments(["/// Logs `message` at info level (stderr; see `-v` and RUST_LOG)."])
         .register_into_engine(engine, |message: &str| tracing::info!(target: "script", "{message}"));
     FuncRegistration::new("warn")
         .with_params_info(["message: &str", "()"])
-        .with_comments(&["/// Logs `message` at warning level."])
+        .with_comments(["/// Logs `message` at warning level."])
         .register_into_engine(engine, |message: &str| tracing::warn!(target: "script", "{message}"));
 }
 
