@@ -36,7 +36,10 @@ fn version_lists_native_libraries_and_devices() {
     let out = drive(&["--version"]);
     assert!(out.status.success());
     let stdout = text(&out.stdout);
-    assert!(stdout.starts_with(&format!("drive {}\n", env!("CARGO_PKG_VERSION"))), "{stdout}");
+    assert!(
+        stdout.starts_with(&format!("drive {}\n", env!("CARGO_PKG_VERSION"))),
+        "{stdout}"
+    );
     assert!(stdout.contains("libtorch 2.13.0"), "{stdout}");
     assert!(stdout.contains("MuJoCo 3.17.0"), "{stdout}");
     assert!(stdout.contains("devices: cpu"), "{stdout}");
@@ -72,19 +75,34 @@ fn check_compiles_imports_without_running() {
     );
     let out = drive(&["check", &main]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(text(&out.stdout).contains("(3 files compiled)"), "{}", text(&out.stdout));
+    assert!(
+        text(&out.stdout).contains("(3 files compiled)"),
+        "{}",
+        text(&out.stdout)
+    );
 
     write(&dir, "broken.rhai", "fn f(x) { x + }\n");
     let uses_broken = write(&dir, "uses.rhai", "import \"broken\" as b;\n");
     let out = drive(&["check", &uses_broken]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("broken.rhai:1:"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("broken.rhai:1:"),
+        "{}",
+        text(&out.stderr)
+    );
 
-    let missing = write(&dir, "missing.rhai", "\nimport \"nowhere_to_be_found\" as m;\n");
+    let missing = write(
+        &dir,
+        "missing.rhai",
+        "\nimport \"nowhere_to_be_found\" as m;\n",
+    );
     let out = drive(&["check", &missing]);
     assert_eq!(out.status.code(), Some(1));
     let stderr = text(&out.stderr);
-    assert!(stderr.contains("module `nowhere_to_be_found` not found"), "{stderr}");
+    assert!(
+        stderr.contains("module `nowhere_to_be_found` not found"),
+        "{stderr}"
+    );
     assert!(stderr.contains(&format!("{missing}:2:")), "{stderr}");
 }
 
@@ -93,7 +111,10 @@ fn run_on_a_missing_file_fails_clearly() {
     let out = drive(&["run", "/no/such/dir/script.rhai"]);
     assert_eq!(out.status.code(), Some(1));
     let stderr = text(&out.stderr);
-    assert!(stderr.contains("cannot read script /no/such/dir/script.rhai: no such file"), "{stderr}");
+    assert!(
+        stderr.contains("cannot read script /no/such/dir/script.rhai: no such file"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -102,8 +123,15 @@ fn run_reports_syntax_and_runtime_errors_with_location() {
     let syntax = write(&dir, "syntax.rhai", "print(\"a\");\nlet = 3;\n");
     let out = drive(&["run", &syntax]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stdout).is_empty(), "nothing runs when it does not compile");
-    assert!(text(&out.stderr).contains(&format!("{syntax}:2:")), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).is_empty(),
+        "nothing runs when it does not compile"
+    );
+    assert!(
+        text(&out.stderr).contains(&format!("{syntax}:2:")),
+        "{}",
+        text(&out.stderr)
+    );
 
     let runtime = write(
         &dir,
@@ -118,12 +146,19 @@ fn run_reports_syntax_and_runtime_errors_with_location() {
     assert!(stderr.contains(&format!("--> {runtime}:3:")), "{stderr}");
     assert!(stderr.contains("3 | let u = t.matmul(t);"), "{stderr}");
 
-    let assert_fails = write(&dir, "assert.rhai", "let x = 1;\n\nassert(x == 2, \"x is two\");\n");
+    let assert_fails = write(
+        &dir,
+        "assert.rhai",
+        "let x = 1;\n\nassert(x == 2, \"x is two\");\n",
+    );
     let out = drive(&["run", &assert_fails]);
     assert_eq!(out.status.code(), Some(1));
     let stderr = text(&out.stderr);
     assert!(stderr.contains("assertion failed: x is two"), "{stderr}");
-    assert!(stderr.contains(&format!("--> {assert_fails}:3:1")), "{stderr}");
+    assert!(
+        stderr.contains(&format!("--> {assert_fails}:3:1")),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -133,7 +168,10 @@ fn operation_limit_stops_a_runaway_loop() {
     let out = drive(&["run", &script, "--max-operations", "10000"]);
     assert_eq!(out.status.code(), Some(1));
     let stderr = text(&out.stderr);
-    assert!(stderr.contains("exceeded its operation limit of 10000 operations"), "{stderr}");
+    assert!(
+        stderr.contains("exceeded its operation limit of 10000 operations"),
+        "{stderr}"
+    );
     assert!(stderr.contains(&format!("--> {script}:2:")), "{stderr}");
 }
 
@@ -146,63 +184,138 @@ fn set_values_reach_the_script_typed() {
         "print(type_of(steps));\nprint(steps * 2);\nprint(setting(\"lr\", 0.1));\nprint(type_of(fast));\nprint(setting(\"env.task\", \"none\"));\nprint(name);\n",
     );
     let out = drive(&[
-        "run", &script, "--set", "steps=21", "--set", "lr=1", "--set", "fast=true", "--set",
-        "env.task=cheetah-run", "--set", "name='12'",
+        "run",
+        &script,
+        "--set",
+        "steps=21",
+        "--set",
+        "lr=1",
+        "--set",
+        "fast=true",
+        "--set",
+        "env.task=cheetah-run",
+        "--set",
+        "name='12'",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(text(&out.stdout), "i64\n42\n1.0\nbool\ncheetah-run\n12\n");
-    assert!(!text(&out.stderr).contains("never read"), "{}", text(&out.stderr));
+    assert!(
+        !text(&out.stderr).contains("never read"),
+        "{}",
+        text(&out.stderr)
+    );
 
     // A key the script never reads is most likely a typo: warn.
-    let out = drive(&["run", &script, "--set", "steps=1", "--set", "fast=false", "--set", "stpes=3", "--set", "name=x"]);
+    let out = drive(&[
+        "run",
+        &script,
+        "--set",
+        "steps=1",
+        "--set",
+        "fast=false",
+        "--set",
+        "stpes=3",
+        "--set",
+        "name=x",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stderr = text(&out.stderr);
-    assert!(stderr.contains("--set stpes=... was never read"), "{stderr}");
+    assert!(
+        stderr.contains("--set stpes=... was never read"),
+        "{stderr}"
+    );
 
     // Malformed settings are usage errors.
     let out = drive(&["run", &script, "--set", "novalue"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("expected key=value"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("expected key=value"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
 fn seed_device_and_run_dir_reach_the_script() {
     let dir = scratch("ctx");
     let run_dir = dir.join("out");
-    let script = write(&dir, "ctx.rhai", "print(seed());\nprint(device());\nprint(run_dir());\n");
-    let out = drive(&["run", &script, "--seed", "42", "--device", "cpu", "--run-dir", run_dir.to_str().unwrap()]);
+    let script = write(
+        &dir,
+        "ctx.rhai",
+        "print(seed());\nprint(device());\nprint(run_dir());\n",
+    );
+    let out = drive(&[
+        "run",
+        &script,
+        "--seed",
+        "42",
+        "--device",
+        "cpu",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert_eq!(text(&out.stdout), format!("42\ncpu\n{}\n", run_dir.display()));
+    assert_eq!(
+        text(&out.stdout),
+        format!("42\ncpu\n{}\n", run_dir.display())
+    );
     assert!(run_dir.is_dir());
 
     let out = drive(&["run", &script, "--device", "tpu"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("unknown device `tpu`"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("unknown device `tpu`"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
 fn doc_lists_every_registered_function_with_its_docs() {
     let rt = drive::runtime::Runtime::new(Default::default());
     let names = rt.function_names();
-    assert!(names.len() > 100, "only {} functions registered", names.len());
+    assert!(
+        names.len() > 100,
+        "only {} functions registered",
+        names.len()
+    );
     let out = drive(&["doc"]);
     assert!(out.status.success());
     let doc = text(&out.stdout);
     for name in &names {
         let key = name.trim_start_matches("get$").trim_start_matches("set$");
-        assert!(doc.contains(&format!("### `{key}`")), "`drive doc` misses {name}");
+        assert!(
+            doc.contains(&format!("### `{key}`")),
+            "`drive doc` misses {name}"
+        );
     }
     // Every registered function says what it does (`///` comments).
     let undocumented: Vec<String> = drive::script::docs::functions(rt.engine())
         .into_iter()
-        .filter(|f| f.doc_comments.iter().all(|c| c.trim_start_matches('/').trim().is_empty()))
+        .filter(|f| {
+            f.doc_comments
+                .iter()
+                .all(|c| c.trim_start_matches('/').trim().is_empty())
+        })
         .map(|f| f.signature)
         .collect();
-    assert!(undocumented.is_empty(), "functions without doc comments: {undocumented:#?}");
-    for expected in ["### `sigmoid`", "### `setting`", "### `assert_close`", "### Tensor", "`.shape -> array"] {
+    assert!(
+        undocumented.is_empty(),
+        "functions without doc comments: {undocumented:#?}"
+    );
+    for expected in [
+        "### `sigmoid`",
+        "### `setting`",
+        "### `assert_close`",
+        "### Tensor",
+        "`.shape -> array",
+    ] {
         assert!(doc.contains(expected), "`drive doc` lacks {expected}");
     }
-    assert!(!doc.contains("TensorResult"), "Rust type names leak into the docs");
+    assert!(
+        !doc.contains("TensorResult"),
+        "Rust type names leak into the docs"
+    );
 
     let out = drive(&["doc", "logsumexp"]);
     let filtered = text(&out.stdout);
@@ -221,7 +334,10 @@ fn bench_dispatch_reports_unknown_benches() {
     assert_eq!(out.status.code(), Some(2));
     let stderr = text(&out.stderr);
     assert!(stderr.contains("unknown bench `no-such-bench`"), "{stderr}");
-    assert!(stderr.contains("env") && stderr.contains("learner"), "{stderr}");
+    assert!(
+        stderr.contains("env") && stderr.contains("learner"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -259,17 +375,29 @@ fn interrupt(script: &str, signal: &str) -> (Option<i32>, String, String) {
     let mut rest = String::new();
     stdout.read_to_string(&mut rest).unwrap();
     let mut stderr = String::new();
-    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
     (status.code(), first + rest.as_str(), stderr)
 }
 
 #[test]
 fn ctrl_c_stops_a_running_script_cleanly() {
     let dir = scratch("sigint");
-    let script = write(&dir, "spin.rhai", "print(\"started\");\nlet n = 0;\nloop { n += 1; }\n");
+    let script = write(
+        &dir,
+        "spin.rhai",
+        "print(\"started\");\nlet n = 0;\nloop { n += 1; }\n",
+    );
     let (code, _, stderr) = interrupt(&script, "-INT");
     assert_eq!(code, Some(130), "{stderr}");
-    assert!(stderr.contains("interrupted (Ctrl-C / SIGTERM); stopped between operations"), "{stderr}");
+    assert!(
+        stderr.contains("interrupted (Ctrl-C / SIGTERM); stopped between operations"),
+        "{stderr}"
+    );
     assert!(stderr.contains(&format!("--> {script}:3:")), "{stderr}");
 
     // SIGTERM (a batch scheduler's stop) is handled the same way.
@@ -296,7 +424,11 @@ fn stdlib_override_folder_comes_before_the_embedded_one() {
     let lib = dir.join("lib");
     std::fs::create_dir_all(&lib).unwrap();
     write(&lib, "util.rhai", "fn mean(xs) { -1.0 }\n");
-    let script = write(&dir, "s.rhai", "import \"util\" as u;\nprint(u::mean([1.0, 3.0]));\n");
+    let script = write(
+        &dir,
+        "s.rhai",
+        "import \"util\" as u;\nprint(u::mean([1.0, 3.0]));\n",
+    );
     let out = drive(&["run", &script]);
     assert_eq!(text(&out.stdout), "2.0\n", "{}", text(&out.stderr));
     let out = drive(&["run", &script, "--stdlib", lib.to_str().unwrap()]);
@@ -316,9 +448,17 @@ fn every_script_and_stdlib_module_compiles() {
         paths.sort();
         for path in paths {
             let out = drive(&["check", path.to_str().unwrap()]);
-            assert!(out.status.success(), "{}:\n{}", path.display(), text(&out.stderr));
+            assert!(
+                out.status.success(),
+                "{}:\n{}",
+                path.display(),
+                text(&out.stderr)
+            );
             checked += 1;
         }
     }
-    assert!(checked >= 2, "scripts/walker.rhai and stdlib/util.rhai at least");
+    assert!(
+        checked >= 2,
+        "scripts/walker.rhai and stdlib/util.rhai at least"
+    );
 }

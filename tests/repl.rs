@@ -24,7 +24,12 @@ fn repl(input: &str, args: &[&str], env: &[(&str, &str)]) -> Session {
         cmd.env(k, v);
     }
     let mut child = cmd.spawn().expect("start drive repl");
-    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     Session {
         stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -72,7 +77,11 @@ fn scope_persists_multiline_input_continues_and_errors_do_not_end_it() {
          x is 20\n\
          => 20\n"
     );
-    assert!(s.stderr.contains("Undefined variable: undefined_thing"), "{}", s.stderr);
+    assert!(
+        s.stderr.contains("Undefined variable: undefined_thing"),
+        "{}",
+        s.stderr
+    );
     assert!(s.stderr.contains("--> <repl:4>:1:1"), "{}", s.stderr);
     assert!(s.stderr.contains("Tensor.add"), "{}", s.stderr);
 }
@@ -90,8 +99,18 @@ fn load_script_and_imports_persist() {
         &[],
         &[],
     );
-    assert_eq!(s.stdout, format!("loaded {helper}\n=> 6\n=> 3.0\n=> 2\n"), "{}", s.stderr);
-    assert!(s.stderr.contains("cannot read script /no/such/file.rhai: no such file"), "{}", s.stderr);
+    assert_eq!(
+        s.stdout,
+        format!("loaded {helper}\n=> 6\n=> 3.0\n=> 2\n"),
+        "{}",
+        s.stderr
+    );
+    assert!(
+        s.stderr
+            .contains("cannot read script /no/such/file.rhai: no such file"),
+        "{}",
+        s.stderr
+    );
 
     let s = repl("inc(loaded) * 10\n", &["--script", &helper], &[]);
     assert_eq!(s.stdout, "=> 60\n", "{}", s.stderr);
@@ -99,18 +118,30 @@ fn load_script_and_imports_persist() {
 
 #[test]
 fn settings_reach_the_session() {
-    let s = repl("k * 2\nsetting(\"lr\", 0.5)\n", &["--set", "k=3", "--set", "lr=0.25"], &[]);
+    let s = repl(
+        "k * 2\nsetting(\"lr\", 0.5)\n",
+        &["--set", "k=3", "--set", "lr=0.25"],
+        &[],
+    );
     assert_eq!(s.stdout, "=> 6\n=> 0.25\n", "{}", s.stderr);
 }
 
 #[test]
 fn help_and_unknown_commands() {
-    let s = repl(":help\n:help sigmoid\n:frobnicate\n:vars\nlet a = 1;\n:vars\n", &[], &[]);
+    let s = repl(
+        ":help\n:help sigmoid\n:frobnicate\n:vars\nlet a = 1;\n:vars\n",
+        &[],
+        &[],
+    );
     assert!(s.stdout.contains(":type EXPR"), "{}", s.stdout);
     assert!(s.stdout.contains("### `sigmoid`"), "{}", s.stdout);
     assert!(s.stdout.contains("(no variables)"), "{}", s.stdout);
     assert!(s.stdout.contains("let a: i64"), "{}", s.stdout);
-    assert!(s.stderr.contains("unknown command `:frobnicate`"), "{}", s.stderr);
+    assert!(
+        s.stderr.contains("unknown command `:frobnicate`"),
+        "{}",
+        s.stderr
+    );
 }
 
 #[test]
@@ -125,7 +156,11 @@ fn unfinished_input_at_the_end_is_reported() {
 fn history_is_written_when_asked_for() {
     let dir = scratch("history");
     let file = dir.join("history");
-    let s = repl("let a = 1;\nfn g(x) {\n  x\n}\na + 1\n", &[], &[("DRIVE_HISTORY", file.to_str().unwrap())]);
+    let s = repl(
+        "let a = 1;\nfn g(x) {\n  x\n}\na + 1\n",
+        &[],
+        &[("DRIVE_HISTORY", file.to_str().unwrap())],
+    );
     assert_eq!(s.stdout, "=> 2\n", "{}", s.stderr);
     let history = std::fs::read_to_string(&file).expect("history file written");
     assert!(history.contains("let a = 1;"), "{history}");

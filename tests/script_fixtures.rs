@@ -43,7 +43,9 @@ fn parse_header(text: &str) -> Result<Header, String> {
         if line.is_empty() {
             continue;
         }
-        let Some(comment) = line.strip_prefix("//") else { break };
+        let Some(comment) = line.strip_prefix("//") else {
+            break;
+        };
         let comment = comment.trim_start_matches(['/', '!']).trim();
         if let Some(v) = comment.strip_prefix("expect-error:") {
             header.expect_error.push(v.trim().to_string());
@@ -55,21 +57,27 @@ fn parse_header(text: &str) -> Result<Header, String> {
                     .map_err(|e| format!("bad `max-operations:` header: {e}"))?,
             );
         } else if let Some(v) = comment.strip_prefix("set:") {
-            header.settings.extend(v.split_whitespace().map(str::to_string));
+            header
+                .settings
+                .extend(v.split_whitespace().map(str::to_string));
         }
     }
     Ok(header)
 }
 
 fn discover(dir: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
     paths.sort();
     for path in paths {
         if path.is_dir() {
             discover(&path, out);
         } else if path.extension().is_some_and(|e| e == "rhai")
-            && !path.file_name().is_some_and(|n| n.to_string_lossy().starts_with('_'))
+            && !path
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with('_'))
         {
             out.push(path);
         }
@@ -80,7 +88,8 @@ fn discover(dir: &Path, out: &mut Vec<PathBuf>) {
 fn run_case(path: PathBuf, run_dir: PathBuf) -> Result<(), String> {
     let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read: {e}"))?;
     let header = parse_header(&text)?;
-    let settings = Settings::parse(&header.settings).map_err(|e| format!("bad `set:` header: {e}"))?;
+    let settings =
+        Settings::parse(&header.settings).map_err(|e| format!("bad `set:` header: {e}"))?;
     let output = Rc::new(RefCell::new(String::new()));
     drive::device::set_default_device(tch::Device::Cpu);
     drive::device::set_seed(0);
@@ -118,7 +127,11 @@ fn run_case(path: PathBuf, run_dir: PathBuf) -> Result<(), String> {
         ))),
         Err(e) => {
             let report = e.to_string();
-            match header.expect_error.iter().find(|x| !report.contains(x.as_str())) {
+            match header
+                .expect_error
+                .iter()
+                .find(|x| !report.contains(x.as_str()))
+            {
                 None => Ok(()),
                 Some(missing) => Err(with_output(format!(
                     "expected the error to contain `{missing}`, got:\n{report}"
@@ -153,12 +166,7 @@ fn main() -> ExitCode {
     }
     let mut files = Vec::new();
     discover(Path::new("tests/scripts"), &mut files);
-    let name_of = |p: &Path| {
-        p.strip_prefix("tests")
-            .unwrap_or(p)
-            .display()
-            .to_string()
-    };
+    let name_of = |p: &Path| p.strip_prefix("tests").unwrap_or(p).display().to_string();
     let total = files.len();
     let selected: Vec<PathBuf> = files
         .into_iter()
@@ -205,11 +213,17 @@ fn main() -> ExitCode {
                         .cloned()
                         .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
                         .unwrap_or_else(|| "(no message)".into());
-                    Err(format!("panicked (a bug in drive, never in the script): {msg}"))
+                    Err(format!(
+                        "panicked (a bug in drive, never in the script): {msg}"
+                    ))
                 })
             });
         let secs = case_started.elapsed().as_secs_f64();
-        let timing = if secs >= 1.0 { format!(" ({secs:.1}s)") } else { String::new() };
+        let timing = if secs >= 1.0 {
+            format!(" ({secs:.1}s)")
+        } else {
+            String::new()
+        };
         match outcome {
             Ok(()) => {
                 println!("test {name} ... ok{timing}");

@@ -17,8 +17,14 @@ pub fn run(what: &str, args: &[String]) -> anyhow::Result<()> {
     match what {
         "env" | "learner" => bail!("bench `{what}` is not built into this binary yet"),
         other => {
-            let known: Vec<String> = BENCHES.iter().map(|(n, d)| format!("  {n:<8} {d}")).collect();
-            bail!("unknown bench `{other}`; the benches are:\n{}", known.join("\n"))
+            let known: Vec<String> = BENCHES
+                .iter()
+                .map(|(n, d)| format!("  {n:<8} {d}"))
+                .collect();
+            bail!(
+                "unknown bench `{other}`; the benches are:\n{}",
+                known.join("\n")
+            )
         }
     }
 }

@@ -21,7 +21,11 @@ use std::path::{Path, PathBuf};
 
 /// drive: a scriptable runtime for DRIVE (distributional model-based RL).
 #[derive(Parser, Debug)]
-#[command(name = "drive", disable_version_flag = true, arg_required_else_help = true)]
+#[command(
+    name = "drive",
+    disable_version_flag = true,
+    arg_required_else_help = true
+)]
 pub struct Cli {
     /// Print the version, the libtorch and MuJoCo versions, and the devices found.
     #[arg(short = 'V', long)]
@@ -258,7 +262,10 @@ fn dispatch(command: Command) -> anyhow::Result<i32> {
             if json {
                 println!("{}", doc_json(rt.engine(), filter.as_deref())?);
             } else {
-                print!("{}", crate::script::docs::markdown(rt.engine(), filter.as_deref()));
+                print!(
+                    "{}",
+                    crate::script::docs::markdown(rt.engine(), filter.as_deref())
+                );
             }
             Ok(0)
         }
@@ -272,13 +279,19 @@ fn dispatch(command: Command) -> anyhow::Result<i32> {
 /// The metadata JSON, keeping only functions whose name contains `filter`.
 fn doc_json(engine: &rhai::Engine, filter: Option<&str>) -> anyhow::Result<String> {
     let text = crate::script::docs::json(engine);
-    let Some(filter) = filter else { return Ok(text) };
+    let Some(filter) = filter else {
+        return Ok(text);
+    };
     let mut value: serde_json::Value = serde_json::from_str(&text)?;
     if let Some(functions) = value.get_mut("functions").and_then(|f| f.as_array_mut()) {
         functions.retain(|f| f["name"].as_str().is_some_and(|n| n.contains(filter)));
     }
     if let Some(types) = value.get_mut("customTypes").and_then(|f| f.as_array_mut()) {
-        types.retain(|t| t["displayName"].as_str().is_some_and(|n| n.contains(filter)));
+        types.retain(|t| {
+            t["displayName"]
+                .as_str()
+                .is_some_and(|n| n.contains(filter))
+        });
     }
     Ok(serde_json::to_string_pretty(&value)?)
 }
@@ -290,12 +303,24 @@ mod tests {
     #[test]
     fn parses_run_with_settings() {
         let cli = Cli::try_parse_from([
-            "drive", "run", "a.rhai", "--set", "lr=1e-3", "--set", "task=walker-walk", "--seed", "7",
-            "--device", "cpu", "-v",
+            "drive",
+            "run",
+            "a.rhai",
+            "--set",
+            "lr=1e-3",
+            "--set",
+            "task=walker-walk",
+            "--seed",
+            "7",
+            "--device",
+            "cpu",
+            "-v",
         ])
         .unwrap();
         assert_eq!(cli.verbose, 1);
-        let Some(Command::Run { script, opts }) = cli.command else { panic!("not run") };
+        let Some(Command::Run { script, opts }) = cli.command else {
+            panic!("not run")
+        };
         assert_eq!(script, PathBuf::from("a.rhai"));
         assert_eq!(opts.set, ["lr=1e-3", "task=walker-walk"]);
         assert_eq!(opts.seed, 7);
@@ -303,8 +328,11 @@ mod tests {
 
     #[test]
     fn bench_takes_trailing_args() {
-        let cli = Cli::try_parse_from(["drive", "bench", "env", "--steps", "10", "walker"]).unwrap();
-        let Some(Command::Bench { what, args }) = cli.command else { panic!("not bench") };
+        let cli =
+            Cli::try_parse_from(["drive", "bench", "env", "--steps", "10", "walker"]).unwrap();
+        let Some(Command::Bench { what, args }) = cli.command else {
+            panic!("not bench")
+        };
         assert_eq!(what, "env");
         assert_eq!(args, ["--steps", "10", "walker"]);
     }

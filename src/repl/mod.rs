@@ -152,7 +152,9 @@ impl Session {
                 if docs.contains("\n### ") {
                     Reply::Out(docs)
                 } else {
-                    Reply::Err(format!("no function or type named like `{arg}` (see `drive doc`)"))
+                    Reply::Err(format!(
+                        "no function or type named like `{arg}` (see `drive doc`)"
+                    ))
                 }
             }
             "t" | "type" if arg.is_empty() => Reply::Err("usage: :type EXPR".into()),
@@ -207,7 +209,8 @@ impl Session {
     /// Runs a script file in the session (`:load`, `--script`).
     pub fn load(&mut self, path: &Path) -> Result<(), ScriptError> {
         let text = crate::runtime::read_script(path)?;
-        self.eval_named(&path.display().to_string(), &text).map(|_| ())
+        self.eval_named(&path.display().to_string(), &text)
+            .map(|_| ())
     }
 
     /// `:type EXPR`: evaluates `expr` on a copy of the scope.
@@ -230,7 +233,11 @@ impl Session {
                 crate::device::device_name(t.0.device())
             );
         }
-        let name = self.rt.engine().map_type_name(value.type_name()).to_string();
+        let name = self
+            .rt
+            .engine()
+            .map_type_name(value.type_name())
+            .to_string();
         if let Some(items) = value.read_lock::<rhai::Array>() {
             return format!("{name} ({} items)", items.len());
         }
@@ -257,7 +264,11 @@ impl Session {
             .rt
             .function_names()
             .into_iter()
-            .map(|n| n.trim_start_matches("get$").trim_start_matches("set$").to_string())
+            .map(|n| {
+                n.trim_start_matches("get$")
+                    .trim_start_matches("set$")
+                    .to_string()
+            })
             .filter(|n| n.starts_with(|c: char| c.is_alphabetic() || c == '_') && !n.contains('$'))
             .collect();
         words.extend(KEYWORDS.iter().map(|k| k.to_string()));
@@ -344,7 +355,11 @@ pub fn complete_word(words: &[String], line: &str, pos: usize) -> (usize, Vec<St
     if prefix.is_empty() {
         return (pos, Vec::new());
     }
-    let found = words.iter().filter(|w| w.starts_with(prefix)).cloned().collect();
+    let found = words
+        .iter()
+        .filter(|w| w.starts_with(prefix))
+        .cloned()
+        .collect();
     (start, found)
 }
 
@@ -452,7 +467,8 @@ fn interactive(session: &mut Session) -> anyhow::Result<()> {
         .auto_add_history(false)
         .completion_type(rustyline::CompletionType::List)
         .build();
-    let mut rl: rustyline::Editor<ReplHelper, DefaultHistory> = rustyline::Editor::with_config(config)?;
+    let mut rl: rustyline::Editor<ReplHelper, DefaultHistory> =
+        rustyline::Editor::with_config(config)?;
     rl.set_helper(Some(ReplHelper {
         words: session.completions(),
     }));
@@ -468,7 +484,11 @@ fn interactive(session: &mut Session) -> anyhow::Result<()> {
     );
     let mut buffer = String::new();
     loop {
-        let prompt = if buffer.is_empty() { "drive> " } else { "  ...> " };
+        let prompt = if buffer.is_empty() {
+            "drive> "
+        } else {
+            "  ...> "
+        };
         match rl.readline(prompt) {
             Ok(line) => {
                 if !buffer.is_empty() {
@@ -525,7 +545,10 @@ mod tests {
         assert!(s.is_incomplete("let a = [1,\n2,"));
         assert!(s.is_incomplete("let s = \"abc"));
         assert!(!s.is_incomplete("fn f(x) { x }"));
-        assert!(!s.is_incomplete("let a = ;"), "a plain syntax error is not unfinished");
+        assert!(
+            !s.is_incomplete("let a = ;"),
+            "a plain syntax error is not unfinished"
+        );
         assert!(!s.is_incomplete("let s = \"{\";"));
         assert!(!s.is_incomplete(":type {"));
     }
@@ -539,7 +562,10 @@ mod tests {
         assert!(matches!(s.handle("no_such_var + 1"), Reply::Err(e) if e.contains("<repl:4>:1:1")));
         assert_eq!(s.handle("x"), Reply::Out("=> 20".into()));
         assert_eq!(s.handle(":type x"), Reply::Out("i64".into()));
-        assert_eq!(s.handle(":type zeros([2, 3])"), Reply::Out("Tensor [2, 3] float32 cpu".into()));
+        assert_eq!(
+            s.handle(":type zeros([2, 3])"),
+            Reply::Out("Tensor [2, 3] float32 cpu".into())
+        );
         assert_eq!(s.handle(":quit"), Reply::Quit);
     }
 
@@ -556,6 +582,9 @@ mod tests {
         assert_eq!(found, vec!["logsumexp".to_string()]);
         let (start, found) = complete_word(&words, ":ty", 3);
         assert_eq!((start, found), (0, vec![":type".to_string()]));
-        assert!(words.contains(&"shape".to_string()), "properties complete too");
+        assert!(
+            words.contains(&"shape".to_string()),
+            "properties complete too"
+        );
     }
 }
