@@ -309,6 +309,8 @@ fn doc_lists_every_registered_function_with_its_docs() {
         "### `assert_close`",
         "### Tensor",
         "`.shape -> array",
+        "### module `util`",
+        "- `util::mean(xs)`: The mean of an array of numbers",
     ] {
         assert!(doc.contains(expected), "`drive doc` lacks {expected}");
     }

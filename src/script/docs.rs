@@ -220,6 +220,52 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
             }
         }
     }
+    out += &stdlib_markdown(engine, &keep);
+    out
+}
+
+/// The public functions of the script modules embedded from `stdlib/`,
+/// with their `///` comments (a module that does not compile says so).
+fn stdlib_markdown(engine: &Engine, keep: &dyn Fn(&str) -> bool) -> String {
+    let mut out = String::from("\n## Standard library modules\n\n");
+    out += "Script modules embedded in the binary (`stdlib/`): `import \"name\" as m;`, then `m::f(...)`.\n";
+    for (module, text) in crate::runtime::EMBEDDED_STDLIB {
+        let ast = match engine.compile(text) {
+            Ok(ast) => ast,
+            Err(e) => {
+                out += &format!("\n### module `{module}`\n\n(does not compile: {e})\n");
+                continue;
+            }
+        };
+        let mut fns: Vec<_> = ast
+            .iter_functions()
+            .filter(|f| matches!(f.access, rhai::FnAccess::Public))
+            .filter(|f| keep(module) || keep(f.name))
+            .collect();
+        if fns.is_empty() {
+            continue;
+        }
+        fns.sort_by(|a, b| (a.name, a.params.len()).cmp(&(b.name, b.params.len())));
+        out += &format!("\n### module `{module}`\n\n");
+        for line in doc_text(&[ast.doc().to_string()]) {
+            out += &format!("{line}\n");
+        }
+        out += "\n";
+        for f in fns {
+            let comments: Vec<String> = f.comments.iter().map(|c| c.to_string()).collect();
+            let docs = doc_text(&comments);
+            out += &format!("- `{module}::{}({})`", f.name, f.params.join(", "));
+            match docs.split_first() {
+                Some((first, rest)) => {
+                    out += &format!(": {first}\n");
+                    for line in rest {
+                        out += &format!("  {line}\n");
+                    }
+                }
+                None => out += "\n",
+            }
+        }
+    }
     out
 }
 
