@@ -83,4 +83,5 @@ mjlib="$(ls "$site"/mujoco/libmujoco.so.* | head -n1)"
 ln -sfn "$mjlib" "$root/.deps/mujoco/libmujoco.so"
 ln -sfn "$mjlib" "$root/.deps/mujoco/$(basename "$mjlib")"
 ln -sfn "$site/dm_control/suite" "$root/.deps/dmc_suite"
-printf '%s\n' "$key" > "$root/.deps/KEY"
+# Rewritten only when it changes: build.rs reruns (and drive rebuilds) on a new mtime.
+[ "$(cat "$root/.deps/KEY" 2>/dev/null)" = "$key" ] || printf '%s\n' "$key" > "$root/.deps/KEY"
