@@ -167,3 +167,60 @@ fn history_is_written_when_asked_for() {
     assert!(history.contains("a + 1"), "{history}");
     assert!(history.contains("fn g(x) {"), "{history}");
 }
+
+#[test]
+fn ctrl_c_stops_the_running_input_but_not_the_session() {
+    use std::io::{BufRead, BufReader, Read};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_drive"))
+        .arg("repl")
+        .env_remove("RUST_LOG")
+        .env("DRIVE_HISTORY", "")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(b"print(\"go\");\nloop { }\n").unwrap();
+    stdin.flush().unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    assert_eq!(first, "go\n");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    // Twice more later: each input starts with a fresh interrupt count.
+    stdin.write_all(b"1 + 1\nloop { }\n").unwrap();
+    stdin.flush().unwrap();
+    let mut second = String::new();
+    stdout.read_line(&mut second).unwrap();
+    assert_eq!(second, "=> 2\n");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    stdin.write_all(b"3 * 3\n").unwrap();
+    drop(stdin);
+    let status = child.wait().unwrap();
+    let mut rest = String::new();
+    stdout.read_to_string(&mut rest).unwrap();
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    assert_eq!(rest, "=> 9\n", "{stderr}");
+    assert_eq!(
+        stderr.matches("interrupted (Ctrl-C / SIGTERM)").count(),
+        2,
+        "{stderr}"
+    );
+}

@@ -195,6 +195,8 @@ impl Session {
     }
 
     fn eval_named(&mut self, name: &str, text: &str) -> Result<Dynamic, ScriptError> {
+        // A signal that came while waiting for input must not stop this one.
+        crate::runtime::reset_interrupt();
         let ast = self.rt.compile_source(name, text, &self.scope)?;
         let mut merged = self.functions.merge(&ast);
         merged.set_source(name);
