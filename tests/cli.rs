@@ -464,3 +464,38 @@ fn every_script_and_stdlib_module_compiles() {
         "scripts/walker.rhai and stdlib/util.rhai at least"
     );
 }
+
+#[test]
+fn logging_follows_verbosity_and_rust_log() {
+    let dir = scratch("log");
+    let script = write(
+        &dir,
+        "log.rhai",
+        "info(\"hello from the script\");\nwarn(\"careful\");\n",
+    );
+    let out = drive(&["run", &script]);
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("hello from the script") && stderr.contains("careful"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("DEBUG"), "{stderr}");
+
+    let out = drive(&["run", &script, "-v", "--device", "cpu"]);
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("DEBUG") && stderr.contains("device cpu, seed 0"),
+        "{stderr}"
+    );
+
+    let out = Command::new(env!("CARGO_BIN_EXE_drive"))
+        .args(["run", &script])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stderr = text(&out.stderr);
+    assert!(
+        !stderr.contains("hello from the script") && stderr.contains("careful"),
+        "{stderr}"
+    );
+}
