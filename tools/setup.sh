@@ -21,6 +21,11 @@ DMC_VER=1.0.50
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cache="${DRIVE_DEPS_CACHE:-$HOME/.cache/drive}"
 flavour="${DRIVE_TORCH:-auto}"
+# `--reference`: install the full wheel set (Python torch imports) for the
+# side-by-side Python baselines (drive bench learner), leave .deps/ alone
+# except for the .deps/reference link.
+reference=0
+if [ "${1:-}" = --reference ]; then reference=1; flavour=full; fi
 if [ "$flavour" = auto ]; then
   if [ -e /proc/driver/nvidia/version ] || command -v nvidia-smi >/dev/null 2>&1; then
     flavour=full
@@ -33,19 +38,25 @@ venv="$cache/$key"
 
 say() { printf '[setup] %s\n' "$*" >&2; }
 
-# 1. Debian packages for headless EGL rendering (Mesa on llvmpipe).
+# 1. Debian packages: headless EGL rendering (Mesa on llvmpipe), python3-venv
+#    for the wheel cache, fontconfig/freetype headers and a font for the plots.
 need_apt=()
+egl_ok=1
 for lib in libEGL.so.1 libEGL_mesa.so.0; do
-  ldconfig -p 2>/dev/null | grep -q "$lib" || need_apt=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+  ldconfig -p 2>/dev/null | grep -q "$lib" || egl_ok=0
 done
-[ -e /usr/lib/x86_64-linux-gnu/dri/swrast_dri.so ] || [ -e /usr/lib/x86_64-linux-gnu/dri/libdril_dri.so ] \
-  || ls /usr/lib/*/dri/*swrast* >/dev/null 2>&1 || need_apt=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+ls /usr/lib/*/dri/*swrast* /usr/lib/*/dri/libdril_dri.so >/dev/null 2>&1 || egl_ok=0
+[ $egl_ok = 1 ] || need_apt+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || need_apt+=(python3-venv)
+command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
+pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig1-dev libfreetype-dev)
+ls /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf >/dev/null 2>&1 || need_apt+=(fonts-dejavu-core)
 if [ ${#need_apt[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    say "installing ${need_apt[*]} (headless EGL)"
+    say "installing ${need_apt[*]}"
     apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
   else
-    say "missing headless EGL libraries; run: sudo apt-get install ${need_apt[*]}"
+    say "missing Debian packages; run: sudo apt-get install ${need_apt[*]}"
     exit 1
   fi
 fi
@@ -72,6 +83,13 @@ if [ ! -f "$venv/.complete" ]; then
   MUJOCO_GL=egl "$venv/bin/python" -c "$check" \
     || { say "the installed wheels do not import"; exit 1; }
   touch "$venv/.complete"
+fi
+
+if [ $reference = 1 ]; then
+  mkdir -p "$root/.deps"
+  ln -sfn "$venv" "$root/.deps/reference"
+  say "Python reference venv: $venv (linked as .deps/reference)"
+  exit 0
 fi
 
 # 3. Stable symlinks inside the clone (.deps/ is git-ignored).
