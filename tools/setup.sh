@@ -45,7 +45,7 @@ egl_ok=1
 for lib in libEGL.so.1 libEGL_mesa.so.0; do
   ldconfig -p 2>/dev/null | grep -q "$lib" || egl_ok=0
 done
-ls /usr/lib/*/dri/*swrast* /usr/lib/*/dri/libdril_dri.so >/dev/null 2>&1 || egl_ok=0
+compgen -G "/usr/lib/*/dri/*swrast*" >/dev/null || compgen -G "/usr/lib/*/dri/libdril_dri.so" >/dev/null || egl_ok=0
 [ $egl_ok = 1 ] || need_apt+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || need_apt+=(python3-venv)
 command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
