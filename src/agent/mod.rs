@@ -11,7 +11,7 @@ use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
 use crate::behavior::objective;
 use crate::behavior::utility::{LogUtility, Utility};
 use crate::nn::checkpoint;
-use crate::nn::{Adam, AdamConfig, LayerNormAt, Mlp, MlpConfig};
+use crate::nn::{Adam, AdamConfig, LayerNormAt, Mlp, MlpConfig, StepCounters};
 use anyhow::{bail, Context, Result};
 use std::path::Path;
 use tch::nn::{Module, VarStore};
@@ -108,6 +108,9 @@ impl ActMode {
 
 /// The checkpoint tag of agent files.
 const CHECKPOINT_WHAT: &str = "drive_agent";
+/// The sampling steps the agent counts, each reseeding libtorch first (see
+/// [`crate::nn::seeding`]): behavior updates and sampled actions.
+const STEP_KINDS: [&str; 2] = ["behavior", "act"];
 
 /// The DRIVE agent.
 pub struct Agent {
@@ -123,6 +126,7 @@ pub struct Agent {
     value: Mlp,
     actor_opt: Adam,
     value_opt: Adam,
+    counters: StepCounters,
 }
 
 impl std::fmt::Debug for Agent {
@@ -140,6 +144,22 @@ impl Agent {
     /// LayerNorm on the first only; one Adam for posterior+policy, one for
     /// the value distribution.
     pub fn new(cfg: AgentConfig) -> Result<Self> {
+        Self::build(cfg, crate::device::seed())
+    }
+
+    /// Like [`Agent::new`], with the initial weights and every later
+    /// sampling step derived from `seed` alone (bitwise reproducible on the CPU).
+    pub fn new_seeded(cfg: AgentConfig, seed: u64) -> Result<Self> {
+        crate::nn::seeding::seed_step(seed, "agent_init", 0);
+        Self::build(cfg, seed)
+    }
+
+    /// The seed and step counters behind every sampling step.
+    pub fn counters(&self) -> &StepCounters {
+        &self.counters
+    }
+
+    fn build(cfg: AgentConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let actor_vars = VarStore::new(cfg.device);
         let value_vars = VarStore::new(cfg.device);
@@ -190,6 +210,7 @@ impl Agent {
             value,
             actor_opt,
             value_opt,
+            counters: StepCounters::new(seed, &STEP_KINDS),
         })
     }
 
@@ -240,10 +261,14 @@ impl Agent {
         Ok(())
     }
 
-    /// An action for each row of `features`, without gradients.
-    pub fn act(&self, features: &Tensor, mode: ActMode) -> Result<Tensor> {
+    /// An action for each row of `features`, without gradients. Sampling
+    /// reseeds libtorch from the agent's `act` counter first.
+    pub fn act(&mut self, features: &Tensor, mode: ActMode) -> Result<Tensor> {
         self.check_features(features, "agent.act")?;
         let features = features.to_kind(Kind::Float);
+        if mode == ActMode::Sample {
+            self.counters.seed_next("act");
+        }
         Ok(tch::no_grad(|| {
             let dist = self.policy_dist(&features);
             match mode {
@@ -352,6 +377,7 @@ impl Agent {
         starts: &Latent,
         utility: &dyn LogUtility,
     ) -> Result<BehaviorStats> {
+        self.counters.seed_next("behavior");
         let frozen_world = FrozenParameters::new(world.parameters());
         let rollout = self.imagine(world, starts)?;
         let (gamma, horizon, n) = (self.cfg.gamma, self.cfg.horizon, self.cfg.trajectories);
@@ -423,6 +449,7 @@ impl Agent {
         out.extend(checkpoint::var_store_tensors(&self.value_vars, "value."));
         out.extend(self.actor_opt.state_tensors("actor_opt"));
         out.extend(self.value_opt.state_tensors("value_opt"));
+        out.extend(self.counters.state_tensors("counter"));
         out
     }
 
@@ -438,6 +465,8 @@ impl Agent {
         let tensors = checkpoint::load_tensors(path, CHECKPOINT_WHAT, self.cfg.device)
             .with_context(|| format!("loading the agent from {}", path.display()))?;
         let ctx = || format!("loading the agent from {}", path.display());
+        let mut counters = self.counters.clone();
+        counters.load_state(&tensors, "counter").with_context(ctx)?;
         checkpoint::copy_into_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
         checkpoint::copy_into_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
         self.actor_opt
@@ -446,6 +475,7 @@ impl Agent {
         self.value_opt
             .load_state(&tensors, "value_opt")
             .with_context(ctx)?;
+        self.counters = counters;
         Ok(())
     }
 

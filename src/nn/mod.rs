@@ -5,6 +5,8 @@ pub mod adam;
 pub mod checkpoint;
 pub mod dist;
 pub mod mlp;
+pub mod seeding;
 
 pub use adam::{Adam, AdamConfig};
 pub use mlp::{linear, LayerNormAt, Mlp, MlpConfig};
+pub use seeding::StepCounters;

@@ -5,7 +5,7 @@ use super::codec::{PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder, P
 use super::config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
 use super::rssm::{NormalStats, Observed, Rssm};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
-use crate::nn::{checkpoint, dist, Adam, Mlp};
+use crate::nn::{checkpoint, dist, Adam, Mlp, StepCounters};
 use anyhow::{bail, ensure, Context, Result};
 use std::path::Path;
 use tch::nn::{Module, VarStore};
@@ -16,11 +16,15 @@ const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
 const REWARD_MIN_STD: f64 = 0.1;
 /// The `what` tag of world-model checkpoints.
 const CHECKPOINT_KIND: &str = "world_model";
+/// The sampling steps the model counts, each reseeding libtorch (see
+/// [`crate::nn::seeding`]): updates, posterior rollouts and acting filters.
+const STEP_KINDS: [&str; 3] = ["wm_train", "wm_observe", "wm_filter"];
 
-/// One training batch of `L` steps for `B` sequences.
+/// One training batch of `L` steps for `B` sequences, time-major.
 #[derive(Debug)]
 pub struct Batch {
-    /// Pixels `[L, B, 3, 64, 64]` uint8, or state vectors `[L, B, dim]` float.
+    /// Pixels `[L, B, 3, 64, 64]`, as uint8 or as floats already mapped to
+    /// `x / 255 - 0.5` (what replay hands out), or state vectors `[L, B, dim]` float.
     pub obs: Tensor,
     /// `actions[t]` is the action taken just before `obs[t]`: `[L, B, A]` float.
     pub actions: Tensor,
@@ -84,6 +88,7 @@ pub struct WorldModel {
     rssm: Rssm,
     reward_head: Mlp,
     opt: Adam,
+    counters: StepCounters,
 }
 
 impl std::fmt::Debug for WorldModel {
@@ -93,8 +98,18 @@ impl std::fmt::Debug for WorldModel {
 }
 
 impl WorldModel {
+    /// Builds a model whose initial weights and every later sampling step
+    /// derive from `seed` alone (bitwise reproducible on the CPU).
+    pub fn new_seeded(cfg: WorldModelConfig, device: Device, seed: u64) -> Result<Self> {
+        crate::nn::seeding::seed_step(seed, "wm_init", 0);
+        let mut model = Self::new(cfg, device)?;
+        model.counters.seed = seed;
+        Ok(model)
+    }
+
     /// Builds a freshly initialised model on `device` (uses the global
-    /// libtorch RNG: call `tch::manual_seed` first for a reproducible start).
+    /// libtorch RNG: call `tch::manual_seed` first for a reproducible start;
+    /// later steps are seeded from the run seed, [`crate::device::seed`]).
     pub fn new(cfg: WorldModelConfig, device: Device) -> Result<Self> {
         cfg.validate()?;
         let vs = VarStore::new(device);
@@ -116,7 +131,8 @@ impl WorldModel {
             Rssm::new(&root / "rssm", cfg.stoch, cfg.belief, cfg.hidden, cfg.action_dim, embed, cfg.min_std);
         let reward_head = Mlp::new(&root / "reward", features, 2, &cfg.reward_mlp);
         let opt = Adam::new(&vs, cfg.optimizer);
-        Ok(Self { cfg, device, vs, encoder, decoder, rssm, reward_head, opt })
+        let counters = StepCounters::new(crate::device::seed(), &STEP_KINDS);
+        Ok(Self { cfg, device, vs, encoder, decoder, rssm, reward_head, opt, counters })
     }
 
     /// The configuration the model was built with.
@@ -144,6 +160,26 @@ impl WorldModel {
         self.opt.step_count()
     }
 
+    /// The seed and step counters behind every sampling step.
+    pub fn counters(&self) -> &StepCounters {
+        &self.counters
+    }
+
+    /// Sets the std kappa of the noise added to the reward targets (App. B.1).
+    pub fn set_reward_noise(&mut self, kappa: f64) -> Result<()> {
+        ensure!(kappa.is_finite() && kappa >= 0.0, "world model: kappa (reward noise) must be >= 0, got {kappa}");
+        self.cfg.reward_noise = kappa;
+        Ok(())
+    }
+
+    /// Sets the learning rate of the model's Adam.
+    pub fn set_lr(&mut self, lr: f64) -> Result<()> {
+        ensure!(lr.is_finite() && lr > 0.0, "world model: lr must be positive, got {lr}");
+        self.cfg.optimizer.lr = lr;
+        self.opt.cfg.lr = lr;
+        Ok(())
+    }
+
     /// Width of the features `[h, s]`.
     pub fn feature_size(&self) -> i64 {
         self.cfg.feature_size()
@@ -160,7 +196,15 @@ impl WorldModel {
                     size.len() == 5 && size[2..] == [3, *side, *side],
                     "pixel observations must be [L, B, 3, {side}, {side}], got {size:?}"
                 );
-                ensure!(obs.kind() == Kind::Uint8, "pixel observations must be uint8, got {:?}", obs.kind());
+                if obs.is_floating_point() {
+                    // Replay already mapped the pixels to x / 255 - 0.5.
+                    return Ok(obs.to_device(self.device).to_kind(Kind::Float));
+                }
+                ensure!(
+                    obs.kind() == Kind::Uint8,
+                    "pixel observations must be uint8 or already-normalised floats, got {:?}",
+                    obs.kind()
+                );
                 let mut x = obs.to_device(self.device).to_kind(Kind::Float);
                 let _ = x.g_div_scalar_(255.0).g_sub_scalar_(0.5);
                 Ok(x)
@@ -201,7 +245,7 @@ impl WorldModel {
     }
 
     /// Decodes features `[L, B, F]` to observation means `[L, B, ..]`.
-    fn decode(&self, features: &Tensor) -> Tensor {
+    fn decode_sequence(&self, features: &Tensor) -> Tensor {
         let size = features.size();
         let flat = features.flatten(0, 1);
         let out = match &self.decoder {
@@ -211,12 +255,78 @@ impl WorldModel {
         out.unflatten(0, [size[0], size[1]])
     }
 
-    /// The posterior rollout over raw observations (uint8 pixels or float
-    /// states) `[L, B, ..]` and actions `[L, B, A]`, from the zero state.
-    pub fn observe(&self, obs: &Tensor, actions: &Tensor) -> Result<Observed> {
+    /// The posterior rollout over observations (uint8 or normalised pixels,
+    /// or float states) `[L, B, ..]` and actions `[L, B, A]`, from the zero
+    /// state, without gradients. A sampling step: it reseeds libtorch from
+    /// its own counter.
+    pub fn observe(&mut self, obs: &Tensor, actions: &Tensor) -> Result<Observed> {
         let (_, batch) = self.check_sequence(obs, actions)?;
         let x = self.preprocess(obs)?;
-        Ok(self.observe_preprocessed(&x, &actions.to_device(self.device).to_kind(Kind::Float), batch))
+        let actions = actions.to_device(self.device).to_kind(Kind::Float);
+        self.counters.seed_next("wm_observe");
+        Ok(tch::no_grad(|| self.observe_preprocessed(&x, &actions, batch)))
+    }
+
+    /// The zero latent state of `n` environments (before the first step).
+    pub fn init_state(&self, n: i64) -> Result<Latent> {
+        ensure!(n >= 1, "world model: init_state needs at least one state, got {n}");
+        let opts = (Kind::Float, self.device);
+        Ok(Latent {
+            belief: Tensor::zeros([n, self.cfg.belief], opts),
+            stoch: Tensor::zeros([n, self.cfg.stoch], opts),
+        })
+    }
+
+    /// One posterior step for acting (no gradients): from `state` `[n, ..]`,
+    /// the action taken `prev_action` `[n, A]` and the observation it led to,
+    /// `obs` `[n, ..]` (uint8 or normalised pixels, or float states), gives
+    /// `h' = GRU(h, [s, a])` and `s' ~ q(s'|h', o)`. Reseeds libtorch from
+    /// its own counter.
+    pub fn filter(&mut self, state: &Latent, prev_action: &Tensor, obs: &Tensor) -> Result<Latent> {
+        self.check_latent(state)?;
+        let n = state.batch_size();
+        ensure!(
+            state.belief.dim() == 2 && state.stoch.dim() == 2,
+            "world model filter: the latent state must be [n, ..], got {:?} and {:?}",
+            state.belief.size(),
+            state.stoch.size()
+        );
+        ensure!(
+            prev_action.size() == [n, self.cfg.action_dim],
+            "world model filter: prev_action must be [{n}, {}], got {:?}",
+            self.cfg.action_dim,
+            prev_action.size()
+        );
+        ensure!(prev_action.is_floating_point(), "world model filter: prev_action must be floats");
+        ensure!(
+            obs.dim() >= 1 && obs.size()[0] == n,
+            "world model filter: obs must have {n} rows (one per state), got {:?}",
+            obs.size()
+        );
+        let x = self.preprocess(&obs.unsqueeze(0)).context("world model filter")?.squeeze_dim(0);
+        let action = prev_action.to_device(self.device).to_kind(Kind::Float);
+        self.counters.seed_next("wm_filter");
+        Ok(tch::no_grad(|| {
+            let embed = match &self.encoder {
+                Encoder::Pixels(enc) => enc.forward(&x),
+                Encoder::Proprio(enc) => enc.forward(&x),
+            };
+            let (belief, stoch, _) = self.rssm.obs_step(&state.belief, &state.stoch, &action, &embed);
+            Latent { belief, stoch }
+        }))
+    }
+
+    /// The decoder's mean observation for latent states `[n, ..]` (no
+    /// gradients): pixels `[n, 3, 64, 64]` in the normalised `x / 255 - 0.5`
+    /// space, or state vectors `[n, dim]`.
+    pub fn decode(&self, state: &Latent) -> Result<Tensor> {
+        self.check_latent(state)?;
+        let features = state.features().to_device(self.device).to_kind(Kind::Float);
+        ensure!(features.dim() == 2, "world model decode: the latent state must be [n, ..], got {:?}", features.size());
+        Ok(tch::no_grad(|| match &self.decoder {
+            Decoder::Pixels(dec) => dec.forward(&features),
+            Decoder::Proprio(dec) => dec.forward(&features),
+        }))
     }
 
     fn observe_preprocessed(&self, x: &Tensor, actions: &Tensor, batch: i64) -> Observed {
@@ -289,7 +399,7 @@ impl WorldModel {
         let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1);
         let per_step = 1.0 / (steps * size) as f64;
         // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16).
-        let squared = self.decode(&features).mse_loss(&x, Reduction::Sum) * per_step;
+        let squared = self.decode_sequence(&features).mse_loss(&x, Reduction::Sum) * per_step;
         let recon = match self.cfg.reconstruction {
             ReconstructionLoss::SquaredError => -squared,
             ReconstructionLoss::NormalLogLik => {
@@ -330,6 +440,7 @@ impl WorldModel {
     /// One Adam update on `batch`. Returns every loss term and the posterior
     /// states (detached) for behavior learning.
     pub fn train_step(&mut self, batch: &Batch) -> Result<TrainOutput> {
+        self.counters.seed_next("wm_train");
         let (losses, obs) = self.losses(batch)?;
         let grad_norm = self.opt.backward_step(&losses.total);
         let posterior = Latent {
@@ -339,7 +450,8 @@ impl WorldModel {
         Ok(TrainOutput { stats: Self::stats(&losses, grad_norm), posterior })
     }
 
-    /// The loss terms on `batch` without an update (no gradients).
+    /// The loss terms on `batch` without an update (no gradients). It
+    /// samples from libtorch's generator as it is (no reseeding).
     pub fn evaluate(&self, batch: &Batch) -> Result<TrainStats> {
         tch::no_grad(|| Ok(Self::stats(&self.losses(batch)?.0, 0.0)))
     }
@@ -355,6 +467,7 @@ impl WorldModel {
     pub fn save(&self, path: &Path) -> Result<()> {
         let mut tensors = checkpoint::var_store_tensors(&self.vs, "model.");
         tensors.extend(self.opt.state_tensors("opt"));
+        tensors.extend(self.counters.state_tensors("counter"));
         checkpoint::save_tensors(path, CHECKPOINT_KIND, &tensors)
     }
 
@@ -363,8 +476,11 @@ impl WorldModel {
     pub fn load(&mut self, path: &Path) -> Result<()> {
         let tensors = checkpoint::load_tensors(path, CHECKPOINT_KIND, self.device)?;
         let ctx = || format!("loading world model from {}", path.display());
+        let mut counters = self.counters.clone();
+        counters.load_state(&tensors, "counter").with_context(ctx)?;
         checkpoint::copy_into_var_store(&self.vs, &tensors, "model.").with_context(ctx)?;
         self.opt.load_state(&tensors, "opt").with_context(ctx)?;
+        self.counters = counters;
         Ok(())
     }
 

@@ -125,6 +125,17 @@ impl Rssm {
         (h, s, prior)
     }
 
+    /// One posterior step for acting: `h' = GRU(h, [s, a])`, then
+    /// `s' ~ q(s'|h', e)` for the embedding `e` of the new observation.
+    /// Returns `(h', s', posterior stats)`.
+    pub fn obs_step(&self, h: &Tensor, s: &Tensor, action: &Tensor, embed: &Tensor) -> (Tensor, Tensor, NormalStats) {
+        let h = self.transition(h, s, action);
+        let raw = self.post_out.forward(&self.post_hidden.forward(&Tensor::cat(&[&h, embed], -1)).elu());
+        let post = self.stats(&raw);
+        let s = &post.mean + post.std.randn_like() * &post.std;
+        (h, s, post)
+    }
+
     /// Posterior rollout over a sequence (eq. 16). `actions[t]` is the action
     /// taken before `embed[t]` was observed (zeros state before t = 0).
     /// Inputs `[L, B, A]` and `[L, B, E]`; returns `h`, sampled `s`, and the

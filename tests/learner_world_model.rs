@@ -1,0 +1,381 @@
+//! The world model (Dreamer's RSSM, eq. 16) at tiny sizes: shapes of
+//! observe / imagine / filter / decode, the free-nats clamp, overfitting a
+//! fixed batch, gradients through the frozen model into actions only, and
+//! bitwise determinism of world-model plus behavior steps.
+//!
+//! Every test reseeds libtorch's global generator, so they hold one lock.
+
+use drive::agent::{ActMode, Agent, AgentConfig};
+use drive::behavior::LatentDynamics;
+use drive::nn::MlpConfig;
+use drive::world_model::{Batch, ObservationConfig, WorldModel, WorldModelConfig};
+use std::sync::Mutex;
+use tch::{Device, Kind, Tensor};
+
+static RNG: Mutex<()> = Mutex::new(());
+
+const ACTIONS: i64 = 2;
+const DIM: i64 = 5;
+
+fn small_mlp() -> MlpConfig {
+    MlpConfig {
+        layers: 2,
+        units: 32,
+        ..MlpConfig::default()
+    }
+}
+
+fn proprio_config() -> WorldModelConfig {
+    WorldModelConfig {
+        observation: ObservationConfig::Proprio {
+            dim: DIM,
+            embed: 16,
+            mlp: small_mlp(),
+        },
+        action_dim: ACTIONS,
+        stoch: 4,
+        belief: 8,
+        hidden: 16,
+        reward_mlp: small_mlp(),
+        ..WorldModelConfig::default()
+    }
+}
+
+fn pixel_config() -> WorldModelConfig {
+    WorldModelConfig {
+        observation: ObservationConfig::Pixels { size: 64 },
+        action_dim: ACTIONS,
+        stoch: 4,
+        belief: 8,
+        hidden: 16,
+        reward_mlp: small_mlp(),
+        ..WorldModelConfig::default()
+    }
+}
+
+/// A fixed batch of smooth sequences the model can learn: obs follow a
+/// deterministic function of time and action.
+fn proprio_batch(steps: i64, batch: i64) -> Batch {
+    tch::manual_seed(1234);
+    let opts = (Kind::Float, Device::Cpu);
+    let actions = Tensor::rand([steps, batch, ACTIONS], opts) * 2.0 - 1.0;
+    let t = Tensor::arange(steps, opts).view([steps, 1, 1]) * 0.3;
+    let phase = Tensor::rand([1, batch, 1], opts) * 3.0;
+    let k = Tensor::arange(DIM, opts).view([1, 1, DIM]) + 1.0;
+    let obs = (&t * &k + phase).sin();
+    let rewards = obs.mean_dim(-1, false, Kind::Float);
+    Batch {
+        obs,
+        actions,
+        rewards,
+    }
+}
+
+fn pixel_batch(steps: i64, batch: i64) -> Batch {
+    tch::manual_seed(99);
+    let opts = (Kind::Float, Device::Cpu);
+    Batch {
+        obs: Tensor::randint(256, [steps, batch, 3, 64, 64], (Kind::Uint8, Device::Cpu)),
+        actions: Tensor::rand([steps, batch, ACTIONS], opts) * 2.0 - 1.0,
+        rewards: Tensor::rand([steps, batch], opts),
+    }
+}
+
+fn bits(ts: &[(String, Tensor)]) -> Vec<(String, Vec<u32>)> {
+    ts.iter()
+        .map(|(n, t)| {
+            let v: Vec<f32> =
+                Vec::try_from(t.detach().flatten(0, -1).to_kind(Kind::Float)).unwrap();
+            (n.clone(), v.into_iter().map(f32::to_bits).collect())
+        })
+        .collect()
+}
+
+fn model_bits(wm: &WorldModel) -> Vec<(String, Vec<u32>)> {
+    let mut vars: Vec<(String, Tensor)> = wm.var_store().variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    bits(&vars)
+}
+
+fn grad_sum(t: &Tensor) -> f64 {
+    let g = t.grad();
+    if g.defined() {
+        g.abs().sum(Kind::Double).double_value(&[])
+    } else {
+        0.0
+    }
+}
+
+#[test]
+fn observe_imagine_filter_decode_shapes_pixels_and_vectors() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    for (cfg, batch, obs_shape) in [
+        (pixel_config(), pixel_batch(3, 2), vec![3i64, 64, 64]),
+        (proprio_config(), proprio_batch(3, 2), vec![DIM]),
+    ] {
+        let mut wm = WorldModel::new_seeded(cfg, Device::Cpu, 5).unwrap();
+        let obs = wm.observe(&batch.obs, &batch.actions).unwrap();
+        assert_eq!(obs.beliefs.size(), vec![3, 2, 8]);
+        assert_eq!(obs.stochs.size(), vec![3, 2, 4]);
+        assert_eq!(obs.prior.mean.size(), vec![3, 2, 4]);
+        assert!(
+            obs.posterior.std.min().double_value(&[]) >= 0.1 - 1e-6,
+            "min std 0.1"
+        );
+        let out = wm.train_step(&batch).unwrap();
+        assert_eq!(out.posterior.batch_size(), 6);
+        let (states, actions) = wm
+            .imagine(&out.posterior, 4, |f| {
+                Ok(Tensor::zeros(
+                    [f.size()[0], ACTIONS],
+                    (Kind::Float, Device::Cpu),
+                ))
+            })
+            .unwrap();
+        assert_eq!(states.belief.size(), vec![4, 6, 8]);
+        assert_eq!(actions.size(), vec![4, 6, ACTIONS]);
+        let start = wm.init_state(2).unwrap();
+        assert_eq!(start.features().size(), vec![2, 12]);
+        assert_eq!(
+            start.features().abs().sum(Kind::Double).double_value(&[]),
+            0.0
+        );
+        let next = wm
+            .filter(&start, &batch.actions.get(0), &batch.obs.get(0))
+            .unwrap();
+        assert_eq!(next.belief.size(), vec![2, 8]);
+        assert_eq!(next.stoch.size(), vec![2, 4]);
+        let mut shape = vec![2i64];
+        shape.extend(obs_shape.iter());
+        assert_eq!(wm.decode(&next).unwrap().size(), shape);
+        // Bad shapes are errors, not panics.
+        assert!(wm
+            .filter(
+                &start,
+                &Tensor::zeros([3, ACTIONS], (Kind::Float, Device::Cpu)),
+                &batch.obs.get(0)
+            )
+            .is_err());
+        assert!(wm
+            .filter(
+                &start,
+                &batch.actions.get(0),
+                &batch.obs.get(0).narrow(0, 0, 1)
+            )
+            .is_err());
+    }
+}
+
+#[test]
+fn float_pixels_from_replay_equal_uint8_pixels() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = pixel_batch(2, 2);
+    let float = Batch {
+        obs: batch.obs.to_kind(Kind::Float) / 255.0 - 0.5,
+        actions: batch.actions.shallow_clone(),
+        rewards: batch.rewards.shallow_clone(),
+    };
+    let mut a = WorldModel::new_seeded(pixel_config(), Device::Cpu, 3).unwrap();
+    let mut b = WorldModel::new_seeded(pixel_config(), Device::Cpu, 3).unwrap();
+    let sa = a.train_step(&batch).unwrap().stats;
+    let sb = b.train_step(&float).unwrap().stats;
+    assert!(
+        (sa.loss - sb.loss).abs() < 1e-3 * sa.loss.abs().max(1.0),
+        "{sa:?} vs {sb:?}"
+    );
+}
+
+#[test]
+fn free_nats_clamp_the_kl_and_stop_its_gradient() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(4, 3);
+    let prior_grad = |free_nats: f64| {
+        let mut wm = WorldModel::new_seeded(
+            WorldModelConfig {
+                free_nats,
+                ..proprio_config()
+            },
+            Device::Cpu,
+            11,
+        )
+        .unwrap();
+        let stats = wm.train_step(&batch).unwrap().stats;
+        let g: f64 = wm
+            .var_store()
+            .variables()
+            .iter()
+            .filter(|(n, _)| n.starts_with("rssm.prior_"))
+            .map(|(_, t)| grad_sum(t))
+            .sum();
+        (stats, g)
+    };
+    let (clamped, g_clamped) = prior_grad(1000.0);
+    assert_eq!(clamped.kl_clamped, 1000.0);
+    assert!(clamped.kl < 1000.0);
+    assert!(
+        (clamped.loss - (-(clamped.recon_log_lik + clamped.reward_log_lik) + 1000.0)).abs() < 1e-2
+    );
+    // The prior only enters the loss through the KL: clamped, it learns nothing.
+    assert_eq!(g_clamped, 0.0);
+    let (free, g_free) = prior_grad(0.0);
+    assert_eq!(free.kl_clamped, free.kl);
+    assert!(g_free > 0.0);
+}
+
+#[test]
+fn rssm_overfits_a_fixed_tiny_batch() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(8, 4);
+    let cfg = WorldModelConfig {
+        optimizer: drive::nn::AdamConfig {
+            lr: 3e-3,
+            ..proprio_config().optimizer
+        },
+        ..proprio_config()
+    };
+    let mut wm = WorldModel::new_seeded(cfg, Device::Cpu, 21).unwrap();
+    let first = wm.train_step(&batch).unwrap().stats;
+    let mut last = first;
+    for _ in 0..200 {
+        last = wm.train_step(&batch).unwrap().stats;
+    }
+    let (rec0, rec1) = (-first.recon_log_lik, -last.recon_log_lik);
+    // Stated factor: the squared reconstruction error falls at least 10x, and
+    // the reward likelihood rises.
+    assert!(rec1 * 10.0 < rec0, "reconstruction {rec0} -> {rec1}");
+    assert!(
+        last.reward_log_lik > first.reward_log_lik,
+        "{first:?} -> {last:?}"
+    );
+    assert!(last.loss < first.loss);
+    assert_eq!(wm.updates(), 201);
+}
+
+#[test]
+fn behavior_gradients_flow_through_the_frozen_world_model_into_actions_only() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(4, 3);
+    let mut wm = WorldModel::new_seeded(proprio_config(), Device::Cpu, 31).unwrap();
+    let starts = wm.train_step(&batch).unwrap().posterior;
+    let cfg = AgentConfig {
+        feature_size: 12,
+        action_size: ACTIONS,
+        units: 16,
+        horizon: 4,
+        ..AgentConfig::default()
+    };
+    let mut agent = Agent::new_seeded(cfg, 31).unwrap();
+    // Clear the world model's gradients from its own update.
+    for t in wm.parameters() {
+        let mut g = t.grad();
+        if g.defined() {
+            let _ = g.zero_();
+        }
+    }
+    let stats = agent.behavior_step(&wm, &starts).unwrap();
+    assert!(stats.kl1 > 0.0 && stats.j_u.is_finite());
+    for (name, t) in agent.named_parameters() {
+        if name.starts_with("policy.l0") || name.starts_with("posterior.l0") {
+            assert!(grad_sum(&t) > 0.0, "{name} got no gradient");
+        }
+    }
+    for t in wm.parameters() {
+        assert_eq!(grad_sum(&t), 0.0, "a world-model parameter got a gradient");
+        assert!(
+            t.requires_grad(),
+            "the world model stays trainable after the step"
+        );
+    }
+    // The gradient does pass through the model: d R_<H / d first action != 0.
+    let _frozen = wm.freeze();
+    let action = Tensor::zeros([starts.batch_size(), ACTIONS], (Kind::Float, Device::Cpu))
+        .set_requires_grad(true);
+    let next = LatentDynamics::img_step(&wm, &starts, &action);
+    let (reward, _) = LatentDynamics::reward(&wm, &next.features());
+    reward.sum(Kind::Float).backward();
+    assert!(grad_sum(&action) > 0.0);
+}
+
+#[test]
+fn save_then_load_reproduces_outputs_and_counters() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(4, 3);
+    let dir = std::env::temp_dir().join(format!("drive-wm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("wm.ckpt");
+    let mut a = WorldModel::new_seeded(proprio_config(), Device::Cpu, 41).unwrap();
+    a.train_step(&batch).unwrap();
+    a.save(&path).unwrap();
+    let mut b = WorldModel::new_seeded(proprio_config(), Device::Cpu, 42).unwrap();
+    b.load(&path).unwrap();
+    assert_eq!(model_bits(&a), model_bits(&b));
+    assert_eq!(a.counters(), b.counters());
+    let (sa, sb) = (a.train_step(&batch).unwrap(), b.train_step(&batch).unwrap());
+    assert_eq!(sa.stats, sb.stats);
+    assert_eq!(model_bits(&a), model_bits(&b));
+    let mut small = WorldModel::new_seeded(
+        WorldModelConfig {
+            belief: 6,
+            ..proprio_config()
+        },
+        Device::Cpu,
+        1,
+    )
+    .unwrap();
+    assert!(small.load(&path).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn world_model_and_behavior_steps_are_bitwise_reproducible() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let run = |seed: u64| {
+        let batch = proprio_batch(4, 3);
+        // Draw from the global generator in between: the steps must not depend on it.
+        let _noise = Tensor::randn([seed as i64 + 3], (Kind::Float, Device::Cpu));
+        let mut wm = WorldModel::new_seeded(
+            WorldModelConfig {
+                reward_noise: 0.3,
+                ..proprio_config()
+            },
+            Device::Cpu,
+            seed,
+        )
+        .unwrap();
+        let cfg = AgentConfig {
+            feature_size: 12,
+            action_size: ACTIONS,
+            units: 16,
+            horizon: 3,
+            trajectories: 2,
+            ..AgentConfig::default()
+        };
+        let mut agent = Agent::new_seeded(cfg, seed).unwrap();
+        let mut losses = Vec::new();
+        for _ in 0..2 {
+            let out = wm.train_step(&batch).unwrap();
+            let _noise = Tensor::randn([7], (Kind::Float, Device::Cpu));
+            let b = agent.behavior_step(&wm, &out.posterior).unwrap();
+            losses.push((out.stats, b));
+        }
+        let start = wm.init_state(3).unwrap();
+        let latent = wm
+            .filter(&start, &batch.actions.get(0), &batch.obs.get(0))
+            .unwrap();
+        let action = agent.act(&latent.features(), ActMode::Sample).unwrap();
+        (
+            losses,
+            model_bits(&wm),
+            bits(&agent.named_parameters()),
+            bits(&[("a".into(), action)]),
+        )
+    };
+    let a = run(7);
+    let b = run(7);
+    assert_eq!(a.0, b.0);
+    assert_eq!(a.1, b.1);
+    assert_eq!(a.2, b.2);
+    assert_eq!(a.3, b.3);
+    let c = run(8);
+    assert_ne!(a.0, c.0, "another seed gives another run");
+}
