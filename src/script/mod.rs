@@ -7,10 +7,18 @@ pub mod docs;
 pub mod progress;
 pub mod tensor;
 pub mod testing;
+pub mod utility_api;
+pub mod world_model_api;
+pub mod agent_api;
+pub mod bandit_api;
 
 /// Registers every layer's script API. Add one line per layer here.
 pub fn register_all(engine: &mut rhai::Engine) {
     tensor::register(engine);
     testing::register(engine);
     progress::register(engine);
+    utility_api::register(engine);
+    world_model_api::register(engine);
+    agent_api::register(engine);
+    bandit_api::register(engine);
 }

@@ -451,8 +451,10 @@ impl WorldModel {
     }
 
     /// The loss terms on `batch` without an update (no gradients). It
-    /// samples from libtorch's generator as it is (no reseeding).
+    /// reseeds libtorch from the seed and the update count, so the same
+    /// model scores the same batch identically.
     pub fn evaluate(&self, batch: &Batch) -> Result<TrainStats> {
+        crate::nn::seeding::seed_step(self.counters.seed, "wm_evaluate", self.updates() as u64);
         tch::no_grad(|| Ok(Self::stats(&self.losses(batch)?.0, 0.0)))
     }
 

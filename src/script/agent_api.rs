@@ -1,0 +1,339 @@
+//! The DRIVE agent (Algorithm 1) for scripts.
+//!
+//! ```rhai
+//! let ag = agent(wm, #{utility: utility("exp"), horizon: 15, n: 1});
+//! let stats = ag.behavior_step(wm, out.starts);   // kl1, j_u, kl2, value_loss, ...
+//! let a = ag.act(x, #{mode: "sample"});            // [n, A] in [-1, 1]
+//! ```
+
+use super::tensor::{from_dynamic, Tensor};
+use super::utility_api::{builtin, UtilityHandle};
+use super::world_model_api::{anyhow_err, err, LatentHandle, Options, WorldModelHandle};
+use crate::agent::{ActMode, Agent, AgentConfig, ValueLoss};
+use rhai::plugin::*;
+use rhai::{CustomType, Dynamic, EvalAltResult, Map, NativeCallContext, TypeBuilder};
+use std::cell::RefCell;
+use std::path::Path;
+use std::rc::Rc;
+
+/// A script handle to a DRIVE agent and the likelihood model it optimises.
+#[derive(Clone)]
+pub struct AgentHandle {
+    /// The agent.
+    pub agent: Rc<RefCell<Agent>>,
+    /// The likelihood model `p(O=1|U) ∝ u(U)` of J_U.
+    pub utility: Rc<RefCell<UtilityHandle>>,
+}
+
+impl CustomType for AgentHandle {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Agent").with_comments(&[
+            "/// The DRIVE agent: Beta posterior q_phi(a|O=1,x) and policy pi_theta(a|x), Normal value",
+            "/// distribution p_psi(U|x,a), their Adams, and the likelihood model of J_U. Made by `agent(wm, cfg)`.",
+        ]);
+    }
+}
+
+impl AgentHandle {
+    fn borrow(&self) -> Result<std::cell::Ref<'_, Agent>, Box<EvalAltResult>> {
+        self.agent
+            .try_borrow()
+            .map_err(|_| err("the agent is busy (used from inside its own behavior step)"))
+    }
+
+    fn borrow_mut(&self) -> Result<std::cell::RefMut<'_, Agent>, Box<EvalAltResult>> {
+        self.agent
+            .try_borrow_mut()
+            .map_err(|_| err("the agent is busy (used from inside its own behavior step)"))
+    }
+}
+
+const AGENT_KEYS: [&str; 20] = [
+    "utility",
+    "horizon",
+    "n",
+    "gamma",
+    "kappa",
+    "branching",
+    "regularizer",
+    "layers",
+    "units",
+    "actor_lr",
+    "value_lr",
+    "actor_clip",
+    "value_clip",
+    "adam_eps",
+    "value_min_std",
+    "sample_rewards",
+    "value_loss",
+    "seed",
+    "feature_size",
+    "action_size",
+];
+
+fn utility_arg(value: &Dynamic) -> Result<UtilityHandle, Box<EvalAltResult>> {
+    if let Some(u) = value.clone().try_cast::<UtilityHandle>() {
+        return Ok(u);
+    }
+    if let Ok(name) = value.clone().into_string() {
+        return builtin(&name, &Map::new()).map(UtilityHandle::Builtin);
+    }
+    if let Some(f) = value.clone().try_cast::<rhai::FnPtr>() {
+        let name = format!("script:{}", f.fn_name());
+        return Ok(UtilityHandle::Script { f, name });
+    }
+    Err(err(format!(
+        "agent: `utility` must be a Utility, a built-in name or a function, got {}",
+        value.type_name()
+    )))
+}
+
+fn stats_map(stats: &crate::agent::BehaviorStats) -> Map {
+    stats
+        .entries()
+        .iter()
+        .map(|(k, v)| ((*k).into(), Dynamic::from_float(*v)))
+        .collect()
+}
+
+fn features_of(x: &Dynamic, what: &str) -> Result<tch::Tensor, Box<EvalAltResult>> {
+    if let Some(l) = x.clone().try_cast::<LatentHandle>() {
+        return Ok(l.0.features());
+    }
+    if let Some(t) = x.clone().try_cast::<Tensor>() {
+        return Ok(t.0);
+    }
+    Err(err(format!(
+        "{what}: expected a Latent (or a Tensor of features), got {}",
+        x.type_name()
+    )))
+}
+
+#[export_module]
+pub mod agent_module {
+    use super::*;
+    use rhai::{FLOAT, INT};
+
+    /// A DRIVE agent for the world model `wm` (feature and action sizes come from it).
+    /// Keys (paper values by default): `utility` (a Utility, a built-in name, or a function
+    /// returning log u; default "exp"), `horizon` H 15, `n` trajectories per start N 1,
+    /// `gamma` 0.99, `branching` true (false: the posterior = policy ablation, first action from
+    /// pi_theta and KL1 = 0), `regularizer` true (false: KL2 = 0), `kappa` (the reward-noise std;
+    /// it lives in the world model's reward targets, so this sets `wm.kappa`), `layers` 3,
+    /// `units` 300, `actor_lr` and `value_lr` 8e-5, `actor_clip` and `value_clip` 100,
+    /// `adam_eps` 1e-7, `value_min_std` 1e-3, `sample_rewards` false (true: draw imagined rewards
+    /// from the reward head's Normal), `value_loss` "closed_form" (eq. 13) or "sample",
+    /// `seed` (default: the run's seed).
+    #[rhai_fn(return_raw)]
+    pub fn agent(wm: WorldModelHandle, cfg: Map) -> Result<AgentHandle, Box<EvalAltResult>> {
+        let o = Options::new(&cfg, "agent", &AGENT_KEYS)?;
+        let (features, actions) = {
+            let model = wm.borrow()?;
+            (model.feature_size(), model.config().action_dim)
+        };
+        let d = AgentConfig::default();
+        if o.has("feature_size") && o.int("feature_size", 0)? != features {
+            return Err(err(format!(
+                "agent: feature_size must match the world model's {features}"
+            )));
+        }
+        if o.has("action_size") && o.int("action_size", 0)? != actions {
+            return Err(err(format!(
+                "agent: action_size must match the world model's {actions}"
+            )));
+        }
+        let layers = o.int("layers", d.layers as i64)?;
+        if layers < 1 {
+            return Err(err(format!("agent: `layers` must be at least 1, got {layers}")));
+        }
+        let value_loss = ValueLoss::parse(&o.string("value_loss", d.value_loss.name())?).map_err(anyhow_err)?;
+        let cfg = AgentConfig {
+            feature_size: features,
+            action_size: actions,
+            layers: layers as usize,
+            units: o.int("units", d.units)?,
+            horizon: o.int("horizon", d.horizon)?,
+            trajectories: o.int("n", d.trajectories)?,
+            gamma: o.float("gamma", d.gamma)?,
+            actor_lr: o.float("actor_lr", d.actor_lr)?,
+            value_lr: o.float("value_lr", d.value_lr)?,
+            actor_clip: o.float("actor_clip", d.actor_clip)?,
+            value_clip: o.float("value_clip", d.value_clip)?,
+            adam_eps: o.float("adam_eps", d.adam_eps)?,
+            value_min_std: o.float("value_min_std", d.value_min_std)?,
+            posterior_is_policy: !o.bool("branching", true)?,
+            regularizer: o.bool("regularizer", d.regularizer)?,
+            sample_rewards: o.bool("sample_rewards", d.sample_rewards)?,
+            value_loss,
+            device: crate::device::default_device(),
+        };
+        let utility = match o.get("utility") {
+            Some(v) => utility_arg(v)?,
+            None => UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
+        };
+        if o.has("kappa") {
+            wm.borrow_mut()?
+                .set_reward_noise(o.float("kappa", 0.0)?)
+                .map_err(anyhow_err)?;
+        }
+        let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+        let agent = Agent::new_seeded(cfg, seed).map_err(anyhow_err)?;
+        Ok(AgentHandle {
+            agent: Rc::new(RefCell::new(agent)),
+            utility: Rc::new(RefCell::new(utility)),
+        })
+    }
+    /// One behavior update (Algorithm 1) from the start states `starts` (a Latent, e.g.
+    /// `wm.train_step(batch).starts`): imagine H steps (N trajectories per start) through the
+    /// frozen world model, first action from q_phi (pi_theta without branching), then update
+    /// posterior and policy by eq. 14 and the value distribution by eq. 13. Gradients pass through
+    /// the world model into the actions and never into its parameters. Returns `kl1` (J_KL1),
+    /// `j_u` (J_U = E[log u(U_hat)]), `kl2` (J_KL2), `policy_loss` (eq. 14), `value_loss` (eq. 13),
+    /// `policy_entropy`, `posterior_entropy`, `u_mean` and `u_std` (the moments of q(U|x,a),
+    /// eq. 12), `actor_grad_norm`, `value_grad_norm`.
+    #[rhai_fn(return_raw)]
+    pub fn behavior_step(
+        context: NativeCallContext,
+        ag: &mut AgentHandle,
+        wm: WorldModelHandle,
+        starts: LatentHandle,
+    ) -> Result<Map, Box<EvalAltResult>> {
+        let utility = ag.utility.borrow().clone();
+        let model = wm.borrow()?;
+        model.check_latent(&starts.0).map_err(anyhow_err)?;
+        let bound = utility.bind(&context);
+        let stats = ag
+            .borrow_mut()?
+            .behavior_step_with(&*model, &starts.0, &bound)
+            .map_err(anyhow_err)?;
+        Ok(stats_map(&stats))
+    }
+    /// An action per latent state, [n, A] in [-1, 1], from pi_theta without gradients:
+    /// `#{mode: "sample"}` draws (collection: the paper adds no other noise), `"mean"` takes the
+    /// mean (evaluation).
+    #[rhai_fn(return_raw)]
+    pub fn act(ag: &mut AgentHandle, latent: Dynamic, opts: Map) -> Result<Tensor, Box<EvalAltResult>> {
+        let o = Options::new(&opts, "agent.act", &["mode"])?;
+        let mode = ActMode::parse(&o.string("mode", "sample")?).map_err(anyhow_err)?;
+        let features = features_of(&latent, "agent.act")?;
+        ag.borrow_mut()?.act(&features, mode).map(Tensor).map_err(anyhow_err)
+    }
+    /// `act(latent, #{mode: "sample"})`.
+    #[rhai_fn(name = "act", return_raw)]
+    pub fn act_sample(ag: &mut AgentHandle, latent: Dynamic) -> Result<Tensor, Box<EvalAltResult>> {
+        act(ag, latent, Map::new())
+    }
+    /// The value distribution p_psi(U|x,a) at latent states and actions ([n, A]):
+    /// `#{mean, std}` Tensors [n] (no gradients). Feed it to `criterion` or `entropic_risk`.
+    #[rhai_fn(return_raw)]
+    pub fn return_dist(ag: &mut AgentHandle, latent: Dynamic, action: Dynamic) -> Result<Map, Box<EvalAltResult>> {
+        let features = features_of(&latent, "agent.return_dist")?;
+        let action = from_dynamic(&action)?.to_kind(tch::Kind::Float);
+        let dist = ag.borrow()?.return_dist(&features, &action).map_err(anyhow_err)?;
+        let mut map = Map::new();
+        map.insert("mean".into(), Dynamic::from(Tensor(dist.mean)));
+        map.insert("std".into(), Dynamic::from(Tensor(dist.std)));
+        Ok(map)
+    }
+    /// Replaces the likelihood model of J_U (a Utility, a built-in name or a function).
+    #[rhai_fn(return_raw)]
+    pub fn set_utility(ag: &mut AgentHandle, u: Dynamic) -> Result<(), Box<EvalAltResult>> {
+        let u = utility_arg(&u)?;
+        *ag.utility
+            .try_borrow_mut()
+            .map_err(|_| err("the agent's utility is in use"))? = u;
+        Ok(())
+    }
+    /// The likelihood model of J_U.
+    #[rhai_fn(get = "utility", pure)]
+    pub fn utility(ag: &mut AgentHandle) -> UtilityHandle {
+        ag.utility.borrow().clone()
+    }
+    /// The name of the likelihood model of J_U.
+    #[rhai_fn(get = "utility_name", pure)]
+    pub fn utility_name(ag: &mut AgentHandle) -> String {
+        ag.utility.borrow().name()
+    }
+    /// Writes the parameters of q_phi, pi_theta, p_psi, both Adams' states and the step
+    /// counters to `path`.
+    #[rhai_fn(return_raw)]
+    pub fn save(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        ag.borrow()?.save(Path::new(path)).map_err(anyhow_err)
+    }
+    /// Restores what `save` wrote (same sizes required).
+    #[rhai_fn(return_raw)]
+    pub fn load(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        ag.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
+    }
+    /// Every parameter as a map from name (`policy.*`, `posterior.*`, `value.*`) to a detached copy.
+    #[rhai_fn(return_raw)]
+    pub fn parameters(ag: &mut AgentHandle) -> Result<Map, Box<EvalAltResult>> {
+        Ok(ag
+            .borrow()?
+            .named_parameters()
+            .into_iter()
+            .map(|(k, t)| (k.into(), Dynamic::from(Tensor(t.detach().copy()))))
+            .collect())
+    }
+    /// The imagination horizon H.
+    #[rhai_fn(get = "horizon", pure, return_raw)]
+    pub fn horizon(ag: &mut AgentHandle) -> Result<INT, Box<EvalAltResult>> {
+        Ok(ag.borrow()?.cfg.horizon)
+    }
+    /// Sets the horizon H (>= 1; an ablation of Fig. 5b).
+    #[rhai_fn(set = "horizon", return_raw)]
+    pub fn set_horizon(ag: &mut AgentHandle, h: INT) -> Result<(), Box<EvalAltResult>> {
+        if h < 1 {
+            return Err(err(format!("agent.horizon must be at least 1, got {h}")));
+        }
+        ag.borrow_mut()?.cfg.horizon = h;
+        Ok(())
+    }
+    /// Trajectories per start state N.
+    #[rhai_fn(get = "n", pure, return_raw)]
+    pub fn n(ag: &mut AgentHandle) -> Result<INT, Box<EvalAltResult>> {
+        Ok(ag.borrow()?.cfg.trajectories)
+    }
+    /// Sets N (>= 1; the ablation of Fig. 4b).
+    #[rhai_fn(set = "n", return_raw)]
+    pub fn set_n(ag: &mut AgentHandle, n: INT) -> Result<(), Box<EvalAltResult>> {
+        if n < 1 {
+            return Err(err(format!("agent.n must be at least 1, got {n}")));
+        }
+        ag.borrow_mut()?.cfg.trajectories = n;
+        Ok(())
+    }
+    /// The discount gamma.
+    #[rhai_fn(get = "gamma", pure, return_raw)]
+    pub fn gamma(ag: &mut AgentHandle) -> Result<FLOAT, Box<EvalAltResult>> {
+        Ok(ag.borrow()?.cfg.gamma)
+    }
+    /// Whether the first action branches off through the posterior q_phi (false: posterior = policy, KL1 = 0).
+    #[rhai_fn(get = "branching", pure, return_raw)]
+    pub fn branching(ag: &mut AgentHandle) -> Result<bool, Box<EvalAltResult>> {
+        Ok(!ag.borrow()?.cfg.posterior_is_policy)
+    }
+    /// Switches branching on or off (the posterior = policy ablation of Fig. 4a).
+    #[rhai_fn(set = "branching", return_raw)]
+    pub fn set_branching(ag: &mut AgentHandle, on: bool) -> Result<(), Box<EvalAltResult>> {
+        ag.borrow_mut()?.cfg.posterior_is_policy = !on;
+        Ok(())
+    }
+    /// Whether the regularizer J_KL2 is in the loss.
+    #[rhai_fn(get = "regularizer", pure, return_raw)]
+    pub fn regularizer(ag: &mut AgentHandle) -> Result<bool, Box<EvalAltResult>> {
+        Ok(ag.borrow()?.cfg.regularizer)
+    }
+    /// Switches the regularizer on or off (off: KL2 = 0, the ablation of Fig. 4a).
+    #[rhai_fn(set = "regularizer", return_raw)]
+    pub fn set_regularizer(ag: &mut AgentHandle, on: bool) -> Result<(), Box<EvalAltResult>> {
+        ag.borrow_mut()?.cfg.regularizer = on;
+        Ok(())
+    }
+}
+
+/// Registers `agent(...)` and the `Agent` type.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<AgentHandle>();
+    engine.register_global_module(rhai::exported_module!(agent_module).into());
+}

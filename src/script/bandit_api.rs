@@ -1,0 +1,183 @@
+//! The bandit experiment of Fig. 3 (App. C.3) for scripts.
+//!
+//! ```rhai
+//! let d = bandit_experiment(#{method: "drive", seeds: 50, steps: 1000});
+//! let g = bandit_experiment(#{method: "greedy", epsilon: 0.1});
+//! print(d.summary);
+//! bandit_plot([d, g], `${run_dir()}/bandit.png`);
+//! ```
+
+use super::utility_api::UtilityHandle;
+use super::world_model_api::{anyhow_err, err, Options};
+use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
+use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
+use crate::behavior::bandit::DriveBanditConfig;
+use crate::behavior::utility::Utility;
+use rhai::plugin::*;
+use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, NativeCallContext, TypeBuilder};
+use std::rc::Rc;
+
+/// The curves and figures of one bandit experiment.
+#[derive(Clone)]
+pub struct BanditResult(pub Rc<ExperimentResult>);
+
+impl CustomType for BanditResult {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder
+            .with_name("BanditResult")
+            .with_comments(&["/// The curves of one bandit experiment (Fig. 3): per-step averages over seeds."]);
+    }
+}
+
+const KEYS: [&str; 13] = [
+    "method",
+    "seeds",
+    "first_seed",
+    "steps",
+    "epsilon",
+    "utility",
+    "actor_lr",
+    "critic_lr",
+    "updates_per_step",
+    "value_init_mean",
+    "value_init_std",
+    "min_std",
+    "quadrature_nodes",
+];
+
+fn floats(xs: &[f64]) -> Array {
+    xs.iter().map(|&x| Dynamic::from_float(x)).collect()
+}
+
+fn tail(xs: &[f64], window: usize) -> f64 {
+    ExperimentResult::tail_mean(xs, window)
+}
+
+#[export_module]
+pub mod bandit_module {
+    use super::*;
+    use rhai::INT;
+
+    /// Runs the 6-armed truncated-Normal bandit of App. C.3 for many seeds at once.
+    /// Keys: `method` "drive" (DRIVE's bound with categorical posterior and policy, a Normal
+    /// p_psi(U|a) per arm, q(U|a) from the observed rewards) or "greedy" (epsilon-greedy over
+    /// sample means); `seeds` 50, `first_seed` 0, `steps` 1000, `epsilon` 0.1 (greedy),
+    /// `utility` (the likelihood model of J_U, default exp), and DRIVE's `actor_lr` 0.05,
+    /// `critic_lr` 0.05, `updates_per_step` 1, `value_init_mean` 0, `value_init_std` 1,
+    /// `min_std` 0.01, `quadrature_nodes` 32.
+    #[rhai_fn(return_raw)]
+    pub fn bandit_experiment(context: NativeCallContext, cfg: Map) -> Result<BanditResult, Box<EvalAltResult>> {
+        let o = Options::new(&cfg, "bandit_experiment", &KEYS)?;
+        let d = ExperimentConfig::default();
+        let dd = DriveBanditConfig::default();
+        let count = |key: &str, default: usize| -> Result<usize, Box<EvalAltResult>> {
+            let v = o.int(key, default as i64)?;
+            if v < 1 {
+                return Err(err(format!("bandit_experiment: `{key}` must be at least 1, got {v}")));
+            }
+            Ok(v as usize)
+        };
+        let config = ExperimentConfig {
+            method: Method::parse(&o.string("method", "drive")?).map_err(anyhow_err)?,
+            seeds: count("seeds", d.seeds)?,
+            first_seed: o.int("first_seed", d.first_seed as i64)?.max(0) as u64,
+            steps: count("steps", d.steps)?,
+            epsilon: o.float("epsilon", d.epsilon)?,
+            drive: DriveBanditConfig {
+                actor_lr: o.float("actor_lr", dd.actor_lr)?,
+                critic_lr: o.float("critic_lr", dd.critic_lr)?,
+                updates_per_step: count("updates_per_step", dd.updates_per_step)?,
+                value_init_mean: o.float("value_init_mean", dd.value_init_mean)?,
+                value_init_std: o.float("value_init_std", dd.value_init_std)?,
+                min_std: o.float("min_std", dd.min_std)?,
+                quadrature_nodes: o.int("quadrature_nodes", dd.quadrature_nodes)?,
+                adam_eps: dd.adam_eps,
+            },
+        };
+        let utility = match o.get("utility") {
+            None => UtilityHandle::Builtin(Utility::Exp),
+            Some(v) => v
+                .clone()
+                .try_cast::<UtilityHandle>()
+                .ok_or_else(|| err("bandit_experiment: `utility` must be a Utility (see `utility(...)`)"))?,
+        };
+        let result = experiment::run(&config, &utility.bind(&context)).map_err(anyhow_err)?;
+        Ok(BanditResult(Rc::new(result)))
+    }
+    /// Writes the PNG of Fig. 3 for one or more results: average adjusted regret per step
+    /// (eq. 28), proportion of the optimal arm, and arm visitation. Returns "with_text", or
+    /// "without_text" when no font could be loaded (curves only).
+    #[rhai_fn(return_raw)]
+    pub fn bandit_plot(results: Array, path: &str) -> Result<String, Box<EvalAltResult>> {
+        let curves = results
+            .iter()
+            .map(|r| {
+                r.clone()
+                    .try_cast::<BanditResult>()
+                    .map(|b| CurveSet::from(&*b.0))
+                    .ok_or_else(|| err(format!("bandit_plot: expected BanditResults, got {}", r.type_name())))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        match plot::plot(&curves, std::path::Path::new(path)).map_err(anyhow_err)? {
+            Rendering::WithText => Ok("with_text".into()),
+            Rendering::WithoutText => Ok("without_text".into()),
+        }
+    }
+    /// The method, "drive" or "greedy".
+    #[rhai_fn(get = "method", pure)]
+    pub fn method(r: &mut BanditResult) -> String {
+        r.0.method.name().into()
+    }
+    /// The 0-based index of the optimal arm under eq. 28 (3: the paper's a_4).
+    #[rhai_fn(get = "optimal_arm", pure)]
+    pub fn optimal_arm(r: &mut BanditResult) -> INT {
+        r.0.optimal_arm as INT
+    }
+    /// rho(t) / t per step: the average adjusted regret so far (eq. 28), averaged over seeds.
+    #[rhai_fn(get = "average_regret", pure)]
+    pub fn average_regret(r: &mut BanditResult) -> Array {
+        floats(&r.0.average_regret)
+    }
+    /// Fraction of seeds that pulled the optimal arm at each step.
+    #[rhai_fn(get = "optimal_action", pure)]
+    pub fn optimal_action(r: &mut BanditResult) -> Array {
+        floats(&r.0.optimal_action)
+    }
+    /// `visitation[a][t]`: fraction of the pulls up to step t that went to arm a (0-based).
+    #[rhai_fn(get = "visitation", pure)]
+    pub fn visitation(r: &mut BanditResult) -> Array {
+        r.0.visitation.iter().map(|v| Dynamic::from_array(floats(v))).collect()
+    }
+    /// The headline figures: `final_average_regret` (rho(T)/T), `optimal_action_last100`
+    /// (share of seeds on arm 4 over the last 100 steps), `visitation_arm4`, `visitation_arm5`
+    /// (share of all pulls, paper numbering), `pick_rate_last100` (per arm), `seeds`, `steps`, `seconds`.
+    #[rhai_fn(get = "summary", pure)]
+    pub fn summary(r: &mut BanditResult) -> Map {
+        let r = &r.0;
+        let last = |v: &Vec<f64>| v.last().copied().unwrap_or(0.0);
+        let mut m = Map::new();
+        m.insert("method".into(), Dynamic::from(r.method.name().to_string()));
+        m.insert(
+            "final_average_regret".into(),
+            Dynamic::from_float(r.final_average_regret()),
+        );
+        m.insert(
+            "optimal_action_last100".into(),
+            Dynamic::from_float(tail(&r.optimal_action, 100)),
+        );
+        m.insert("visitation_arm4".into(), Dynamic::from_float(last(&r.visitation[3])));
+        m.insert("visitation_arm5".into(), Dynamic::from_float(last(&r.visitation[4])));
+        let picks: Array = r.pick_rate.iter().map(|p| Dynamic::from_float(tail(p, 100))).collect();
+        m.insert("pick_rate_last100".into(), Dynamic::from_array(picks));
+        m.insert("seeds".into(), Dynamic::from_int(r.seeds as INT));
+        m.insert("steps".into(), Dynamic::from_int(r.steps as INT));
+        m.insert("seconds".into(), Dynamic::from_float(r.seconds));
+        m
+    }
+}
+
+/// Registers `bandit_experiment`, `bandit_plot` and the `BanditResult` type.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<BanditResult>();
+    engine.register_global_module(rhai::exported_module!(bandit_module).into());
+}

@@ -1,0 +1,539 @@
+//! The world model (Dreamer's RSSM, eq. 16) for scripts.
+//!
+//! ```rhai
+//! let wm = world_model(#{obs: "pixels", action_dim: 6});      // paper sizes
+//! let out = wm.train_step(rb.sample(50, 50));                 // every loss term
+//! let starts = out.starts;                                    // posterior states (Latent)
+//! let x = wm.init_state(1);
+//! x = wm.filter(x, prev_action, step.obs);                    // acting
+//! ```
+//!
+//! Batches are replay's maps `#{obs [B,L,..], action [B,L,A], reward [B,L], ..}`
+//! (batch-major; `action[t]` is the action that led to `obs[t]`); pixels may be
+//! uint8 or already mapped to `x / 255 - 0.5`.
+
+use super::tensor::{from_dynamic, Tensor};
+use crate::behavior::Latent;
+use crate::nn::{AdamConfig, MlpConfig};
+use crate::world_model::{Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig};
+use rhai::plugin::*;
+use rhai::{CustomType, Dynamic, EvalAltResult, Map, TypeBuilder};
+use std::cell::RefCell;
+use std::path::Path;
+use std::rc::Rc;
+
+/// A script handle to a world model (shared by every copy of the value).
+#[derive(Clone)]
+pub struct WorldModelHandle {
+    /// The model.
+    pub model: Rc<RefCell<WorldModel>>,
+    /// The posterior states of the latest `train_step`.
+    pub last_posterior: Rc<RefCell<Option<Latent>>>,
+}
+
+impl CustomType for WorldModelHandle {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("WorldModel").with_comments(&[
+            "/// Dreamer's RSSM world model (eq. 16) with its encoder, decoder, Normal reward head and Adam,",
+            "/// made by `world_model(cfg)`.",
+        ]);
+    }
+}
+
+/// A batch of latent states `x = (h, s)`, each `[n, ..]`.
+#[derive(Clone)]
+pub struct LatentHandle(pub Latent);
+
+impl CustomType for LatentHandle {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Latent").with_comments(&[
+            "/// Latent states x = (h, s) of the world model: the deterministic belief h and the",
+            "/// stochastic state s, one row per state. Start states of behavior learning, or the",
+            "/// filtered state of acting environments.",
+        ]);
+    }
+}
+
+pub(crate) fn err(msg: impl std::fmt::Display) -> Box<EvalAltResult> {
+    msg.to_string().into()
+}
+
+pub(crate) fn anyhow_err(e: anyhow::Error) -> Box<EvalAltResult> {
+    format!("{e:#}").into()
+}
+
+impl WorldModelHandle {
+    /// Borrows the model, or a script error when it is in use (a script
+    /// function called from inside one of its own steps).
+    pub fn borrow(&self) -> Result<std::cell::Ref<'_, WorldModel>, Box<EvalAltResult>> {
+        self.model
+            .try_borrow()
+            .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
+    }
+
+    /// Borrows the model mutably (see [`WorldModelHandle::borrow`]).
+    pub fn borrow_mut(&self) -> Result<std::cell::RefMut<'_, WorldModel>, Box<EvalAltResult>> {
+        self.model
+            .try_borrow_mut()
+            .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
+    }
+}
+
+/// Reads typed options from a config map, rejecting unknown keys.
+pub(crate) struct Options<'m> {
+    map: &'m Map,
+    what: &'static str,
+}
+
+impl<'m> Options<'m> {
+    pub(crate) fn new(map: &'m Map, what: &'static str, allowed: &[&str]) -> Result<Self, Box<EvalAltResult>> {
+        for key in map.keys() {
+            if !allowed.contains(&key.as_str()) {
+                return Err(err(format!(
+                    "{what}: unknown key `{key}` (valid keys: {})",
+                    allowed.join(", ")
+                )));
+            }
+        }
+        Ok(Options { map, what })
+    }
+
+    pub(crate) fn has(&self, key: &str) -> bool {
+        self.map.contains_key(key)
+    }
+
+    pub(crate) fn get(&self, key: &str) -> Option<&Dynamic> {
+        self.map.get(key)
+    }
+
+    pub(crate) fn int(&self, key: &str, default: i64) -> Result<i64, Box<EvalAltResult>> {
+        match self.map.get(key) {
+            None => Ok(default),
+            Some(v) => v
+                .as_int()
+                .map_err(|t| err(format!("{}: `{key}` must be an int, got {t}", self.what))),
+        }
+    }
+
+    pub(crate) fn float(&self, key: &str, default: f64) -> Result<f64, Box<EvalAltResult>> {
+        match self.map.get(key) {
+            None => Ok(default),
+            Some(v) => v
+                .as_float()
+                .or_else(|_| v.as_int().map(|i| i as f64))
+                .map_err(|t| err(format!("{}: `{key}` must be a number, got {t}", self.what))),
+        }
+    }
+
+    pub(crate) fn bool(&self, key: &str, default: bool) -> Result<bool, Box<EvalAltResult>> {
+        match self.map.get(key) {
+            None => Ok(default),
+            Some(v) => v
+                .as_bool()
+                .map_err(|t| err(format!("{}: `{key}` must be a bool, got {t}", self.what))),
+        }
+    }
+
+    pub(crate) fn string(&self, key: &str, default: &str) -> Result<String, Box<EvalAltResult>> {
+        match self.map.get(key) {
+            None => Ok(default.to_string()),
+            Some(v) => v
+                .clone()
+                .into_string()
+                .map_err(|t| err(format!("{}: `{key}` must be a string, got {t}", self.what))),
+        }
+    }
+}
+
+const WM_KEYS: [&str; 19] = [
+    "obs",
+    "obs_dim",
+    "size",
+    "action_dim",
+    "stoch",
+    "belief",
+    "hidden",
+    "units",
+    "layers",
+    "embed",
+    "min_std",
+    "free_nats",
+    "kappa",
+    "reward_noise",
+    "lr",
+    "eps",
+    "clip",
+    "reconstruction",
+    "seed",
+];
+
+/// The world-model config of a script map (paper sizes by default).
+pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAltResult>> {
+    let o = Options::new(map, "world_model", &WM_KEYS)?;
+    let d = WorldModelConfig::default();
+    let mlp = MlpConfig {
+        layers: o.int("layers", d.reward_mlp.layers as i64)?.max(0) as usize,
+        units: o.int("units", d.reward_mlp.units)?,
+        ..d.reward_mlp
+    };
+    if mlp.layers == 0 {
+        return Err(err("world_model: `layers` must be at least 1"));
+    }
+    let observation = match o.string("obs", "pixels")?.as_str() {
+        "pixels" => ObservationConfig::Pixels {
+            size: o.int("size", 64)?,
+        },
+        "vector" | "proprio" => {
+            if !o.has("obs_dim") {
+                return Err(err("world_model: `obs_dim` is required for obs: \"vector\""));
+            }
+            ObservationConfig::Proprio {
+                dim: o.int("obs_dim", 0)?,
+                embed: o.int("embed", mlp.units)?,
+                mlp,
+            }
+        }
+        other => {
+            return Err(err(format!(
+                "world_model: `obs` must be \"pixels\" or \"vector\", got \"{other}\""
+            )))
+        }
+    };
+    if !o.has("action_dim") {
+        return Err(err("world_model: `action_dim` is required"));
+    }
+    if o.has("kappa") && o.has("reward_noise") {
+        return Err(err("world_model: give `kappa` or its alias `reward_noise`, not both"));
+    }
+    let kappa = if o.has("kappa") {
+        o.float("kappa", 0.0)?
+    } else {
+        o.float("reward_noise", d.reward_noise)?
+    };
+    let reconstruction = match o.string("reconstruction", "squared_error")?.as_str() {
+        "squared_error" => ReconstructionLoss::SquaredError,
+        "normal_log_lik" => ReconstructionLoss::NormalLogLik,
+        other => {
+            return Err(err(format!(
+                "world_model: `reconstruction` must be \"squared_error\" or \"normal_log_lik\", got \"{other}\""
+            )))
+        }
+    };
+    let clip = o.float("clip", d.optimizer.clip_norm.unwrap_or(150.0))?;
+    let cfg = WorldModelConfig {
+        observation,
+        action_dim: o.int("action_dim", 0)?,
+        stoch: o.int("stoch", d.stoch)?,
+        belief: o.int("belief", d.belief)?,
+        hidden: o.int("hidden", d.hidden)?,
+        min_std: o.float("min_std", d.min_std)?,
+        reward_mlp: mlp,
+        free_nats: o.float("free_nats", d.free_nats)?,
+        reward_noise: kappa,
+        reconstruction,
+        optimizer: AdamConfig {
+            lr: o.float("lr", d.optimizer.lr)?,
+            eps: o.float("eps", d.optimizer.eps)?,
+            clip_norm: (clip > 0.0).then_some(clip),
+            ..d.optimizer
+        },
+    };
+    let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+    cfg.validate().map_err(anyhow_err)?;
+    Ok((cfg, seed))
+}
+
+fn tensor_entry(batch: &Map, key: &str) -> Result<tch::Tensor, Box<EvalAltResult>> {
+    let v = batch
+        .get(key)
+        .ok_or_else(|| err(format!("batch: the map needs `{key}` (replay's sample gives it)")))?;
+    from_dynamic(v)
+}
+
+/// A native time-major [`Batch`] from replay's batch-major map.
+pub fn batch_from_map(batch: &Map) -> Result<Batch, Box<EvalAltResult>> {
+    let obs = tensor_entry(batch, "obs")?;
+    let action = tensor_entry(batch, "action")?;
+    let reward = tensor_entry(batch, "reward")?;
+    if obs.dim() < 3 || action.dim() != 3 || reward.dim() != 2 {
+        return Err(err(format!(
+            "batch: expected obs [B, L, ..], action [B, L, A], reward [B, L]; got {:?}, {:?}, {:?}",
+            obs.size(),
+            action.size(),
+            reward.size()
+        )));
+    }
+    let bl = &obs.size()[..2];
+    if action.size()[..2] != *bl || reward.size()[..2] != *bl {
+        return Err(err(format!(
+            "batch: obs, action and reward must share [B, L]; got {:?}, {:?}, {:?}",
+            obs.size(),
+            action.size(),
+            reward.size()
+        )));
+    }
+    let reward = if reward.is_floating_point() {
+        reward
+    } else {
+        reward.to_kind(tch::Kind::Float)
+    };
+    Ok(Batch {
+        obs: obs.transpose(0, 1),
+        actions: action.transpose(0, 1),
+        rewards: reward.transpose(0, 1),
+    })
+}
+
+/// `[L, B, ..]` to batch-major `[B, L, ..]`.
+fn batch_major(t: &tch::Tensor) -> Tensor {
+    Tensor(t.transpose(0, 1).contiguous())
+}
+
+/// Accepts a single row (`[A]`, one obs) for a one-state latent by adding the batch dimension.
+fn rows(t: tch::Tensor, rank: usize) -> tch::Tensor {
+    if t.dim() == rank {
+        t.unsqueeze(0)
+    } else {
+        t
+    }
+}
+
+#[export_module]
+pub mod world_model_module {
+    use super::*;
+    use rhai::{FLOAT, INT};
+
+    /// A world model (Dreamer's RSSM, eq. 16) with the paper's sizes unless given.
+    /// Keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv decoder, or
+    /// "vector" with MLPs; then `obs_dim` is required, `embed` defaults to `units`),
+    /// `action_dim` (required), `stoch` 30, `belief` 200, `hidden` 200, `units` 300 and `layers` 3
+    /// (reward head and vector codecs, ELU), `min_std` 0.1, `free_nats` 3, `kappa` (alias
+    /// `reward_noise`) 0 — the std of the Normal noise added to the reward targets (App. B.1),
+    /// `lr` 6e-4, `eps` 1e-7, `clip` 150 (0 disables), `reconstruction` "squared_error" (as the
+    /// reference code) or "normal_log_lik", `seed` (default: the run's seed). Every sampling
+    /// step reseeds from (seed, step counter), so runs are reproducible.
+    #[rhai_fn(return_raw)]
+    pub fn world_model(cfg: Map) -> Result<WorldModelHandle, Box<EvalAltResult>> {
+        let (cfg, seed) = config_from_map(&cfg)?;
+        let model = WorldModel::new_seeded(cfg, crate::device::default_device(), seed).map_err(anyhow_err)?;
+        Ok(WorldModelHandle {
+            model: Rc::new(RefCell::new(model)),
+            last_posterior: Rc::new(RefCell::new(None)),
+        })
+    }
+    /// One Adam update on a replay batch `#{obs [B,L,..], action [B,L,A], reward [B,L], ..}`.
+    /// Returns every loss term: `loss` (= -(recon_log_lik + reward_log_lik) + kl_clamped),
+    /// `recon_log_lik` (per step, summed over the observation), `reward_log_lik`, `kl`
+    /// (KL(posterior || prior) per step), `kl_clamped` (after free nats), `grad_norm` (before
+    /// clipping), `updates`, and `starts`: the detached posterior states of every step (a
+    /// Latent of B*L rows), the start states of behavior learning.
+    #[rhai_fn(return_raw)]
+    pub fn train_step(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
+        let batch = batch_from_map(&batch)?;
+        let (out, updates) = {
+            let mut model = wm.borrow_mut()?;
+            let out = model.train_step(&batch).map_err(anyhow_err)?;
+            (out, model.updates())
+        };
+        let s = out.stats;
+        let mut map = Map::new();
+        for (k, v) in [
+            ("loss", s.loss),
+            ("recon_log_lik", s.recon_log_lik),
+            ("reward_log_lik", s.reward_log_lik),
+            ("kl", s.kl),
+            ("kl_clamped", s.kl_clamped),
+            ("grad_norm", s.grad_norm),
+        ] {
+            map.insert(k.into(), Dynamic::from_float(v));
+        }
+        map.insert("updates".into(), Dynamic::from_int(updates));
+        map.insert("starts".into(), Dynamic::from(LatentHandle(out.posterior.clone())));
+        *wm.last_posterior.borrow_mut() = Some(out.posterior);
+        Ok(map)
+    }
+    /// The loss terms of `train_step` on a batch without an update (no gradients, no `starts`).
+    #[rhai_fn(return_raw)]
+    pub fn evaluate(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
+        let batch = batch_from_map(&batch)?;
+        let s = wm.borrow()?.evaluate(&batch).map_err(anyhow_err)?;
+        let mut map = Map::new();
+        for (k, v) in [
+            ("loss", s.loss),
+            ("recon_log_lik", s.recon_log_lik),
+            ("reward_log_lik", s.reward_log_lik),
+            ("kl", s.kl),
+            ("kl_clamped", s.kl_clamped),
+        ] {
+            map.insert(k.into(), Dynamic::from_float(v));
+        }
+        Ok(map)
+    }
+    /// The posterior states (a Latent) of the latest `train_step`, or `()` before the first.
+    #[rhai_fn(pure)]
+    pub fn last_posterior(wm: &mut WorldModelHandle) -> Dynamic {
+        match &*wm.last_posterior.borrow() {
+            Some(l) => Dynamic::from(LatentHandle(l.clone())),
+            None => Dynamic::UNIT,
+        }
+    }
+    /// The posterior rollout over a replay batch, without gradients: `#{states}` (a Latent of
+    /// B*L rows, batch-major), and Tensors `belief` [B,L,belief], `stoch` [B,L,stoch],
+    /// `post_mean`, `post_std`, `prior_mean`, `prior_std` [B,L,stoch].
+    #[rhai_fn(return_raw)]
+    pub fn observe(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
+        let batch = batch_from_map(&batch)?;
+        let o = wm
+            .borrow_mut()?
+            .observe(&batch.obs, &batch.actions)
+            .map_err(anyhow_err)?;
+        let belief = batch_major(&o.beliefs);
+        let stoch = batch_major(&o.stochs);
+        let states = Latent {
+            belief: belief.0.flatten(0, 1),
+            stoch: stoch.0.flatten(0, 1),
+        };
+        let mut map = Map::new();
+        map.insert("states".into(), Dynamic::from(LatentHandle(states)));
+        map.insert("belief".into(), Dynamic::from(belief));
+        map.insert("stoch".into(), Dynamic::from(stoch));
+        map.insert("post_mean".into(), Dynamic::from(batch_major(&o.posterior.mean)));
+        map.insert("post_std".into(), Dynamic::from(batch_major(&o.posterior.std)));
+        map.insert("prior_mean".into(), Dynamic::from(batch_major(&o.prior.mean)));
+        map.insert("prior_std".into(), Dynamic::from(batch_major(&o.prior.std)));
+        Ok(map)
+    }
+    /// The zero latent state of `n` environments (before their first observation).
+    #[rhai_fn(return_raw)]
+    pub fn init_state(wm: &mut WorldModelHandle, n: INT) -> Result<LatentHandle, Box<EvalAltResult>> {
+        wm.borrow()?.init_state(n).map(LatentHandle).map_err(anyhow_err)
+    }
+    /// One posterior step for acting (no gradients): from `latent` (n rows), the action taken
+    /// `prev_action` ([n, A] or [A] when n = 1; a Tensor or an array) and the observation it led
+    /// to, `obs` ([n, ..] or one unbatched observation: uint8 pixels [3,64,64] or a float
+    /// vector), gives the next latent state `h' = GRU(h, [s, a])`, `s' ~ q(s'|h', o)`.
+    #[rhai_fn(return_raw)]
+    pub fn filter(
+        wm: &mut WorldModelHandle,
+        latent: LatentHandle,
+        prev_action: Dynamic,
+        obs: Tensor,
+    ) -> Result<LatentHandle, Box<EvalAltResult>> {
+        let action = rows(from_dynamic(&prev_action)?, 1).to_kind(tch::Kind::Float);
+        let mut model = wm.borrow_mut()?;
+        let rank = match &model.config().observation {
+            ObservationConfig::Pixels { .. } => 3,
+            ObservationConfig::Proprio { .. } => 1,
+        };
+        let obs = rows(obs.0, rank);
+        model
+            .filter(&latent.0, &action, &obs)
+            .map(LatentHandle)
+            .map_err(anyhow_err)
+    }
+    /// The decoder's mean observation for each latent state (for videos): pixels [n,3,64,64] in
+    /// the normalised space `x / 255 - 0.5` (add 0.5, times 255 for pixel values), or vectors [n, dim].
+    #[rhai_fn(return_raw)]
+    pub fn decode(wm: &mut WorldModelHandle, latent: LatentHandle) -> Result<Tensor, Box<EvalAltResult>> {
+        wm.borrow()?.decode(&latent.0).map(Tensor).map_err(anyhow_err)
+    }
+    /// Writes the parameters, Adam's state and the step counters to `path`.
+    #[rhai_fn(return_raw)]
+    pub fn save(wm: &mut WorldModelHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        wm.borrow()?.save(Path::new(path)).map_err(anyhow_err)
+    }
+    /// Restores what `save` wrote (same sizes required; on error the model is unchanged).
+    #[rhai_fn(return_raw)]
+    pub fn load(wm: &mut WorldModelHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        wm.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
+    }
+    /// Updates taken so far.
+    #[rhai_fn(get = "updates", pure, return_raw)]
+    pub fn updates(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+        Ok(wm.borrow()?.updates())
+    }
+    /// Width of the action vector.
+    #[rhai_fn(get = "action_dim", pure, return_raw)]
+    pub fn action_dim(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+        Ok(wm.borrow()?.config().action_dim)
+    }
+    /// Width of the latent features [h, s].
+    #[rhai_fn(get = "feature_size", pure, return_raw)]
+    pub fn feature_size(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+        Ok(wm.borrow()?.feature_size())
+    }
+    /// Number of scalar parameters.
+    #[rhai_fn(get = "parameter_count", pure, return_raw)]
+    pub fn parameter_count(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+        Ok(wm.borrow()?.parameter_count())
+    }
+    /// The std kappa of the noise added to the reward targets (App. B.1).
+    #[rhai_fn(get = "kappa", pure, return_raw)]
+    pub fn kappa(wm: &mut WorldModelHandle) -> Result<FLOAT, Box<EvalAltResult>> {
+        Ok(wm.borrow()?.config().reward_noise)
+    }
+    /// Sets the reward-noise std kappa (an ablation switch: 0 for dense tasks, 0.3 sparse).
+    #[rhai_fn(set = "kappa", return_raw)]
+    pub fn set_kappa(wm: &mut WorldModelHandle, kappa: FLOAT) -> Result<(), Box<EvalAltResult>> {
+        wm.borrow_mut()?.set_reward_noise(kappa).map_err(anyhow_err)
+    }
+    /// The world model's settings as a map (sizes, free nats, kappa, optimiser).
+    #[rhai_fn(get = "config", pure, return_raw)]
+    pub fn config(wm: &mut WorldModelHandle) -> Result<Dynamic, Box<EvalAltResult>> {
+        let cfg = wm.borrow()?.config().clone();
+        rhai::serde::to_dynamic(&cfg)
+    }
+
+    /// The features [h, s] of every state, [n, belief + stoch].
+    #[rhai_fn(get = "features", pure)]
+    pub fn features(l: &mut LatentHandle) -> Tensor {
+        Tensor(l.0.features())
+    }
+    /// The deterministic beliefs h, [n, belief].
+    #[rhai_fn(get = "belief", pure)]
+    pub fn belief(l: &mut LatentHandle) -> Tensor {
+        Tensor(l.0.belief.shallow_clone())
+    }
+    /// The stochastic states s, [n, stoch].
+    #[rhai_fn(get = "stoch", pure)]
+    pub fn stoch(l: &mut LatentHandle) -> Tensor {
+        Tensor(l.0.stoch.shallow_clone())
+    }
+    /// Number of states.
+    #[rhai_fn(get = "len", pure)]
+    pub fn len(l: &mut LatentHandle) -> INT {
+        l.0.batch_size()
+    }
+    /// A latent state from a belief [n, belief] and a stochastic state [n, stoch].
+    #[rhai_fn(return_raw)]
+    pub fn latent(belief: Tensor, stoch: Tensor) -> Result<LatentHandle, Box<EvalAltResult>> {
+        if belief.0.dim() != 2 || stoch.0.dim() != 2 || belief.0.size()[0] != stoch.0.size()[0] {
+            return Err(err(format!(
+                "latent: belief and stoch must be [n, ..] with the same n, got {:?} and {:?}",
+                belief.0.size(),
+                stoch.0.size()
+            )));
+        }
+        Ok(LatentHandle(Latent {
+            belief: belief.0,
+            stoch: stoch.0,
+        }))
+    }
+    /// `Latent(n=.., belief=.., stoch=..)`.
+    #[rhai_fn(name = "to_string", pure)]
+    pub fn latent_to_string(l: &mut LatentHandle) -> String {
+        format!(
+            "Latent(n={}, belief={}, stoch={})",
+            l.0.batch_size(),
+            l.0.belief.size().last().copied().unwrap_or(0),
+            l.0.stoch.size().last().copied().unwrap_or(0)
+        )
+    }
+}
+
+/// Registers `world_model(...)`, the `WorldModel` and `Latent` types.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<WorldModelHandle>();
+    engine.build_type::<LatentHandle>();
+    engine.register_global_module(rhai::exported_module!(world_model_module).into());
+}
