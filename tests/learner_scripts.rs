@@ -88,3 +88,40 @@ fn every_fixture_is_listed() {
         }
     }
 }
+
+fn run_script(rel: &str, settings: &[&str], run_dir: &std::path::Path) -> rhai::Dynamic {
+    drive::device::set_default_device(tch::Device::Cpu);
+    drive::device::set_seed(0);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let rt = Runtime::new(RuntimeOptions {
+        run_dir: Some(run_dir.to_path_buf()),
+        settings: drive::script::context::Settings::parse(settings).unwrap(),
+        script_stem: Some("bandit".into()),
+        ..Default::default()
+    });
+    rt.run_file(&root.join(rel)).unwrap_or_else(|e| panic!("{rel} failed:\n{e}"))
+}
+
+/// `scripts/bandit.rhai` at a small size: it runs and writes its plot.
+#[test]
+fn bandit_script_small() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::env::temp_dir().join(format!("drive-bandit-small-{}", std::process::id()));
+    let out = run_script("scripts/bandit.rhai", &["seeds=2", "steps=30"], &dir);
+    let map = out.cast::<rhai::Map>();
+    assert!(map.contains_key("drive") && map.contains_key("greedy"));
+    assert!(dir.join("bandit.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The full Fig. 3 run (50 seeds x 1000 steps); not a test, run on demand:
+/// `DRIVE_BANDIT_DIR=runs/bandit DRIVE_BANDIT_SET="critic_lr=0.5" cargo test --test learner_scripts -- --ignored bandit_script_full --nocapture`.
+#[test]
+#[ignore]
+fn bandit_script_full() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::env::var("DRIVE_BANDIT_DIR").map(PathBuf::from).unwrap_or_else(|_| std::env::temp_dir().join("drive-bandit"));
+    let sets = std::env::var("DRIVE_BANDIT_SET").unwrap_or_default();
+    let sets: Vec<&str> = sets.split_whitespace().collect();
+    run_script("scripts/bandit.rhai", &sets, &dir);
+}

@@ -61,6 +61,11 @@ pub struct DriveBanditConfig {
     pub quadrature_nodes: i64,
     /// Adam epsilon (the paper's 1e-7).
     pub adam_eps: f64,
+    /// Fit `p_psi(U|a)` on every pulled arm with equal weight instead of
+    /// weighting each arm by `q_phi(a)` (the bound's own weighting). With the
+    /// bound's weighting an arm the posterior has left stops being learnt,
+    /// so its stale value keeps `J_KL2` high there (see the notes of Fig. 3).
+    pub critic_all_arms: bool,
 }
 
 impl Default for DriveBanditConfig {
@@ -74,6 +79,7 @@ impl Default for DriveBanditConfig {
             min_std: 0.01,
             quadrature_nodes: 32,
             adam_eps: 1e-7,
+            critic_all_arms: false,
         }
     }
 }
@@ -318,7 +324,8 @@ impl DriveBandit {
         let arm_kl2 = normal_kl(&q_mean, &q_std, &self.value_mean.detach(), &p_std.detach());
         let kl2 = (&q * arm_kl2).sum_dim_intlist(-1, false, Kind::Float); // J_KL2, eq. 9
         let actor_loss = -&j_u + &kl1 + &kl2; // eq. 14
-        let weight = q.detach() * seen.to_kind(Kind::Float);
+        let seen = seen.to_kind(Kind::Float);
+        let weight = if self.cfg.critic_all_arms { seen } else { q.detach() * seen };
         let value_loss = (weight * normal_cross_entropy(&q_mean, &q_std, &self.value_mean, &p_std)).sum_dim_intlist(
             -1,
             false,

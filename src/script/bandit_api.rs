@@ -29,7 +29,8 @@ impl CustomType for BanditResult {
     }
 }
 
-const KEYS: [&str; 13] = [
+const KEYS: [&str; 14] = [
+    "critic_all_arms",
     "method",
     "seeds",
     "first_seed",
@@ -64,7 +65,8 @@ pub mod bandit_module {
     /// sample means); `seeds` 50, `first_seed` 0, `steps` 1000, `epsilon` 0.1 (greedy),
     /// `utility` (the likelihood model of J_U, default exp), and DRIVE's `actor_lr` 0.05,
     /// `critic_lr` 0.05, `updates_per_step` 1, `value_init_mean` 0, `value_init_std` 1,
-    /// `min_std` 0.01, `quadrature_nodes` 32.
+    /// `min_std` 0.01, `quadrature_nodes` 32, `critic_all_arms` false (true: fit p_psi on every
+    /// pulled arm equally instead of weighting by q_phi as the bound does).
     #[rhai_fn(return_raw)]
     pub fn bandit_experiment(context: NativeCallContext, cfg: Map) -> Result<BanditResult, Box<EvalAltResult>> {
         let o = Options::new(&cfg, "bandit_experiment", &KEYS)?;
@@ -92,6 +94,7 @@ pub mod bandit_module {
                 min_std: o.float("min_std", dd.min_std)?,
                 quadrature_nodes: o.int("quadrature_nodes", dd.quadrature_nodes)?,
                 adam_eps: dd.adam_eps,
+                critic_all_arms: o.bool("critic_all_arms", dd.critic_all_arms)?,
             },
         };
         let utility = match o.get("utility") {

@@ -20,3 +20,6 @@ let u = bandit_experiment(#{method: "drive", seeds: 2, steps: 10, utility: utili
 assert_eq(u.average_regret.len(), 10);
 assert_err(|| bandit_experiment(#{method: "ucb"}), "unknown method");
 assert_err(|| bandit_experiment(#{seeds: 0}), "seeds");
+// the critic variant that fits every pulled arm runs the same curves
+let all = bandit_experiment(#{method: "drive", seeds: 2, steps: 10, critic_all_arms: true});
+assert_eq(all.visitation.len(), 6);
