@@ -1,1 +1,3 @@
-//! (filled in by its issue)
+//! Native benchmarks, one module per area (`drive bench WHAT`).
+
+pub mod learner;
