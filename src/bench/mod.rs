@@ -3,6 +3,8 @@
 //! Each bench is `fn run(args: &[String]) -> anyhow::Result<()>` in its own
 //! module; this dispatcher is the one list of them.
 
+pub mod learner;
+
 use anyhow::bail;
 
 /// The benchmarks `drive bench` knows, for `--help`-style messages.
@@ -13,9 +15,9 @@ pub const BENCHES: &[(&str, &str)] = &[
 
 /// Runs bench `what` with its command-line `args`.
 pub fn run(what: &str, args: &[String]) -> anyhow::Result<()> {
-    let _ = args;
     match what {
-        "env" | "learner" => bail!("bench `{what}` is not built into this binary yet"),
+        "learner" => learner::run(args),
+        "env" => bail!("bench `{what}` is not built into this binary yet"),
         other => {
             let known: Vec<String> = BENCHES.iter().map(|(n, d)| format!("  {n:<8} {d}")).collect();
             bail!("unknown bench `{other}`; the benches are:\n{}", known.join("\n"))
