@@ -6,6 +6,7 @@
 
 pub mod bandit;
 pub mod dmc;
+pub mod vector;
 
 use std::collections::BTreeMap;
 

@@ -4,6 +4,7 @@
 //! [`register_all`] is the one list of them that the runtime calls.
 pub mod context;
 pub mod docs;
+pub mod env_api;
 pub mod progress;
 pub mod tensor;
 pub mod testing;
@@ -13,4 +14,5 @@ pub fn register_all(engine: &mut rhai::Engine) {
     tensor::register(engine);
     testing::register(engine);
     progress::register(engine);
+    env_api::register(engine);
 }

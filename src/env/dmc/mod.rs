@@ -221,9 +221,14 @@ pub struct DmcEnv {
     step_limit: f64,
     step_count: u64,
     reset_next_step: bool,
-    renderer: Option<Renderer>,
+    /// Renderers by size (pixel observations and video frames often
+    /// differ in size; a GL context is costly to rebuild).
+    renderers: Vec<Renderer>,
     action_spec: ActionSpec,
 }
+
+/// Renderer sizes an environment keeps at once.
+const MAX_RENDERERS: usize = 4;
 
 /// dm_control's `compute_n_steps`: physics steps per control step.
 pub fn compute_n_steps(control_timestep: f64, physics_timestep: f64) -> Result<usize> {
@@ -265,7 +270,7 @@ impl DmcEnv {
             step_limit,
             step_count: 0,
             reset_next_step: true,
-            renderer: None,
+            renderers: Vec::new(),
             action_spec,
         })
     }
@@ -301,15 +306,20 @@ impl DmcEnv {
 
     /// Renders the current state at any size from any camera (-1 = free).
     pub fn render(&mut self, width: usize, height: usize, camera: i64) -> Result<super::Frame> {
-        let fresh = match &self.renderer {
-            Some(r) => r.size() != (width, height) || !r.usable_here(),
-            None => true,
+        // A renderer made on another thread cannot be used here (its GL
+        // context is bound there); drop those and make new ones.
+        self.renderers.retain(|r| r.usable_here());
+        let index = match self.renderers.iter().position(|r| r.size() == (width, height)) {
+            Some(i) => i,
+            None => {
+                if self.renderers.len() >= MAX_RENDERERS {
+                    self.renderers.remove(0);
+                }
+                self.renderers.push(Renderer::new(&self.physics, width, height)?);
+                self.renderers.len() - 1
+            }
         };
-        if fresh {
-            self.renderer = Some(Renderer::new(&self.physics, width, height)?);
-        }
-        let renderer = self.renderer.as_mut().expect("renderer was just created");
-        renderer
+        self.renderers[index]
             .render(&mut self.physics, camera)
             .with_context(|| format!("{}: rendering camera {camera}", self.name))
     }

@@ -1,0 +1,2 @@
+//! placeholder
+pub fn run(_args: &[String]) -> anyhow::Result<()> { Ok(()) }

@@ -1,0 +1,792 @@
+//! Environments for scripts: the DeepMind Control Suite tasks, a vector of
+//! them stepped on threads, and the bandit of the paper's Fig. 3.
+//!
+//! ```rhai
+//! let e = env("walker-walk", #{pixels: true, size: 64, action_repeat: 2, seed: 1});
+//! let t = e.reset();                       // #{obs, reward, discount, last, first}
+//! while !t.last { t = e.step(zeros(e.action_dim)); }
+//! let v = envs("cartpole-swingup", 4, #{pixels: false, seed: 3});
+//! let b = bandit(#{seed: 0}); let r = b.pull(3);
+//! ```
+//!
+//! Observations are tensors on the CPU: pixels uint8 `[3, H, W]`, or the
+//! observation dict flattened in dm_control's order as float32 `[D]`.
+
+use std::cell::RefCell;
+use std::path::Path;
+use std::rc::Rc;
+
+use rhai::plugin::*;
+use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, TypeBuilder, INT};
+use tch::Kind;
+
+use super::tensor::{torch_error, Tensor};
+use crate::env::bandit::Bandit;
+use crate::env::dmc::{self, DmcEnv, DmcOptions, ObsMode};
+use crate::env::vector::VecEnv;
+use crate::env::{Env as _, Frame, Observation, TimeStep};
+
+type ApiResult<T> = Result<T, Box<EvalAltResult>>;
+
+fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
+    msg.into().into()
+}
+
+/// An anyhow error with its whole context chain, as a script error.
+fn native(e: anyhow::Error) -> Box<EvalAltResult> {
+    err(format!("{e:#}"))
+}
+
+// ---- options ----------------------------------------------------------------
+
+const ENV_KEYS: &[&str] = &["pixels", "size", "action_repeat", "seed", "camera"];
+const ENVS_KEYS: &[&str] = &["pixels", "size", "action_repeat", "seed", "camera", "threads"];
+
+/// Script options of `env` / `envs`, checked.
+struct Opts {
+    dmc: DmcOptions,
+    pixels: bool,
+    threads: usize,
+}
+
+fn opt_int(opts: &Map, key: &str, what: &str) -> ApiResult<Option<i64>> {
+    match opts.get(key) {
+        None => Ok(None),
+        Some(v) => v
+            .as_int()
+            .map(Some)
+            .map_err(|t| err(format!("{what}: option `{key}` must be an int, got {t}"))),
+    }
+}
+
+fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
+    if let Some(k) = opts.keys().find(|k| !allowed.contains(&k.as_str())) {
+        return Err(err(format!(
+            "{what}: unknown option `{k}`; options are {}",
+            allowed.join(", ")
+        )));
+    }
+    let pixels = match opts.get("pixels") {
+        None => true,
+        Some(v) => v
+            .as_bool()
+            .map_err(|t| err(format!("{what}: option `pixels` must be a bool, got {t}")))?,
+    };
+    let size = opt_int(opts, "size", what)?.unwrap_or(64);
+    if size < 1 {
+        return Err(err(format!("{what}: option `size` must be at least 1, got {size}")));
+    }
+    let repeat = opt_int(opts, "action_repeat", what)?.unwrap_or(2);
+    if repeat < 1 {
+        return Err(err(format!(
+            "{what}: option `action_repeat` must be at least 1, got {repeat}"
+        )));
+    }
+    let seed = match opt_int(opts, "seed", what)? {
+        None => crate::device::seed(),
+        Some(s) if s >= 0 => s as u64,
+        Some(s) => return Err(err(format!("{what}: option `seed` must be >= 0, got {s}"))),
+    };
+    let camera = match opt_int(opts, "camera", what)? {
+        None | Some(-1) => None,
+        Some(c) if c >= 0 => Some(c),
+        Some(c) => {
+            return Err(err(format!(
+                "{what}: option `camera` must be a camera id >= 0, or -1 for the task's default, got {c}"
+            )))
+        }
+    };
+    let threads = match opt_int(opts, "threads", what)? {
+        None => 0,
+        Some(t) if t >= 0 => t as usize,
+        Some(t) => return Err(err(format!("{what}: option `threads` must be >= 0, got {t}"))),
+    };
+    Ok(Opts {
+        dmc: DmcOptions {
+            obs: if pixels { ObsMode::Pixels } else { ObsMode::Dict },
+            size: size as usize,
+            camera,
+            action_repeat: repeat as usize,
+            seed,
+        },
+        pixels,
+        threads,
+    })
+}
+
+// ---- conversions --------------------------------------------------------------
+
+/// HWC RGB bytes as a uint8 tensor `[H, W, 3]`.
+fn frame_hwc(frame: &Frame) -> ApiResult<tch::Tensor> {
+    tch::Tensor::from_slice(&frame.rgb)
+        .f_reshape([frame.height as i64, frame.width as i64, 3])
+        .map_err(torch_error("render"))
+}
+
+/// HWC RGB bytes as a uint8 tensor `[3, H, W]` (the pixel observation).
+fn frame_chw(frame: &Frame) -> ApiResult<tch::Tensor> {
+    frame_hwc(frame)?
+        .f_permute([2, 0, 1])
+        .and_then(|t| t.f_contiguous())
+        .map_err(torch_error("obs"))
+}
+
+/// The agent's observation: pixels `[3, H, W]` or the flat float32 vector.
+fn obs_tensor(obs: &Observation, pixels: bool) -> ApiResult<tch::Tensor> {
+    if pixels {
+        let frame = obs
+            .pixels
+            .as_ref()
+            .ok_or_else(|| err("internal: a pixel environment returned no frame"))?;
+        return frame_chw(frame);
+    }
+    let flat: Vec<f32> = dmc::flatten(&obs.fields).data.iter().map(|&x| x as f32).collect();
+    Ok(tch::Tensor::from_slice(&flat))
+}
+
+/// The observation dict as a map of float32 tensors (plus `pixels`).
+fn obs_dict(obs: &Observation) -> ApiResult<Map> {
+    let mut map = Map::new();
+    for (name, arr) in &obs.fields {
+        let data: Vec<f32> = arr.data.iter().map(|&x| x as f32).collect();
+        let shape: Vec<i64> = arr.shape.iter().map(|&d| d as i64).collect();
+        let t = tch::Tensor::from_slice(&data)
+            .f_reshape(&shape)
+            .map_err(torch_error("obs_map"))?;
+        map.insert(name.as_str().into(), Dynamic::from(Tensor(t)));
+    }
+    if let Some(frame) = &obs.pixels {
+        map.insert("pixels".into(), Dynamic::from(Tensor(frame_chw(frame)?)));
+    }
+    Ok(map)
+}
+
+fn step_map(obs: tch::Tensor, ts: &TimeStep) -> Map {
+    let mut m = Map::new();
+    m.insert("obs".into(), Dynamic::from(Tensor(obs)));
+    m.insert("reward".into(), Dynamic::from_float(ts.reward.unwrap_or(0.0)));
+    m.insert("discount".into(), Dynamic::from_float(ts.discount));
+    m.insert("last".into(), Dynamic::from_bool(ts.last()));
+    m.insert(
+        "first".into(),
+        Dynamic::from_bool(ts.step_type == crate::env::StepType::First),
+    );
+    m
+}
+
+/// An action given as a Tensor, an array of numbers or (for 1-d actions)
+/// a number, checked against the expected length.
+fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResult<Vec<f64>> {
+    let values: Vec<f64> = if let Some(t) = action.clone().try_cast::<Tensor>() {
+        let size = t.0.size();
+        if t.0.numel() != dim || size.iter().filter(|&&d| d != 1).count() > 1 {
+            return Err(err(format!(
+                "{what}: action has shape {size:?} ({} values), expected {dim} values (action_dim)",
+                t.0.numel()
+            )));
+        }
+        let flat = t
+            .0
+            .f_detach()
+            .and_then(|x| x.f_to_device(tch::Device::Cpu))
+            .and_then(|x| x.f_to_kind(Kind::Double))
+            .and_then(|x| x.f_reshape([-1]))
+            .map_err(torch_error(what))?;
+        Vec::<f64>::try_from(&flat).map_err(torch_error(what))?
+    } else if let Some(items) = action.clone().try_cast::<Array>() {
+        items
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                x.as_float().or_else(|_| x.as_int().map(|v| v as f64)).map_err(|t| {
+                    err(format!("{what}: action[{i}] must be a number, got {t}"))
+                })
+            })
+            .collect::<ApiResult<_>>()?
+    } else if let Ok(x) = action.as_float() {
+        vec![x]
+    } else if let Ok(x) = action.as_int() {
+        vec![x as f64]
+    } else {
+        return Err(err(format!(
+            "{what}: an action is a Tensor or an array of numbers, got {}",
+            action.type_name()
+        )));
+    };
+    if values.len() != dim {
+        return Err(err(format!(
+            "{what}: action has {} values, expected {dim} (action_dim)",
+            values.len()
+        )));
+    }
+    Ok(values)
+}
+
+/// `n` actions of `dim` values: a Tensor `[n, A]` or an array of `n` actions.
+fn action_rows(actions: &Dynamic, n: usize, dim: usize, what: &str) -> ApiResult<Vec<Vec<f64>>> {
+    if let Some(t) = actions.clone().try_cast::<Tensor>() {
+        let size = t.0.size();
+        if size != [n as i64, dim as i64] && !(dim == 1 && size == [n as i64]) {
+            return Err(err(format!(
+                "{what}: actions have shape {size:?}, expected [{n}, {dim}] (n, action_dim)"
+            )));
+        }
+        let flat = t
+            .0
+            .f_detach()
+            .and_then(|x| x.f_to_device(tch::Device::Cpu))
+            .and_then(|x| x.f_to_kind(Kind::Double))
+            .and_then(|x| x.f_reshape([-1]))
+            .map_err(torch_error(what))?;
+        let flat = Vec::<f64>::try_from(&flat).map_err(torch_error(what))?;
+        return Ok(flat.chunks(dim).map(<[f64]>::to_vec).collect());
+    }
+    if let Some(items) = actions.clone().try_cast::<Array>() {
+        if items.len() != n {
+            return Err(err(format!(
+                "{what}: got {} actions, expected {n} (one per environment)",
+                items.len()
+            )));
+        }
+        return items
+            .iter()
+            .enumerate()
+            .map(|(i, a)| action_values(a, dim, &format!("{what} (environment {i})")))
+            .collect();
+    }
+    Err(err(format!(
+        "{what}: actions are a Tensor [n, action_dim] or an array of actions, got {}",
+        actions.type_name()
+    )))
+}
+
+fn shape_array(shape: &[i64]) -> Array {
+    shape.iter().map(|&d| Dynamic::from_int(d)).collect()
+}
+
+fn floats_array(values: &[f64]) -> Array {
+    values.iter().map(|&x| Dynamic::from_float(x)).collect()
+}
+
+fn obs_shape_of(fields: &[(String, Vec<usize>)], opts: &DmcOptions, pixels: bool) -> Vec<i64> {
+    if pixels {
+        vec![3, opts.size as i64, opts.size as i64]
+    } else {
+        let d: usize = fields
+            .iter()
+            .filter(|(k, _)| k != "pixels")
+            .map(|(_, s)| s.iter().product::<usize>())
+            .sum();
+        vec![d as i64]
+    }
+}
+
+fn obs_spec_of(fields: &[(String, Vec<usize>)], opts: &DmcOptions) -> Map {
+    let mut m = Map::new();
+    for (name, shape) in fields {
+        let shape: Vec<i64> = if name == "pixels" {
+            vec![3, opts.size as i64, opts.size as i64]
+        } else {
+            shape.iter().map(|&d| d as i64).collect()
+        };
+        m.insert(name.as_str().into(), Dynamic::from_array(shape_array(&shape)));
+    }
+    m
+}
+
+fn check_render_args(width: INT, height: INT, camera: INT) -> ApiResult<(usize, usize, i64)> {
+    if width < 1 || height < 1 {
+        return Err(err(format!(
+            "render: width and height must be at least 1, got {width}x{height}"
+        )));
+    }
+    Ok((width as usize, height as usize, camera))
+}
+
+/// A frame tensor (uint8 `[H, W, 3]` or `[3, H, W]`) as RGB bytes.
+fn frame_of_tensor(frame: &Tensor) -> ApiResult<Frame> {
+    let t = &frame.0;
+    if t.kind() != Kind::Uint8 {
+        return Err(err(format!(
+            "save_frame: a frame is a uint8 tensor [H, W, 3] or [3, H, W], got dtype {}",
+            super::tensor::dtype_name(t.kind())
+        )));
+    }
+    let size = t.size();
+    let hwc = match size.as_slice() {
+        [_, _, 3] => t.shallow_clone(),
+        [3, _, _] => t.f_permute([1, 2, 0]).map_err(torch_error("save_frame"))?,
+        _ => {
+            return Err(err(format!(
+                "save_frame: a frame is [H, W, 3] or [3, H, W], got shape {size:?}"
+            )))
+        }
+    };
+    let hwc = hwc
+        .f_to_device(tch::Device::Cpu)
+        .and_then(|x| x.f_contiguous())
+        .and_then(|x| x.f_reshape([-1]))
+        .map_err(torch_error("save_frame"))?;
+    let rgb = Vec::<u8>::try_from(&hwc).map_err(torch_error("save_frame"))?;
+    let (height, width) = if size[2] == 3 { (size[0], size[1]) } else { (size[1], size[2]) };
+    Ok(Frame {
+        width: width as usize,
+        height: height as usize,
+        rgb,
+    })
+}
+
+// ---- handles --------------------------------------------------------------------
+
+/// One suite task as a script handle (copies share the environment).
+#[derive(Clone)]
+pub struct ScriptEnv(Rc<RefCell<EnvState>>);
+
+struct EnvState {
+    env: DmcEnv,
+    pixels: bool,
+    /// The latest observation, for `obs_map`.
+    last: Option<Observation>,
+}
+
+impl CustomType for ScriptEnv {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Env").with_comments(&[
+            "/// A DeepMind Control Suite task (dm_control 1.0.50 semantics), made by `env(name, opts)`.",
+        ]);
+    }
+}
+
+impl ScriptEnv {
+    fn record(&self, ts: TimeStep) -> ApiResult<Map> {
+        let mut s = self.0.borrow_mut();
+        let obs = obs_tensor(&ts.observation, s.pixels)?;
+        let map = step_map(obs, &ts);
+        s.last = Some(ts.observation);
+        Ok(map)
+    }
+}
+
+/// A vector of suite tasks stepped on threads (copies share it).
+#[derive(Clone)]
+pub struct ScriptVecEnv(Rc<RefCell<VecState>>);
+
+struct VecState {
+    envs: VecEnv,
+    options: DmcOptions,
+    pixels: bool,
+}
+
+impl CustomType for ScriptVecEnv {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("VecEnv").with_comments(&[
+            "/// `n` copies of a suite task stepped in parallel, made by `envs(name, n, opts)`.",
+        ]);
+    }
+}
+
+impl ScriptVecEnv {
+    fn stacked(&self, steps: Vec<TimeStep>) -> ApiResult<Map> {
+        let s = self.0.borrow();
+        let obs: Vec<tch::Tensor> = steps
+            .iter()
+            .map(|ts| obs_tensor(&ts.observation, s.pixels))
+            .collect::<ApiResult<_>>()?;
+        let obs = tch::Tensor::f_stack(&obs, 0).map_err(torch_error("envs"))?;
+        let rewards: Vec<f32> = steps.iter().map(|t| t.reward.unwrap_or(0.0) as f32).collect();
+        let discounts: Vec<f32> = steps.iter().map(|t| t.discount as f32).collect();
+        let mut per_env = Array::with_capacity(steps.len());
+        for (i, ts) in steps.iter().enumerate() {
+            let o = obs.f_select(0, i as i64).map_err(torch_error("envs"))?;
+            per_env.push(Dynamic::from_map(step_map(o, ts)));
+        }
+        let mut m = Map::new();
+        m.insert("obs".into(), Dynamic::from(Tensor(obs)));
+        m.insert("reward".into(), Dynamic::from(Tensor(tch::Tensor::from_slice(&rewards))));
+        m.insert(
+            "discount".into(),
+            Dynamic::from(Tensor(tch::Tensor::from_slice(&discounts))),
+        );
+        let flags = |f: fn(&TimeStep) -> bool| -> Array {
+            steps.iter().map(|t| Dynamic::from_bool(f(t))).collect()
+        };
+        m.insert("last".into(), Dynamic::from_array(flags(|t| t.last())));
+        m.insert(
+            "first".into(),
+            Dynamic::from_array(flags(|t| t.step_type == crate::env::StepType::First)),
+        );
+        m.insert("steps".into(), Dynamic::from_array(per_env));
+        Ok(m)
+    }
+}
+
+/// The bandit of Fig. 3 / App. C.3 as a script handle (copies share it).
+#[derive(Clone)]
+pub struct ScriptBandit(Rc<RefCell<Bandit>>);
+
+impl CustomType for ScriptBandit {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Bandit").with_comments(&[
+            "/// The six-armed truncated-Normal bandit of the paper's Fig. 3 / App. C.3, made by `bandit(opts)`.",
+        ]);
+    }
+}
+
+fn arm_index(b: &Bandit, arm: INT) -> ApiResult<usize> {
+    if arm < 0 || arm as usize >= b.num_arms() {
+        return Err(err(format!(
+            "bandit: arm {arm} out of range, the bandit has arms 0..={}",
+            b.num_arms() - 1
+        )));
+    }
+    Ok(arm as usize)
+}
+
+#[export_module]
+pub mod env_module {
+    use super::*;
+
+    /// The names of all available suite tasks, `"domain-task"`.
+    pub fn tasks() -> Array {
+        dmc::tasks().into_iter().map(|t| Dynamic::from(t.to_string())).collect()
+    }
+
+    /// A suite task with the default options (64x64 pixels, action repeat 2,
+    /// the run's seed).
+    #[rhai_fn(name = "env", return_raw)]
+    pub fn env_default(name: &str) -> ApiResult<ScriptEnv> {
+        env(name, Map::new())
+    }
+
+    /// A suite task, e.g. `env("walker-walk", #{pixels: true, size: 64,
+    /// action_repeat: 2, seed: 1, camera: -1})`. `pixels: false` gives the
+    /// observation dict flattened in dm_control's order as float32 `[D]`;
+    /// `camera: -1` (the default) takes the task's pixel camera (0; 2 for
+    /// quadruped); `seed` defaults to the run's seed. An unknown name lists
+    /// the valid ones.
+    #[rhai_fn(return_raw)]
+    pub fn env(name: &str, opts: Map) -> ApiResult<ScriptEnv> {
+        let o = parse_opts(&opts, "env", ENV_KEYS)?;
+        let e = dmc::make(name, o.dmc).map_err(native)?;
+        Ok(ScriptEnv(Rc::new(RefCell::new(EnvState {
+            env: e,
+            pixels: o.pixels,
+            last: None,
+        }))))
+    }
+
+    /// Starts a new episode: `#{obs, reward: 0.0, discount: 1.0, last: false, first: true}`.
+    #[rhai_fn(return_raw, pure)]
+    pub fn reset(e: &mut ScriptEnv) -> ApiResult<Map> {
+        let ts = e.0.borrow_mut().env.reset().map_err(native)?;
+        e.record(ts)
+    }
+
+    /// Takes `action_repeat` control steps with one action (a Tensor or an
+    /// array of `action_dim` numbers; NaN/inf rejected, out-of-range values
+    /// clamped by MuJoCo as in dm_control); rewards are summed and the
+    /// repeat stops at the episode's end. After a `last` step the next call
+    /// starts a new episode (`first`), as dm_control does.
+    #[rhai_fn(return_raw, pure)]
+    pub fn step(e: &mut ScriptEnv, action: Dynamic) -> ApiResult<Map> {
+        let ts = {
+            let mut s = e.0.borrow_mut();
+            let dim = s.env.action_spec().dim();
+            let name = s.env.name().to_string();
+            let a = action_values(&action, dim, &format!("{name}: step"))?;
+            s.env.step(&a).map_err(native)?
+        };
+        e.record(ts)
+    }
+
+    /// The latest observation as dm_control's dict: a map of float32
+    /// tensors in dm_control's shapes (plus `pixels` uint8 `[3, H, W]` in
+    /// pixel mode). Errors before the first `reset`.
+    #[rhai_fn(return_raw, pure)]
+    pub fn obs_map(e: &mut ScriptEnv) -> ApiResult<Map> {
+        let s = e.0.borrow();
+        let obs = s
+            .last
+            .as_ref()
+            .ok_or_else(|| err(format!("{}: obs_map before the first reset", s.env.name())))?;
+        obs_dict(obs)
+    }
+
+    /// The number of action values.
+    #[rhai_fn(get = "action_dim", pure)]
+    pub fn action_dim(e: &mut ScriptEnv) -> INT {
+        e.0.borrow().env.action_spec().dim() as INT
+    }
+
+    /// Action bounds: `#{minimum: [..], maximum: [..]}` (dm_control's `action_spec`).
+    #[rhai_fn(get = "action_spec", pure)]
+    pub fn action_spec(e: &mut ScriptEnv) -> Map {
+        let spec = e.0.borrow().env.action_spec();
+        let mut m = Map::new();
+        m.insert("minimum".into(), Dynamic::from_array(floats_array(&spec.minimum)));
+        m.insert("maximum".into(), Dynamic::from_array(floats_array(&spec.maximum)));
+        m
+    }
+
+    /// The shape of `obs`: `[3, size, size]` for pixels, else `[D]`.
+    #[rhai_fn(get = "obs_shape", pure)]
+    pub fn obs_shape(e: &mut ScriptEnv) -> Array {
+        let s = e.0.borrow();
+        shape_array(&obs_shape_of(&s.env.observation_fields(), s.env.options(), s.pixels))
+    }
+
+    /// The observation dict's fields and shapes, `#{name: [shape], ..}`
+    /// (with `pixels: [3, size, size]` in pixel mode).
+    #[rhai_fn(get = "obs_spec", pure)]
+    pub fn obs_spec(e: &mut ScriptEnv) -> Map {
+        let s = e.0.borrow();
+        obs_spec_of(&s.env.observation_fields(), s.env.options())
+    }
+
+    /// The task's name, e.g. `"walker-walk"`.
+    #[rhai_fn(get = "name", pure)]
+    pub fn name(e: &mut ScriptEnv) -> String {
+        e.0.borrow().env.name().to_string()
+    }
+
+    /// Seconds per agent step's control step (dm_control's `control_timestep`).
+    #[rhai_fn(get = "control_timestep", pure)]
+    pub fn control_timestep(e: &mut ScriptEnv) -> f64 {
+        e.0.borrow().env.control_timestep()
+    }
+
+    /// Reseeds the task's random generator; the next `reset` draws from it.
+    #[rhai_fn(return_raw, pure)]
+    pub fn seed(e: &mut ScriptEnv, seed: INT) -> ApiResult<()> {
+        if seed < 0 {
+            return Err(err(format!("seed must be >= 0, got {seed}")));
+        }
+        e.0.borrow_mut().env.seed(seed as u64);
+        Ok(())
+    }
+
+    /// Renders the current state as a uint8 `[H, W, 3]` tensor from camera
+    /// `camera` (a fixed camera id, or -1 for the free camera).
+    #[rhai_fn(return_raw, pure)]
+    pub fn render(e: &mut ScriptEnv, width: INT, height: INT, camera: INT) -> ApiResult<Tensor> {
+        let (w, h, c) = check_render_args(width, height, camera)?;
+        let frame = e.0.borrow_mut().env.render(w, h, c).map_err(native)?;
+        Ok(Tensor(frame_hwc(&frame)?))
+    }
+
+    /// Renders the current state as a uint8 `[H, W, 3]` tensor from the
+    /// pixel-observation camera.
+    #[rhai_fn(name = "render", return_raw, pure)]
+    pub fn render_default(e: &mut ScriptEnv, width: INT, height: INT) -> ApiResult<Tensor> {
+        let camera = e.0.borrow().env.pixel_camera();
+        render(e, width, height, camera)
+    }
+
+    /// Writes the pixel-observation view of the current state as a PNG file.
+    #[rhai_fn(name = "save_frame", return_raw, pure)]
+    pub fn env_save_frame(e: &mut ScriptEnv, path: &str) -> ApiResult<()> {
+        e.0.borrow_mut().env.save_frame(Path::new(path)).map_err(native)
+    }
+
+    /// Writes a frame (uint8 `[H, W, 3]`, or `[3, H, W]` as pixel
+    /// observations are) as a PNG file.
+    #[rhai_fn(return_raw)]
+    pub fn save_frame(frame: Tensor, path: &str) -> ApiResult<()> {
+        frame_of_tensor(&frame)?.save_png(Path::new(path)).map_err(native)
+    }
+
+    // ---- vector of environments ----
+
+    /// `n` copies of a suite task stepped in parallel on threads; copy `i`
+    /// is seeded `seed + i`. Options as `env`, plus `threads` (0, the
+    /// default, uses up to one per core). Deterministic whatever `threads`.
+    #[rhai_fn(return_raw)]
+    pub fn envs(name: &str, n: INT, opts: Map) -> ApiResult<ScriptVecEnv> {
+        if n < 1 {
+            return Err(err(format!("envs: n must be at least 1, got {n}")));
+        }
+        let o = parse_opts(&opts, "envs", ENVS_KEYS)?;
+        let v = VecEnv::dmc(name, n as usize, o.dmc.clone(), o.threads).map_err(native)?;
+        Ok(ScriptVecEnv(Rc::new(RefCell::new(VecState {
+            envs: v,
+            options: o.dmc,
+            pixels: o.pixels,
+        }))))
+    }
+
+    /// Resets every environment: `#{obs [n, ..], reward [n], discount [n],
+    /// last [n] bools, first [n] bools, steps}` where `steps` holds each
+    /// environment's own step map (for `rb.add`).
+    #[rhai_fn(name = "reset", return_raw, pure)]
+    pub fn vec_reset(v: &mut ScriptVecEnv) -> ApiResult<Map> {
+        let steps = v.0.borrow_mut().envs.reset().map_err(native)?;
+        v.stacked(steps)
+    }
+
+    /// Steps environment `i` with row `i` of `actions` (a Tensor `[n, A]`
+    /// or an array of `n` actions); result as `reset`. An environment whose
+    /// episode ended starts a new one on its next step.
+    #[rhai_fn(name = "step", return_raw, pure)]
+    pub fn vec_step(v: &mut ScriptVecEnv, actions: Dynamic) -> ApiResult<Map> {
+        let steps = {
+            let mut s = v.0.borrow_mut();
+            let (n, dim) = (s.envs.len(), s.envs.action_spec().dim());
+            let what = format!("{}: envs step", s.envs.name());
+            let rows = action_rows(&actions, n, dim, &what)?;
+            s.envs.step(&rows).map_err(native)?
+        };
+        v.stacked(steps)
+    }
+
+    /// Renders every environment: uint8 `[n, H, W, 3]` from `camera` (-1 = free camera).
+    #[rhai_fn(name = "render", return_raw, pure)]
+    pub fn vec_render(v: &mut ScriptVecEnv, width: INT, height: INT, camera: INT) -> ApiResult<Tensor> {
+        let (w, h, c) = check_render_args(width, height, camera)?;
+        let frames = v.0.borrow_mut().envs.render(w, h, c).map_err(native)?;
+        let t: Vec<tch::Tensor> = frames.iter().map(frame_hwc).collect::<ApiResult<_>>()?;
+        Ok(Tensor(tch::Tensor::f_stack(&t, 0).map_err(torch_error("render"))?))
+    }
+
+    /// The number of environments.
+    #[rhai_fn(get = "n", pure)]
+    pub fn vec_n(v: &mut ScriptVecEnv) -> INT {
+        v.0.borrow().envs.len() as INT
+    }
+
+    /// The number of action values of each environment.
+    #[rhai_fn(get = "action_dim", pure)]
+    pub fn vec_action_dim(v: &mut ScriptVecEnv) -> INT {
+        v.0.borrow().envs.action_spec().dim() as INT
+    }
+
+    /// The shape of one environment's `obs` (without the leading `n`).
+    #[rhai_fn(get = "obs_shape", pure)]
+    pub fn vec_obs_shape(v: &mut ScriptVecEnv) -> Array {
+        let s = v.0.borrow();
+        shape_array(&obs_shape_of(s.envs.observation_fields(), &s.options, s.pixels))
+    }
+
+    /// One environment's observation dict fields and shapes, as `e.obs_spec`.
+    #[rhai_fn(get = "obs_spec", pure)]
+    pub fn vec_obs_spec(v: &mut ScriptVecEnv) -> Map {
+        let s = v.0.borrow();
+        obs_spec_of(s.envs.observation_fields(), &s.options)
+    }
+
+    /// The task's name.
+    #[rhai_fn(get = "name", pure)]
+    pub fn vec_name(v: &mut ScriptVecEnv) -> String {
+        v.0.borrow().envs.name().to_string()
+    }
+
+    // ---- bandit ----
+
+    /// The paper's bandit (App. C.3) seeded with the run's seed.
+    #[rhai_fn(name = "bandit")]
+    pub fn bandit_default() -> ScriptBandit {
+        ScriptBandit(Rc::new(RefCell::new(Bandit::paper(crate::device::seed()))))
+    }
+
+    /// The paper's bandit (App. C.3): six arms (0-based) with truncated
+    /// Normal rewards on [1, 10]; `#{seed}` seeds its reward draws.
+    #[rhai_fn(return_raw)]
+    pub fn bandit(opts: Map) -> ApiResult<ScriptBandit> {
+        if let Some(k) = opts.keys().find(|k| k.as_str() != "seed") {
+            return Err(err(format!("bandit: unknown option `{k}`; options are seed")));
+        }
+        let seed = match opt_int(&opts, "seed", "bandit")? {
+            None => crate::device::seed(),
+            Some(s) if s >= 0 => s as u64,
+            Some(s) => return Err(err(format!("bandit: option `seed` must be >= 0, got {s}"))),
+        };
+        Ok(ScriptBandit(Rc::new(RefCell::new(Bandit::paper(seed)))))
+    }
+
+    /// Pulls an arm (0-based) and returns its reward, drawn exactly from
+    /// the arm's truncated Normal.
+    #[rhai_fn(return_raw, pure)]
+    pub fn pull(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
+        let mut bandit = b.0.borrow_mut();
+        let arm = arm_index(&bandit, arm)?;
+        bandit.pull(arm).map_err(native)
+    }
+
+    /// The number of arms.
+    #[rhai_fn(get = "arms", pure)]
+    pub fn arms(b: &mut ScriptBandit) -> INT {
+        b.0.borrow().num_arms() as INT
+    }
+
+    /// The arm with the lowest adjusted regret (eq. 28), 0-based.
+    #[rhai_fn(get = "optimal_arm", pure)]
+    pub fn optimal_arm(b: &mut ScriptBandit) -> INT {
+        b.0.borrow().optimal_arm() as INT
+    }
+
+    /// The closed-form mean of each arm's truncated reward law.
+    #[rhai_fn(pure)]
+    pub fn true_means(b: &mut ScriptBandit) -> Array {
+        floats_array(&b.0.borrow().true_means())
+    }
+
+    /// The closed-form std of each arm's truncated reward law.
+    #[rhai_fn(pure)]
+    pub fn true_stds(b: &mut ScriptBandit) -> Array {
+        floats_array(&b.0.borrow().true_stds())
+    }
+
+    /// `lambda(mu(a))` of eq. 28 per arm: the mean rescaled to [0, 1].
+    #[rhai_fn(pure)]
+    pub fn lambdas(b: &mut ScriptBandit) -> Array {
+        floats_array(&b.0.borrow().lambdas())
+    }
+
+    /// The per-pull adjusted regret of `arm`, `mu* - mu(a) + lambda(mu(a)) sigma(a)`
+    /// (eq. 28); 0 for the optimal arm.
+    #[rhai_fn(return_raw, pure)]
+    pub fn adjusted_regret(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
+        let bandit = b.0.borrow();
+        let arm = arm_index(&bandit, arm)?;
+        Ok(bandit.adjusted_regrets()[arm])
+    }
+
+    /// `rho(T)` of eq. 28: the adjusted regret summed over an array of pulled arms.
+    #[rhai_fn(return_raw, pure)]
+    pub fn cumulative_regret(b: &mut ScriptBandit, pulls: Array) -> ApiResult<f64> {
+        let bandit = b.0.borrow();
+        let arms = pulls
+            .iter()
+            .map(|a| {
+                let a = a
+                    .as_int()
+                    .map_err(|t| err(format!("cumulative_regret: arms are ints, got {t}")))?;
+                arm_index(&bandit, a)
+            })
+            .collect::<ApiResult<Vec<_>>>()?;
+        bandit.cumulative_regret(&arms).map_err(native)
+    }
+
+    /// Marks a new (one-step) episode: `#{obs [1], reward: 0.0, discount: 1.0, last: false, first: true}`.
+    #[rhai_fn(name = "reset", return_raw, pure)]
+    pub fn bandit_reset(b: &mut ScriptBandit) -> ApiResult<Map> {
+        let ts = b.0.borrow_mut().reset().map_err(native)?;
+        Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
+    }
+
+    /// Pulls `arm` as an environment step: a terminal step (`last`,
+    /// discount 0) whose reward is the draw.
+    #[rhai_fn(name = "step", return_raw, pure)]
+    pub fn bandit_step(b: &mut ScriptBandit, arm: Dynamic) -> ApiResult<Map> {
+        let a = action_values(&arm, 1, "bandit: step")?;
+        let ts = b.0.borrow_mut().step(&a).map_err(native)?;
+        Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
+    }
+}
+
+/// Registers `env`, `envs`, `tasks`, `save_frame`, `bandit` and their types.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<ScriptEnv>();
+    engine.build_type::<ScriptVecEnv>();
+    engine.build_type::<ScriptBandit>();
+    engine.register_global_module(rhai::exported_module!(env_module).into());
+}
