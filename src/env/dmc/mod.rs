@@ -315,7 +315,7 @@ impl DmcEnv {
                 if self.renderers.len() >= MAX_RENDERERS {
                     self.renderers.remove(0);
                 }
-                self.renderers.push(Renderer::new(&self.physics, width, height)?);
+                self.renderers.push(Renderer::new(&mut self.physics, width, height)?);
                 self.renderers.len() - 1
             }
         };

@@ -54,7 +54,7 @@ impl Drop for Renderer {
 impl Renderer {
     /// A `width` x `height` renderer. The size must fit the model's
     /// offscreen buffer (`<global offwidth offheight>`, 640x480 by default).
-    pub fn new(physics: &Physics, width: usize, height: usize) -> Result<Self> {
+    pub fn new(physics: &mut Physics, width: usize, height: usize) -> Result<Self> {
         prepare_headless_egl();
         let vis = &physics.model().vis().global;
         let (max_w, max_h) = (vis.offwidth as usize, vis.offheight as usize);
@@ -63,10 +63,29 @@ impl Renderer {
                 "render size {width}x{height} is outside the model's offscreen buffer 1..={max_w}x1..={max_h}"
             );
         }
-        let inner = MjRenderer::builder()
+        // The offscreen framebuffer only needs the frame's size: MuJoCo
+        // clears and resolves the whole buffer each frame, so the model's
+        // 640x480 (x4 samples) default costs far more than the 64x64 frame.
+        // The frame is drawn in the same viewport with the same samples, so
+        // its pixels do not change (the parity tests check this).
+        let fit = std::env::var_os("DRIVE_RENDER_FULL_OFFSCREEN").is_none();
+        let saved = (max_w as i32, max_h as i32);
+        if fit {
+            // SAFETY: a value edit of two rendering-only fields, restored below.
+            let global = unsafe { &mut physics.model_mut().vis_mut().global };
+            global.offwidth = width as i32;
+            global.offheight = height as i32;
+        }
+        let built = MjRenderer::builder()
             .width(width as u32)
             .height(height as u32)
-            .build(physics.model())
+            .build(physics.model());
+        if fit {
+            // SAFETY: as above.
+            let global = unsafe { &mut physics.model_mut().vis_mut().global };
+            (global.offwidth, global.offheight) = saved;
+        }
+        let inner = built
             .map_err(|e| anyhow!("{e:?}"))
             .context("creating a headless EGL renderer (needs libEGL + Mesa; see tools/setup.sh)")?;
         Ok(Renderer {
