@@ -9,8 +9,9 @@
 //! - means must agree within 5 standard errors of the difference;
 //! - stds must agree within 35% (about 5 standard errors at these sizes);
 //! - the Rust range must sit inside dm_control's observed range widened by
-//!   a quarter of its span (uniform laws fill their range; normal tails
-//!   reach a little further with more samples).
+//!   a quarter of its span plus 1.5 stds (normal tails, and the skewed
+//!   laws left by physics at reset, reach a little further with more
+//!   samples; hard bounds are checked exactly below).
 //!
 //! Besides, the domains' own definitions are checked exactly where they
 //! give hard bounds (uniform ranges, unit quaternions, contact-free starts).
@@ -117,7 +118,9 @@ fn compare(task: &str) -> f64 {
             assert!(z < 5.0, "mean differs by {z:.1} standard errors: {what}");
             let ratio = s.std / dm_std[d];
             assert!((0.65..1.35).contains(&ratio), "std ratio {ratio:.2}: {what}");
-            let slack = 0.25 * (dm_max[d] - dm_min[d]);
+            // Tails after physics (cheetah settles for 200 steps) reach a
+            // little further than dm_control's 200 draws did.
+            let slack = 0.25 * (dm_max[d] - dm_min[d]) + 1.5 * dm_std[d];
             assert!(
                 s.min >= dm_min[d] - slack && s.max <= dm_max[d] + slack,
                 "range outside dm_control's: {what}"
