@@ -3,6 +3,7 @@
 //! Each bench is `fn run(args: &[String]) -> anyhow::Result<()>` in its own
 //! module; this dispatcher is the one list of them.
 
+pub mod env;
 pub mod learner;
 
 use anyhow::bail;
@@ -17,7 +18,7 @@ pub const BENCHES: &[(&str, &str)] = &[
 pub fn run(what: &str, args: &[String]) -> anyhow::Result<()> {
     match what {
         "learner" => learner::run(args),
-        "env" => bail!("bench `{what}` is not built into this binary yet"),
+        "env" => env::run(args),
         other => {
             let known: Vec<String> = BENCHES.iter().map(|(n, d)| format!("  {n:<8} {d}")).collect();
             bail!("unknown bench `{other}`; the benches are:\n{}", known.join("\n"))

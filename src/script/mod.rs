@@ -4,6 +4,7 @@
 //! [`register_all`] is the one list of them that the runtime calls.
 pub mod context;
 pub mod docs;
+pub mod env_api;
 pub mod progress;
 pub mod tensor;
 pub mod testing;
@@ -21,4 +22,5 @@ pub fn register_all(engine: &mut rhai::Engine) {
     world_model_api::register(engine);
     agent_api::register(engine);
     bandit_api::register(engine);
+    env_api::register(engine);
 }
