@@ -5,6 +5,8 @@
 pub mod context;
 pub mod docs;
 pub mod progress;
+pub mod replay_api;
+pub mod run_api;
 pub mod tensor;
 pub mod testing;
 
@@ -13,4 +15,6 @@ pub fn register_all(engine: &mut rhai::Engine) {
     tensor::register(engine);
     testing::register(engine);
     progress::register(engine);
+    replay_api::register(engine);
+    run_api::register(engine);
 }

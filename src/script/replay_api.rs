@@ -1,0 +1,395 @@
+//! The replay buffer for scripts:
+//!
+//! ```rhai
+//! let rb = replay(#{capacity: 1000000, seed: 1, disk: ""});
+//! let ts = e.reset();
+//! rb.add(ts, ());                  // the reset step (its action is stored as zeros)
+//! let ts = e.step(a); rb.add(ts, a);   // `a` led to this step
+//! let batch = rb.sample(50, 50);   // #{obs [B,L,..], action [B,L,A], reward, discount, first}
+//! ```
+//!
+//! Pixels are stored once as uint8 and turned into floats (`x/255 - 0.5`)
+//! once per sampled batch, on the default device. Windows never cross an
+//! episode boundary (see `crate::replay`).
+
+use std::cell::RefCell;
+use std::path::Path;
+use std::rc::Rc;
+
+use rhai::plugin::*;
+use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, TypeBuilder, INT};
+use tch::Kind;
+
+use crate::replay::{Pixels, ReplayBuffer, Step, DEFAULT_CAPACITY};
+use crate::script::tensor::{from_dynamic, torch_error, Tensor};
+
+type ApiResult<T> = Result<T, Box<EvalAltResult>>;
+
+fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
+    msg.into().into()
+}
+
+/// A shared handle to a replay buffer (copies of it are the same buffer).
+#[derive(Clone)]
+pub struct Replay(pub Rc<RefCell<ReplayBuffer>>);
+
+impl CustomType for Replay {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Replay").with_comments(&[
+            "/// A FIFO replay buffer of whole episodes (pixels stored once as uint8), made by `replay(opts)`.",
+        ]);
+    }
+}
+
+impl Replay {
+    /// Wraps a native buffer.
+    pub fn new(rb: ReplayBuffer) -> Self {
+        Replay(Rc::new(RefCell::new(rb)))
+    }
+}
+
+fn opt_int(opts: &Map, key: &str, default: i64) -> ApiResult<i64> {
+    match opts.get(key) {
+        None => Ok(default),
+        Some(v) => v
+            .as_int()
+            .map_err(|t| err(format!("replay: option `{key}` must be an int, got {t}"))),
+    }
+}
+
+fn number(v: &Dynamic, what: &str) -> ApiResult<f64> {
+    if let Ok(f) = v.as_float() {
+        return Ok(f);
+    }
+    if let Ok(i) = v.as_int() {
+        return Ok(i as f64);
+    }
+    if let Some(t) = v.clone().try_cast::<Tensor>() {
+        if t.0.numel() == 1 {
+            return t.0.f_double_value(&[]).map_err(torch_error(what));
+        }
+    }
+    Err(err(format!(
+        "{what} must be a number, got {}",
+        v.type_name()
+    )))
+}
+
+fn flag(step: &Map, key: &str) -> ApiResult<bool> {
+    match step.get(key) {
+        None => Err(err(format!(
+            "rb.add: the step map has no `{key}` (pass the map that e.reset()/e.step() returns)"
+        ))),
+        Some(v) => {
+            if let Ok(b) = v.as_bool() {
+                return Ok(b);
+            }
+            if let Some(t) = v.clone().try_cast::<Tensor>() {
+                if t.0.numel() == 1 {
+                    return Ok(t.0.f_double_value(&[]).map_err(torch_error("rb.add"))? != 0.0);
+                }
+            }
+            Err(err(format!(
+                "rb.add: step `{key}` must be a bool, got {}",
+                v.type_name()
+            )))
+        }
+    }
+}
+
+/// The values of a tensor as f32 on the CPU, flattened.
+fn f32_values(t: &tch::Tensor, what: &str) -> ApiResult<Vec<f32>> {
+    let flat = t
+        .f_to_device(tch::Device::Cpu)
+        .and_then(|c| c.f_to_kind(Kind::Float))
+        .and_then(|c| c.f_reshape([-1]))
+        .map_err(torch_error(what))?;
+    Vec::<f32>::try_from(&flat).map_err(torch_error(what))
+}
+
+/// Adds one environment step to the buffer.
+fn add_step(rb: &Replay, step: &Map, action: &Dynamic) -> ApiResult<()> {
+    let obs = step
+        .get("obs")
+        .and_then(|o| o.clone().try_cast::<Tensor>())
+        .ok_or_else(|| err("rb.add: the step map needs `obs` as a Tensor (pixels uint8 [C,H,W] or a float vector)"))?;
+    let reward = step
+        .get("reward")
+        .map_or(Ok(0.0), |r| number(r, "rb.add: step `reward`"))?;
+    let discount = step
+        .get("discount")
+        .map_or(Ok(1.0), |d| number(d, "rb.add: step `discount`"))?;
+    let first = flag(step, "first")?;
+    let last = flag(step, "last")?;
+    let obs = obs
+        .0
+        .f_to_device(tch::Device::Cpu)
+        .map_err(torch_error("rb.add"))?;
+    let size = obs.size();
+    let (pixel_bytes, proprio) = if obs.kind() == Kind::Uint8 {
+        if size.len() != 3 {
+            return Err(err(format!(
+                "rb.add: uint8 pixel obs must be [C, H, W], got {size:?}"
+            )));
+        }
+        let flat = obs
+            .f_contiguous()
+            .and_then(|o| o.f_reshape([-1]))
+            .map_err(torch_error("rb.add"))?;
+        (
+            Some(Vec::<u8>::try_from(&flat).map_err(torch_error("rb.add"))?),
+            None,
+        )
+    } else if obs.is_floating_point() {
+        (None, Some(f32_values(&obs, "rb.add")?))
+    } else {
+        return Err(err(format!(
+            "rb.add: obs must be uint8 pixels or floats, got {:?}",
+            obs.kind()
+        )));
+    };
+    // The action that led here; the reset step has none, so it stores zeros.
+    let known_dim = rb.0.borrow().spec().map(|s| s.action_dim);
+    let mut action = if action.is_unit() {
+        match known_dim {
+            Some(a) => vec![0.0; a],
+            None => return Err(err(
+                "rb.add: the first step needs an action (or a zero action) to fix the action size",
+            )),
+        }
+    } else {
+        let t = from_dynamic(action)?;
+        f32_values(&t, "rb.add action")?
+    };
+    if first {
+        action.iter_mut().for_each(|a| *a = 0.0);
+    }
+    let shape = [
+        size.first().copied().unwrap_or(0) as usize,
+        size.get(1).copied().unwrap_or(0) as usize,
+        size.get(2).copied().unwrap_or(0) as usize,
+    ];
+    let native = Step {
+        pixels: pixel_bytes.as_deref().map(|data| Pixels { data, shape }),
+        proprio: proprio.as_deref(),
+        action: &action,
+        reward: reward as f32,
+        discount: discount as f32,
+        first,
+        last,
+    };
+    rb.0.borrow_mut()
+        .add(native)
+        .map_err(|e| err(format!("rb.add: {e:#}")))
+}
+
+/// Samples a `[B, L]` batch on the default device, pixels as floats.
+fn sample_batch(rb: &Replay, b: INT, l: INT) -> ApiResult<Map> {
+    if b <= 0 || l <= 0 {
+        return Err(err(format!(
+            "rb.sample: B and L must be positive, got B={b}, L={l}"
+        )));
+    }
+    let batch =
+        rb.0.borrow_mut()
+            .sample(b as usize, l as usize)
+            .map_err(|e| err(format!("rb.sample: {e:#}")))?;
+    let device = crate::device::default_device();
+    // Native batches are time-major [L, B]; scripts see [B, L].
+    let bl = |t: &tch::Tensor| -> ApiResult<tch::Tensor> {
+        t.f_to_device(device)
+            .and_then(|t| t.f_transpose(0, 1))
+            .and_then(|t| t.f_contiguous())
+            .map_err(torch_error("rb.sample"))
+    };
+    let obs = match (&batch.pixels, &batch.proprio) {
+        // x/255 - 0.5, once per batch.
+        (Some(px), _) => bl(px)?
+            .f_to_kind(Kind::Float)
+            .and_then(|x| x.f_div_scalar(255.0))
+            .and_then(|x| x.f_sub_scalar(0.5))
+            .map_err(torch_error("rb.sample"))?,
+        (None, Some(p)) => bl(p)?,
+        (None, None) => return Err(err("rb.sample: the buffer stores no observations")),
+    };
+    let mut map = Map::new();
+    map.insert("obs".into(), Dynamic::from(Tensor(obs)));
+    map.insert("action".into(), Dynamic::from(Tensor(bl(&batch.action)?)));
+    map.insert("reward".into(), Dynamic::from(Tensor(bl(&batch.reward)?)));
+    map.insert(
+        "discount".into(),
+        Dynamic::from(Tensor(bl(&batch.discount)?)),
+    );
+    map.insert("first".into(), Dynamic::from(Tensor(bl(&batch.first)?)));
+    Ok(map)
+}
+
+#[export_module]
+pub mod replay_module {
+    use super::*;
+
+    /// A replay buffer. Options: `capacity` (steps, default 1000000: whole oldest
+    /// episodes are evicted beyond it), `seed` (the sampling RNG's seed, default the
+    /// run seed), `disk` (a folder to keep pixels in, one file per episode; `""` keeps
+    /// them in memory).
+    #[rhai_fn(return_raw)]
+    pub fn replay(opts: Map) -> ApiResult<Replay> {
+        for key in opts.keys() {
+            if !["capacity", "seed", "disk"].contains(&key.as_str()) {
+                return Err(err(format!(
+                    "replay: unknown option `{key}` (expected capacity, seed, disk)"
+                )));
+            }
+        }
+        let capacity = opt_int(&opts, "capacity", DEFAULT_CAPACITY as i64)?;
+        if capacity <= 0 {
+            return Err(err(format!(
+                "replay: capacity must be positive, got {capacity}"
+            )));
+        }
+        let seed = opt_int(&opts, "seed", crate::device::seed() as i64)? as u64;
+        let disk = match opts.get("disk") {
+            None => String::new(),
+            Some(d) => d.clone().into_string().map_err(|t| {
+                err(format!(
+                    "replay: option `disk` must be a string (a folder or \"\"), got {t}"
+                ))
+            })?,
+        };
+        let rb = if disk.is_empty() {
+            ReplayBuffer::new(capacity as usize, seed)
+        } else {
+            ReplayBuffer::with_disk(capacity as usize, seed, Path::new(&disk))
+        }
+        .map_err(|e| err(format!("replay: {e:#}")))?;
+        Ok(Replay::new(rb))
+    }
+    /// An in-memory replay buffer with default options.
+    #[rhai_fn(name = "replay", return_raw)]
+    pub fn replay_default() -> ApiResult<Replay> {
+        replay(Map::new())
+    }
+
+    /// Adds the step map `e.reset()`/`e.step()` returned (`obs`, `reward`, `discount`,
+    /// `first`, `last`) with the action (Tensor or array) that led to it. A step with
+    /// `first` starts a new episode and stores a zero action; `last` ends the episode.
+    #[rhai_fn(return_raw, pure)]
+    pub fn add(rb: &mut Replay, step: Map, action: Dynamic) -> ApiResult<()> {
+        add_step(rb, &step, &action)
+    }
+
+    /// Samples `b` windows of `l` consecutive steps, each inside one episode, uniformly
+    /// over all such windows: `#{obs [B,L,..] float (pixels x/255-0.5), action [B,L,A],
+    /// reward [B,L], discount [B,L], first [B,L]}`; `first` is 1 at an episode's reset step.
+    #[rhai_fn(return_raw, pure)]
+    pub fn sample(rb: &mut Replay, b: INT, l: INT) -> ApiResult<Map> {
+        sample_batch(rb, b, l)
+    }
+
+    /// The windows `sample(b, l)` would draw (and advances the RNG as it would):
+    /// an array of `#{episode, start, len}`.
+    #[rhai_fn(return_raw, pure)]
+    pub fn sample_windows(rb: &mut Replay, b: INT, l: INT) -> ApiResult<Array> {
+        if b <= 0 || l <= 0 {
+            return Err(err(format!(
+                "rb.sample_windows: B and L must be positive, got B={b}, L={l}"
+            )));
+        }
+        let windows =
+            rb.0.borrow_mut()
+                .sample_windows(b as usize, l as usize)
+                .map_err(|e| err(format!("rb.sample_windows: {e:#}")))?;
+        Ok(windows
+            .into_iter()
+            .map(|w| {
+                let mut m = Map::new();
+                m.insert("episode".into(), Dynamic::from_int(w.episode as INT));
+                m.insert("start".into(), Dynamic::from_int(w.start as INT));
+                m.insert("len".into(), Dynamic::from_int(w.len as INT));
+                Dynamic::from_map(m)
+            })
+            .collect())
+    }
+
+    /// Steps stored now.
+    #[rhai_fn(get = "len", pure)]
+    pub fn len(rb: &mut Replay) -> INT {
+        rb.0.borrow().len() as INT
+    }
+    /// Episodes stored now (the one being written included).
+    #[rhai_fn(get = "episodes", pure)]
+    pub fn episodes(rb: &mut Replay) -> INT {
+        rb.0.borrow().num_episodes() as INT
+    }
+    /// Capacity in steps.
+    #[rhai_fn(get = "capacity", pure)]
+    pub fn capacity(rb: &mut Replay) -> INT {
+        rb.0.borrow().capacity() as INT
+    }
+    /// Steps ever added, evicted ones included.
+    #[rhai_fn(get = "steps_added", pure)]
+    pub fn steps_added(rb: &mut Replay) -> INT {
+        rb.0.borrow().steps_added() as INT
+    }
+    /// Lengths of the stored episodes, oldest first.
+    #[rhai_fn(get = "episode_lengths", pure)]
+    pub fn episode_lengths(rb: &mut Replay) -> Array {
+        rb.0.borrow()
+            .episode_lengths()
+            .into_iter()
+            .map(|n| Dynamic::from_int(n as INT))
+            .collect()
+    }
+    /// Bytes one step takes in memory (pixels excluded with a disk store); 0 before the first step.
+    #[rhai_fn(get = "bytes_per_step", pure)]
+    pub fn bytes_per_step(rb: &mut Replay) -> INT {
+        let rb = rb.0.borrow();
+        rb.spec()
+            .map_or(0, |s| s.bytes_per_step(rb.disk_dir().is_none()) as INT)
+    }
+    /// Bytes the stored steps hold in memory now.
+    #[rhai_fn(get = "memory_bytes", pure)]
+    pub fn memory_bytes(rb: &mut Replay) -> INT {
+        rb.0.borrow().memory_bytes() as INT
+    }
+    /// The sampling RNG's state (saved with the buffer; shown for inspection).
+    #[rhai_fn(get = "rng_state", pure)]
+    pub fn rng_state(rb: &mut Replay) -> INT {
+        rb.0.borrow().rng_state() as INT
+    }
+
+    /// Saves the whole buffer (steps, RNG state, counters) into the new folder `dir`.
+    #[rhai_fn(return_raw, pure)]
+    pub fn save(rb: &mut Replay, dir: &str) -> ApiResult<()> {
+        rb.0.borrow()
+            .save(Path::new(dir))
+            .map(|_| ())
+            .map_err(|e| err(format!("rb.save: {e:#}")))
+    }
+
+    /// Loads a buffer saved with `rb.save(dir)` into memory; every file's checksum is verified.
+    #[rhai_fn(return_raw)]
+    pub fn replay_load(dir: &str) -> ApiResult<Replay> {
+        ReplayBuffer::load(Path::new(dir), None, true)
+            .map(Replay::new)
+            .map_err(|e| err(format!("replay_load: {e:#}")))
+    }
+
+    /// `Replay(N steps in E episodes)`.
+    #[rhai_fn(global, name = "to_string", name = "to_debug", pure)]
+    pub fn to_string(rb: &mut Replay) -> String {
+        let rb = rb.0.borrow();
+        format!(
+            "Replay({} steps in {} episodes, capacity {})",
+            rb.len(),
+            rb.num_episodes(),
+            rb.capacity()
+        )
+    }
+}
+
+/// Registers `replay(...)` and the `Replay` type.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<Replay>();
+    engine.register_global_module(rhai::exported_module!(replay_module).into());
+}
