@@ -1,0 +1,514 @@
+//! The DRIVE training loop: `import "train" as train;`
+//!
+//! ```rhai
+//! import "train" as train;
+//! let cfg = train::config(#{task: "walker-walk"});   // defaults <- the script <- --set
+//! train::run(cfg);
+//! ```
+//!
+//! The schedule of the code the paper built on is the default (DESIGN.md):
+//! `prefill` random env steps, then collection with the policy (no
+//! exploration noise), `train_steps` updates every `train_every` env steps,
+//! and `eval_episodes` episodes with the policy mean every `eval_every` env
+//! steps. Env steps count simulator control steps, so one agent step is
+//! `action_repeat` env steps.
+//!
+//! Every value of `config()` can be given by the script and then by
+//! `--set key=value` (`--set wm.belief=100`, `--set agent.horizon=5` for the
+//! nested maps). The script can also swap, in the map it passes:
+//! - `utility`: a name (`"exp"`, `"logistic"`, ...) with `utility_opts`, a
+//!   `utility(...)` handle, or a closure `|u| log_u` over a Tensor;
+//! - `behavior`: a closure `|wm, ag, starts| terms_map` replacing
+//!   `ag.behavior_step(wm, starts)` (the behavior objective);
+//! - the ablation switches in `agent` (`branching`, `regularizer`, `n`, `horizon`).
+//!
+//! Run folder: `config.json`, `metrics.jsonl` (records with `kind` =
+//! "train", "episode" or "eval"), `checkpoints/`, `plots/`, `videos/`.
+//! Running the same script on an existing run folder resumes it from its last
+//! good checkpoint; Ctrl-C / SIGTERM finishes the current episode (or update),
+//! saves a checkpoint and stops. On the CPU a resumed run is bitwise identical
+//! to an uninterrupted one: the checkpoint holds the models and optimisers,
+//! the replay buffer, the random generators' states and the counters, and
+//! episodes are seeded by their index.
+
+/// Keys of metrics records that measure time or memory, so differ between
+/// two runs of the same settings (everything else is reproducible).
+fn timing_keys() {
+    ["wall_s", "spi", "env_sps", "update_s", "rss_mib", "peak_mib", "eval_s"]
+}
+
+/// The defaults: the paper's configuration (Table 2) and schedule.
+fn defaults() {
+    #{
+        task: "walker-walk",      // any `tasks()` name
+        pixels: true,             // 64x64 camera images, else the state vector
+        size: 64,
+        camera: -1,               // the task's default camera
+        action_repeat: 2,
+        seed: seed(),             // `--seed`
+        steps: 1000000,           // env steps to train for
+        episode_steps: 1000,      // env steps per episode (DMC's time limit)
+        prefill: 5000,            // random env steps before the first update
+        train_every: 1000,        // env steps between training phases ...
+        train_steps: 100,         // ... of this many updates
+        batch: 50,                // B sequences ...
+        length: 50,               // ... of L steps per update
+        capacity: 1000000,        // replay steps (FIFO)
+        replay_disk: false,       // keep replay pixels in files under the run folder
+        eval_every: 10000,        // env steps between evaluations ...
+        eval_episodes: 10,        // ... of this many episodes with the policy mean
+        video: true,              // an eval GIF of pixels beside the reconstruction
+        video_frames: 100,
+        dist_states: 16,          // states of an eval episode whose return distribution is plotted
+        checkpoint_every: 10000,  // env steps between checkpoints
+        utility: "exp",           // the paper's u = exp
+        utility_opts: #{},
+        behavior: (),             // () uses ag.behavior_step
+        wm: #{ stoch: 30, belief: 200, hidden: 200, free_nats: 3.0, lr: 6e-4, clip: 150.0, kappa: 0.0 },
+        agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, lr: 8e-5 },
+        quiet: false,             // no per-episode lines
+    }
+}
+
+/// Is `v` a plain value that `--set` can give?
+private fn is_plain(v) {
+    let t = type_of(v);
+    t == "i64" || t == "f64" || t == "bool" || t == "string" || t == "char"
+}
+
+/// `defaults()`, then the script's `overrides`, then `--set`.
+fn config(overrides) {
+    let cfg = defaults();
+    for k in overrides.keys() {
+        if k in cfg && type_of(cfg[k]) == "map" && type_of(overrides[k]) == "map" {
+            let sub = cfg[k];
+            sub.mixin(overrides[k]);
+            cfg[k] = sub;
+        } else {
+            cfg[k] = overrides[k];
+        }
+    }
+    for k in cfg.keys() {
+        let v = cfg[k];
+        if type_of(v) == "map" {
+            let sub = v;
+            for j in v.keys() {
+                if is_plain(v[j]) {
+                    sub[j] = setting(k + "." + j, v[j]);
+                }
+            }
+            cfg[k] = sub;
+        } else if is_plain(v) {
+            cfg[k] = setting(k, v);
+        } else if k == "utility" && has_setting("utility") {
+            // A script's closure or handle, replaced from the command line by a name.
+            cfg[k] = setting("utility", "exp");
+        }
+    }
+    cfg
+}
+
+/// The settings as plain values, for config.json and checkpoint checks.
+fn resolved(cfg) {
+    let out = #{};
+    for k in cfg.keys() {
+        let v = cfg[k];
+        if type_of(v) == "map" {
+            let sub = #{};
+            for j in v.keys() {
+                if is_plain(v[j]) { sub[j] = v[j]; }
+            }
+            out[k] = sub;
+        } else if is_plain(v) {
+            out[k] = v;
+        } else if v == () {
+            out[k] = ();
+        } else {
+            out[k] = `custom ${type_of(v)}`;
+        }
+    }
+    out
+}
+
+/// The environment of episode `index` (`eval` picks another seed stream):
+/// seeding each episode by its index makes a resumed run meet the same
+/// episodes as an uninterrupted one.
+fn make_env(cfg, index, eval) {
+    let stream = if eval { 500009 } else { 0 };
+    env(cfg.task, #{
+        pixels: cfg.pixels,
+        size: cfg.size,
+        action_repeat: cfg.action_repeat,
+        camera: cfg.camera,
+        seed: cfg.seed * 1000003 + stream + index,
+    })
+}
+
+/// The utility transform `cfg.utility` names or holds.
+fn make_utility(cfg) {
+    let u = cfg.utility;
+    switch type_of(u) {
+        "string" => utility(u, cfg.utility_opts),
+        "Fn" => utility(u),
+        _ => u,
+    }
+}
+
+/// Builds the world model and the agent for `cfg` and an env `e`.
+fn make_models(cfg, e) {
+    let w = cfg.wm;
+    let wm_opts = #{};
+    wm_opts.mixin(w);
+    wm_opts.action_dim = e.action_dim;
+    if cfg.pixels {
+        wm_opts.obs = "pixels";
+    } else {
+        wm_opts.obs = "vector";
+        wm_opts.obs_dim = e.obs_shape[0];
+    }
+    let wm = world_model(wm_opts);
+    let ag_opts = #{};
+    ag_opts.mixin(cfg.agent);
+    ag_opts.utility = make_utility(cfg);
+    let ag = agent(wm, ag_opts);
+    #{ wm: wm, ag: ag }
+}
+
+/// The counters a checkpoint stores (everything the loop's future depends on).
+private fn fresh_counters(cfg) {
+    #{
+        env_steps: 0,
+        episodes: 0,
+        updates: 0,
+        pending_updates: 0,
+        next_train: cfg.prefill,
+        next_eval: cfg.eval_every,
+        next_checkpoint: cfg.checkpoint_every,
+        evals: 0,
+        last_return: 0.0,
+        last_eval: (),
+        rng_state: 0,
+        wall_s: 0.0,
+        phase: (),           // sums of the training phase under way
+    }
+}
+
+/// Writes a checkpoint of everything: models with their optimisers and
+/// step counters, the replay buffer, the RNG state and the counters.
+fn save_checkpoint() {
+    this.c.rng_state = this.rng.state;
+    this.c.wall_s = this.wall_before + this.started.elapsed;
+    let w = this.run.begin_checkpoint(#{
+        env_steps: this.c.env_steps,
+        task: this.cfg.task,
+        pixels: this.cfg.pixels,
+        seed: this.cfg.seed,
+    });
+    this.wm.save(w.path("world_model.ckpt"));
+    this.ag.save(w.path("agent.ckpt"));
+    w.put_replay(this.rb);
+    w.put_json("state.json", this.c);
+    w.put_json("config.json", resolved(this.cfg));
+    let ck = w.commit();
+    if !this.cfg.quiet {
+        info(`checkpoint ${ck.path} at ${this.c.env_steps} env steps`);
+    }
+    ck
+}
+
+/// Restores the loop from checkpoint `ck` (made by `save_checkpoint`).
+fn restore(ck) {
+    ck.check_meta(#{ task: this.cfg.task, pixels: this.cfg.pixels, seed: this.cfg.seed });
+    this.wm.load(ck.file("world_model.ckpt"));
+    this.ag.load(ck.file("agent.ckpt"));
+    this.rb = if this.cfg.replay_disk { ck.replay(this.run.path + "/replay") } else { ck.replay() };
+    this.c = ck.json("state.json");
+    this.rng.set_state(this.c.rng_state);
+    this.wall_before = this.c.wall_s;
+    info(`resuming ${this.run.path} from ${ck.path}: ${this.c.env_steps} env steps, ${this.c.updates} updates`);
+}
+
+/// One episode of collection: random actions during prefill, then the
+/// policy's samples (no exploration noise). Every step goes to the replay.
+fn collect_episode() {
+    let cfg = this.cfg;
+    let e = make_env(cfg, this.c.episodes, false);
+    let a_dim = e.action_dim;
+    let ts = e.reset();
+    this.rb.add(ts, zeros([a_dim]));
+    let latent = this.wm.init_state(1);
+    let prev = zeros([1, a_dim]);
+    let total = 0.0;
+    let steps = 0;
+    let t0 = timestamp();
+    while !ts.last {
+        let a = if this.c.env_steps < cfg.prefill {
+            this.rng.uniform([1, a_dim], -1.0, 1.0)
+        } else {
+            latent = this.wm.filter(latent, prev, ts.obs);
+            this.ag.act(latent, #{ mode: "sample" })
+        };
+        ts = e.step(a.reshape([a_dim]));
+        steps += cfg.action_repeat;
+        // The script's time limit (shorter episodes for tests); the discount stays.
+        if steps >= cfg.episode_steps { ts.last = true; }
+        this.rb.add(ts, a);
+        prev = a;
+        total += ts.reward;
+        this.c.env_steps += cfg.action_repeat;
+        this.bar.set_position(this.c.env_steps - this.start_steps);
+    }
+    this.c.episodes += 1;
+    this.c.last_return = total;
+    let secs = t0.elapsed;
+    this.run.log(#{
+        kind: "episode",
+        env_steps: this.c.env_steps,
+        episode: this.c.episodes,
+        train_return: total,
+        length: steps,
+        env_sps: if secs > 0.0 { steps / secs } else { 0.0 },
+        wall_s: this.wall_before + this.started.elapsed,
+    });
+    this.show();
+}
+
+/// The pending updates of the training phases due so far. When interrupted
+/// it stops between updates; the remaining count and the running sums of the
+/// terms are counters, so the resumed run logs the same record.
+fn train_phase() {
+    let cfg = this.cfg;
+    while this.c.env_steps >= cfg.prefill && this.c.next_train <= this.c.env_steps {
+        this.c.pending_updates += cfg.train_steps;
+        this.c.next_train += cfg.train_every;
+    }
+    if this.c.pending_updates == 0 { return; }
+    if this.c.phase == () { this.c.phase = #{ sums: #{}, done: 0, secs: 0.0 }; }
+    let t0 = timestamp();
+    while this.c.pending_updates > 0 {
+        if interrupted() { break; }
+        let batch = this.rb.sample(cfg.batch, cfg.length);
+        let w = this.wm.train_step(batch);
+        let starts = w.starts;
+        w.remove("starts");
+        this.run.check_finite(w, "world model");
+        let b = if cfg.behavior == () {
+            this.ag.behavior_step(this.wm, starts)
+        } else {
+            let f = cfg.behavior;
+            f.call(this.wm, this.ag, starts)
+        };
+        this.run.check_finite(b, "behavior");
+        let sums = this.c.phase.sums;
+        for k in w.keys() { let key = "wm_" + k; sums[key] = if key in sums { sums[key] + w[k] } else { 0.0 + w[k] }; }
+        for k in b.keys() { sums[k] = if k in sums { sums[k] + b[k] } else { 0.0 + b[k] }; }
+        this.c.phase.sums = sums;
+        this.c.phase.done += 1;
+        this.c.updates += 1;
+        this.c.pending_updates -= 1;
+    }
+    this.c.phase.secs += t0.elapsed;
+    if this.c.pending_updates > 0 { return; }
+    let done = this.c.phase.done;
+    let rec = #{ kind: "train", env_steps: this.c.env_steps, updates: this.c.updates };
+    let sums = this.c.phase.sums;
+    for k in sums.keys() { rec[k] = sums[k] / done; }
+    rec.spi = this.c.phase.secs / done;
+    rec.wall_s = this.wall_before + this.started.elapsed;
+    let mem = process_memory();
+    rec.rss_mib = mem.rss_mib;
+    rec.peak_mib = mem.peak_mib;
+    this.spi = rec.spi;
+    this.c.phase = ();
+    this.run.log(rec);
+}
+
+/// `cfg.eval_episodes` episodes with the policy mean. The first one's return
+/// distribution and (with pixels) its frames beside the world model's
+/// reconstruction go to plots/ and videos/.
+fn evaluate() {
+    let cfg = this.cfg;
+    let returns = [];
+    let dist = ();
+    let t0 = timestamp();
+    let tag = `${this.c.env_steps}`;
+    for i in 0..cfg.eval_episodes {
+        let e = make_env(cfg, this.c.evals * cfg.eval_episodes + i, true);
+        let a_dim = e.action_dim;
+        let ts = e.reset();
+        let latent = this.wm.init_state(1);
+        let prev = zeros([1, a_dim]);
+        let total = 0.0;
+        let steps = 0;
+        let frames = [];
+        let recons = [];
+        let mus = [];
+        let sigmas = [];
+        while !ts.last {
+            latent = this.wm.filter(latent, prev, ts.obs);
+            let a = this.ag.act(latent, #{ mode: "mean" });
+            if i == 0 {
+                if mus.len() < cfg.dist_states {
+                    let d = this.ag.return_dist(latent, a);
+                    mus.push(d.mean.reshape([-1]));
+                    sigmas.push(d.std.reshape([-1]));
+                }
+                if cfg.pixels && cfg.video && frames.len() < cfg.video_frames {
+                    frames.push(ts.obs);
+                    recons.push(this.wm.decode(latent).reshape([3, cfg.size, cfg.size]));
+                }
+            }
+            ts = e.step(a.reshape([a_dim]));
+            steps += cfg.action_repeat;
+            if steps >= cfg.episode_steps { ts.last = true; }
+            total += ts.reward;
+            prev = a;
+        }
+        returns.push(total);
+        if i == 0 {
+            dist = #{ mean: cat(mus, 0), std: cat(sigmas, 0) };
+            if !frames.is_empty() {
+                write_video(this.run.video_path(`eval_${tag}.gif`), stack(frames, 0), stack(recons, 0), 15);
+            }
+        }
+    }
+    this.c.evals += 1;
+    let n = returns.len();
+    let mean = 0.0;
+    for r in returns { mean += r; }
+    mean /= n;
+    let var = 0.0;
+    for r in returns { var += (r - mean) * (r - mean); }
+    let rec = #{
+        kind: "eval",
+        env_steps: this.c.env_steps,
+        eval_return: mean,
+        eval_return_std: (var / n).sqrt(),
+        eval_returns: returns,
+        eval_s: t0.elapsed,
+        wall_s: this.wall_before + this.started.elapsed,
+    };
+    if dist != () {
+        rec.return_mean = dist.mean.mean().item();
+        rec.return_std = dist.std.mean().item();
+        plot_return_dist(this.run.plot_path(`return_dist_${tag}.png`), dist, `p(U|x,a) over an eval episode at ${tag} env steps`);
+    }
+    this.c.last_eval = mean;
+    this.run.log(rec);
+    info(`eval at ${this.c.env_steps} env steps: return ${mean} +- ${rec.eval_return_std} over ${n} episode(s)`);
+}
+
+/// The progress line: env steps, last return, eval return, SPI (seconds per update).
+fn show() {
+    let ev = if this.c.last_eval == () { "-" } else { `${this.c.last_eval.round()}` };
+    let spi = if this.spi == () { "-" } else { `${(this.spi * 1000.0).round() / 1000.0}s` };
+    this.bar.set_message(`${this.c.env_steps} env steps | return ${this.c.last_return.round()} | eval ${ev} | SPI ${spi} | ${this.c.updates} updates`);
+}
+
+/// The learning curve, the objective terms and the last state of the run, as PNGs.
+fn plots() {
+    let m = this.run.metrics_path;
+    let recs = this.run.metrics();
+    let has_eval = false;
+    let has_train = false;
+    for r in recs {
+        if r.kind == "eval" { has_eval = true; }
+        if r.kind == "train" { has_train = true; }
+    }
+    if has_eval {
+        plot_learning_curve(m, this.run.plot_path("learning_curve.png"), "env_steps", "eval_return", `${this.cfg.task}: eval return`);
+    } else {
+        plot_learning_curve(m, this.run.plot_path("learning_curve.png"), "env_steps", "train_return", `${this.cfg.task}: train return (no eval yet)`);
+    }
+    if has_train {
+        plot_terms(m, this.run.plot_path("terms.png"), "env_steps",
+            ["wm_loss", "wm_kl", "j_u", "kl1", "kl2", "value_loss", "policy_loss", "policy_entropy", "u_mean", "u_std"]);
+    }
+}
+
+/// Runs (or resumes) training with `cfg` (from `config()`); returns the final counters.
+fn run(cfg) {
+    handle_interrupts(true);
+    let s = #{ cfg: cfg, spi: (), wall_before: 0.0, started: timestamp() };
+    s.run = open_run(run_dir(), resolved(cfg));
+    let probe = make_env(cfg, 0, false);
+    let models = make_models(cfg, probe);
+    s.wm = models.wm;
+    s.ag = models.ag;
+    s.rng = rng(cfg.seed * 7919 + 17);
+    s.rb = replay(#{
+        capacity: cfg.capacity,
+        seed: cfg.seed,
+        disk: if cfg.replay_disk { s.run.path + "/replay" } else { "" },
+    });
+    s.c = fresh_counters(cfg);
+    let ck = s.run.resume_point();
+    if ck != () { s.restore(ck); }
+    s.start_steps = s.c.env_steps;
+    s.bar = progress(if cfg.steps > s.start_steps { cfg.steps - s.start_steps } else { 0 }, cfg.task);
+    s.show();
+    let stopped = false;
+    while true {
+        s.train_phase();
+        if interrupted() { stopped = true; break; }
+        if s.c.env_steps >= s.c.next_eval {
+            s.evaluate();
+            while s.c.next_eval <= s.c.env_steps { s.c.next_eval += cfg.eval_every; }
+        }
+        if s.c.env_steps >= cfg.steps { break; }
+        if s.c.env_steps >= s.c.next_checkpoint {
+            s.save_checkpoint();
+            while s.c.next_checkpoint <= s.c.env_steps { s.c.next_checkpoint += cfg.checkpoint_every; }
+        }
+        if interrupted() { stopped = true; break; }
+        s.collect_episode();
+        s.show();
+    }
+    s.save_checkpoint();
+    s.bar.finish();
+    s.plots();
+    if stopped {
+        info(`interrupted: saved at ${s.c.env_steps} env steps; run the same command again to resume`);
+    }
+    s.c.stopped = stopped;
+    s.c.run_dir = s.run.path;
+    s.c
+}
+
+/// Loads a trained agent from a run folder or checkpoint for evaluation or
+/// inspection (the REPL): `#{cfg, wm, ag, ck}`.
+fn load_agent(path) {
+    let ck = open_checkpoint(path);
+    let cfg = defaults();
+    let saved = ck.json("config.json");
+    for k in saved.keys() { cfg[k] = saved[k]; }
+    if type_of(cfg.utility) != "string" || cfg.utility.starts_with("custom") { cfg.utility = "exp"; }
+    let models = make_models(cfg, make_env(cfg, 0, true));
+    models.wm.load(ck.file("world_model.ckpt"));
+    models.ag.load(ck.file("agent.ckpt"));
+    #{ cfg: cfg, wm: models.wm, ag: models.ag, ck: ck }
+}
+
+/// The return distribution `#{mean, std}` at the first `n` states of one
+/// policy-mean episode of a loaded agent (`load_agent(path)`); show it with
+/// `return_histogram(d, 20)` or `plot_return_dist(file, d, title)`. Swap the
+/// utility first with `m.ag.set_utility(...)` to look at another criterion.
+fn return_dist_at(m, n) {
+    let e = make_env(m.cfg, 0, true);
+    let a_dim = e.action_dim;
+    let ts = e.reset();
+    let latent = m.wm.init_state(1);
+    let prev = zeros([1, a_dim]);
+    let mus = [];
+    let sigmas = [];
+    while !ts.last && mus.len() < n {
+        latent = m.wm.filter(latent, prev, ts.obs);
+        let a = m.ag.act(latent, #{ mode: "mean" });
+        let d = m.ag.return_dist(latent, a);
+        mus.push(d.mean.reshape([-1]));
+        sigmas.push(d.std.reshape([-1]));
+        ts = e.step(a.reshape([a_dim]));
+        prev = a;
+    }
+    #{ mean: cat(mus, 0), std: cat(sigmas, 0) }
+}
