@@ -4,6 +4,7 @@
 //! [`register_all`] is the one list of them that the runtime calls.
 pub mod context;
 pub mod docs;
+pub mod env_api;
 pub mod progress;
 pub mod replay_api;
 pub mod run_api;
@@ -17,4 +18,5 @@ pub fn register_all(engine: &mut rhai::Engine) {
     progress::register(engine);
     replay_api::register(engine);
     run_api::register(engine);
+    env_api::register(engine);
 }
