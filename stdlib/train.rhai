@@ -64,7 +64,7 @@ fn defaults() {
         utility: "exp",           // the paper's u = exp
         utility_opts: #{},
         behavior: (),             // () uses ag.behavior_step
-        wm: #{ stoch: 30, belief: 200, hidden: 200, free_nats: 3.0, lr: 6e-4, clip: 150.0, kappa: 0.0 },
+        wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: 0.0, lr: 6e-4, clip: 150.0 },
         agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, lr: 8e-5 },
         quiet: false,             // no per-episode lines
     }
@@ -130,18 +130,24 @@ fn resolved(cfg) {
     out
 }
 
-/// The environment of episode `index` (`eval` picks another seed stream):
-/// seeding each episode by its index makes a resumed run meet the same
-/// episodes as an uninterrupted one.
-fn make_env(cfg, index, eval) {
-    let stream = if eval { 500009 } else { 0 };
+/// An environment of the run's task (training and evaluation each get one).
+fn make_env(cfg) {
     env(cfg.task, #{
         pixels: cfg.pixels,
         size: cfg.size,
         action_repeat: cfg.action_repeat,
         camera: cfg.camera,
-        seed: cfg.seed * 1000003 + stream + index,
+        seed: cfg.seed,
     })
+}
+
+/// Starts episode `index` of `e`: seeding each episode by its index (eval
+/// episodes on another stream) makes a resumed run meet the same episodes
+/// as an uninterrupted one.
+fn reset_episode(e, cfg, index, eval) {
+    let stream = if eval { 500009 } else { 0 };
+    e.seed(cfg.seed * 1000003 + stream + index);
+    e.reset()
 }
 
 /// The utility transform `cfg.utility` names or holds.
@@ -232,9 +238,9 @@ fn restore(ck) {
 /// policy's samples (no exploration noise). Every step goes to the replay.
 fn collect_episode() {
     let cfg = this.cfg;
-    let e = make_env(cfg, this.c.episodes, false);
+    let e = this.env;
     let a_dim = e.action_dim;
-    let ts = e.reset();
+    let ts = reset_episode(e, cfg, this.c.episodes, false);
     this.rb.add(ts, zeros([a_dim]));
     let latent = this.wm.init_state(1);
     let prev = zeros([1, a_dim]);
@@ -291,6 +297,7 @@ fn train_phase() {
         let w = this.wm.train_step(batch);
         let starts = w.starts;
         w.remove("starts");
+        w.remove("updates");
         this.run.check_finite(w, "world model");
         let b = if cfg.behavior == () {
             this.ag.behavior_step(this.wm, starts)
@@ -323,20 +330,19 @@ fn train_phase() {
     this.run.log(rec);
 }
 
-/// `cfg.eval_episodes` episodes with the policy mean. The first one's return
-/// distribution and (with pixels) its frames beside the world model's
-/// reconstruction go to plots/ and videos/.
-fn evaluate() {
-    let cfg = this.cfg;
+/// `n` episodes of `m.ag` acting with its policy mean on `e` (episode seeds
+/// `first`, `first + 1`, ... of the eval stream). The first episode's return
+/// distribution goes to the PNG `dist_png` and, with pixels, its frames beside
+/// the world model's reconstruction to the GIF `video` ("" skips either).
+/// Returns `#{returns, mean, std, dist}`.
+fn eval_episodes(m, e, first, n, video, dist_png) {
+    let cfg = m.cfg;
     let returns = [];
     let dist = ();
-    let t0 = timestamp();
-    let tag = `${this.c.env_steps}`;
-    for i in 0..cfg.eval_episodes {
-        let e = make_env(cfg, this.c.evals * cfg.eval_episodes + i, true);
+    for i in 0..n {
         let a_dim = e.action_dim;
-        let ts = e.reset();
-        let latent = this.wm.init_state(1);
+        let ts = reset_episode(e, cfg, first + i, true);
+        let latent = m.wm.init_state(1);
         let prev = zeros([1, a_dim]);
         let total = 0.0;
         let steps = 0;
@@ -345,17 +351,17 @@ fn evaluate() {
         let mus = [];
         let sigmas = [];
         while !ts.last {
-            latent = this.wm.filter(latent, prev, ts.obs);
-            let a = this.ag.act(latent, #{ mode: "mean" });
+            latent = m.wm.filter(latent, prev, ts.obs);
+            let a = m.ag.act(latent, #{ mode: "mean" });
             if i == 0 {
                 if mus.len() < cfg.dist_states {
-                    let d = this.ag.return_dist(latent, a);
+                    let d = m.ag.return_dist(latent, a);
                     mus.push(d.mean.reshape([-1]));
                     sigmas.push(d.std.reshape([-1]));
                 }
-                if cfg.pixels && cfg.video && frames.len() < cfg.video_frames {
+                if cfg.pixels && video != "" && frames.len() < cfg.video_frames {
                     frames.push(ts.obs);
-                    recons.push(this.wm.decode(latent).reshape([3, cfg.size, cfg.size]));
+                    recons.push(m.wm.decode(latent).reshape([3, cfg.size, cfg.size]));
                 }
             }
             ts = e.step(a.reshape([a_dim]));
@@ -368,34 +374,48 @@ fn evaluate() {
         if i == 0 {
             dist = #{ mean: cat(mus, 0), std: cat(sigmas, 0) };
             if !frames.is_empty() {
-                write_video(this.run.video_path(`eval_${tag}.gif`), stack(frames, 0), stack(recons, 0), 15);
+                write_video(video, stack(frames, 0), stack(recons, 0), 15);
+            }
+            if dist_png != "" {
+                plot_return_dist(dist_png, dist, `p(U|x,a) along an eval episode of ${cfg.task}`);
             }
         }
     }
-    this.c.evals += 1;
-    let n = returns.len();
     let mean = 0.0;
     for r in returns { mean += r; }
     mean /= n;
     let var = 0.0;
     for r in returns { var += (r - mean) * (r - mean); }
+    #{ returns: returns, mean: mean, std: (var / n).sqrt(), dist: dist }
+}
+
+/// `cfg.eval_episodes` episodes with the policy mean, logged as an "eval"
+/// record; the return distribution and the video go to plots/ and videos/.
+fn evaluate() {
+    let cfg = this.cfg;
+    let t0 = timestamp();
+    let tag = `${this.c.env_steps}`;
+    let video = if cfg.video { this.run.video_path(`eval_${tag}.gif`) } else { "" };
+    let m = #{ cfg: cfg, wm: this.wm, ag: this.ag };
+    let r = eval_episodes(m, this.eval_env, this.c.evals * cfg.eval_episodes, cfg.eval_episodes,
+        video, this.run.plot_path(`return_dist_${tag}.png`));
+    this.c.evals += 1;
     let rec = #{
         kind: "eval",
         env_steps: this.c.env_steps,
-        eval_return: mean,
-        eval_return_std: (var / n).sqrt(),
-        eval_returns: returns,
+        eval_return: r.mean,
+        eval_return_std: r.std,
+        eval_returns: r.returns,
+        return_mean: r.dist.mean.mean().item(),
+        return_std: r.dist.std.mean().item(),
         eval_s: t0.elapsed,
         wall_s: this.wall_before + this.started.elapsed,
     };
-    if dist != () {
-        rec.return_mean = dist.mean.mean().item();
-        rec.return_std = dist.std.mean().item();
-        plot_return_dist(this.run.plot_path(`return_dist_${tag}.png`), dist, `p(U|x,a) over an eval episode at ${tag} env steps`);
-    }
-    this.c.last_eval = mean;
+    this.c.last_eval = r.mean;
     this.run.log(rec);
-    info(`eval at ${this.c.env_steps} env steps: return ${mean} +- ${rec.eval_return_std} over ${n} episode(s)`);
+    if !cfg.quiet {
+        info(`eval at ${this.c.env_steps} env steps: return ${r.mean} +- ${r.std} over ${cfg.eval_episodes} episode(s)`);
+    }
 }
 
 /// The progress line: env steps, last return, eval return, SPI (seconds per update).
@@ -431,8 +451,9 @@ fn run(cfg) {
     handle_interrupts(true);
     let s = #{ cfg: cfg, spi: (), wall_before: 0.0, started: timestamp() };
     s.run = open_run(run_dir(), resolved(cfg));
-    let probe = make_env(cfg, 0, false);
-    let models = make_models(cfg, probe);
+    s.env = make_env(cfg);
+    s.eval_env = make_env(cfg);
+    let models = make_models(cfg, s.env);
     s.wm = models.wm;
     s.ag = models.ag;
     s.rng = rng(cfg.seed * 7919 + 17);
@@ -483,7 +504,7 @@ fn load_agent(path) {
     let saved = ck.json("config.json");
     for k in saved.keys() { cfg[k] = saved[k]; }
     if type_of(cfg.utility) != "string" || cfg.utility.starts_with("custom") { cfg.utility = "exp"; }
-    let models = make_models(cfg, make_env(cfg, 0, true));
+    let models = make_models(cfg, make_env(cfg));
     models.wm.load(ck.file("world_model.ckpt"));
     models.ag.load(ck.file("agent.ckpt"));
     #{ cfg: cfg, wm: models.wm, ag: models.ag, ck: ck }
@@ -494,9 +515,9 @@ fn load_agent(path) {
 /// `return_histogram(d, 20)` or `plot_return_dist(file, d, title)`. Swap the
 /// utility first with `m.ag.set_utility(...)` to look at another criterion.
 fn return_dist_at(m, n) {
-    let e = make_env(m.cfg, 0, true);
+    let e = make_env(m.cfg);
     let a_dim = e.action_dim;
-    let ts = e.reset();
+    let ts = reset_episode(e, m.cfg, 0, true);
     let latent = m.wm.init_state(1);
     let prev = zeros([1, a_dim]);
     let mus = [];
@@ -511,4 +532,15 @@ fn return_dist_at(m, n) {
         prev = a;
     }
     #{ mean: cat(mus, 0), std: cat(sigmas, 0) }
+}
+
+/// Evaluates a loaded agent (`load_agent(path)`) for `n` episodes with its
+/// policy mean, writing `eval.gif` (pixels beside the reconstruction) and
+/// `return_dist.png` into the folder `out`: `#{mean, std, returns, dist, files}`.
+fn evaluate_agent(m, n, out) {
+    let e = make_env(m.cfg);
+    let video = if m.cfg.pixels { out + "/eval.gif" } else { "" };
+    let r = eval_episodes(m, e, 0, n, video, out + "/return_dist.png");
+    r.files = if video == "" { [out + "/return_dist.png"] } else { [video, out + "/return_dist.png"] };
+    r
 }

@@ -1,0 +1,25 @@
+// A quick run that visibly learns on a small CPU in about 15 minutes:
+// cartpole-balance from its 5-d state vector with small networks and a
+// faster schedule. Watch `eval` in the progress line climb from the random
+// policy's return; plots/learning_curve.png shows it at the end.
+//
+//   drive run scripts/quick.rhai --run-dir runs/quick
+import "train" as train;
+
+let cfg = train::config(#{
+    task: "cartpole-balance",
+    pixels: false,            // the state vector, no rendering
+    steps: 40000,
+    prefill: 2000,
+    train_every: 500,         // 50 updates every 500 env steps: the paper's ratio
+    train_steps: 50,
+    batch: 16,
+    length: 32,
+    eval_every: 5000,
+    eval_episodes: 3,
+    checkpoint_every: 10000,
+    wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 3.0 },
+    agent: #{ horizon: 10, units: 64, layers: 2, lr: 3e-4 },
+});
+let result = train::run(cfg);
+print(`quick: ${result.env_steps} env steps, last eval return ${result.last_eval} (run folder ${result.run_dir})`);
