@@ -56,3 +56,47 @@ pub fn reproducible(records: &[serde_json::Map<String, serde_json::Value>]) -> V
         .map(|r| r.iter().filter(|(k, _)| !TIMING.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect())
         .collect()
 }
+
+/// `--set` values for a tiny proprio run of the real loop: a few hundred
+/// env steps of cartpole-balance with small networks and a fast schedule.
+pub const TINY: &[&str] = &[
+    "task=cartpole-balance",
+    "pixels=false",
+    "steps=400",
+    "episode_steps=100",
+    "prefill=100",
+    "train_every=100",
+    "train_steps=3",
+    "batch=4",
+    "length=8",
+    "eval_every=200",
+    "eval_episodes=1",
+    "checkpoint_every=200",
+    "dist_states=4",
+    "quiet=true",
+    "wm.stoch=4",
+    "wm.belief=8",
+    "wm.hidden=8",
+    "wm.units=16",
+    "wm.layers=1",
+    "agent.horizon=3",
+    "agent.units=16",
+    "agent.layers=1",
+];
+
+/// `TINY` plus `extra` (later keys replace earlier ones).
+pub fn tiny_with(extra: &[&str]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for item in TINY.iter().chain(extra) {
+        let key = item.split('=').next().unwrap();
+        out.retain(|o| o.split('=').next().unwrap() != key);
+        out.push(item.to_string());
+    }
+    out
+}
+
+/// `run_script` with owned settings.
+pub fn run_with(script: &Path, settings: &[String], run_dir: &Path) -> Result<(rhai::Dynamic, String), String> {
+    let refs: Vec<&str> = settings.iter().map(String::as_str).collect();
+    run_script(script, &refs, run_dir)
+}
