@@ -80,3 +80,10 @@ fn corrupted_checkpoint_is_refused_and_the_older_survives() {
     assert!(err.contains("state.json is corrupted"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn environment_steps_go_into_the_replay() {
+    let dir = scratch("env-replay");
+    let _ = run_script(&repo().join("tests/scripts/train/env_into_replay.rhai"), &[], &dir).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
