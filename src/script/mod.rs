@@ -10,6 +10,10 @@ pub mod replay_api;
 pub mod run_api;
 pub mod tensor;
 pub mod testing;
+pub mod utility_api;
+pub mod world_model_api;
+pub mod agent_api;
+pub mod bandit_api;
 
 /// Registers every layer's script API. Add one line per layer here.
 pub fn register_all(engine: &mut rhai::Engine) {
@@ -19,4 +23,8 @@ pub fn register_all(engine: &mut rhai::Engine) {
     replay_api::register(engine);
     run_api::register(engine);
     env_api::register(engine);
+    utility_api::register(engine);
+    world_model_api::register(engine);
+    agent_api::register(engine);
+    bandit_api::register(engine);
 }
