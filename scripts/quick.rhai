@@ -19,7 +19,7 @@ let cfg = train::config(#{
     eval_episodes: 3,
     checkpoint_every: 10000,
     wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 3.0 },
-    agent: #{ horizon: 10, units: 64, layers: 2, lr: 3e-4 },
+    agent: #{ horizon: 10, units: 64, layers: 2, actor_lr: 2e-4, value_lr: 2e-4 },
 });
 let result = train::run(cfg);
 print(`quick: ${result.env_steps} env steps, last eval return ${result.last_eval} (run folder ${result.run_dir})`);

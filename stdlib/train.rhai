@@ -65,7 +65,7 @@ fn defaults() {
         utility_opts: #{},
         behavior: (),             // () uses ag.behavior_step
         wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: 0.0, lr: 6e-4, clip: 150.0 },
-        agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, lr: 8e-5 },
+        agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
         quiet: false,             // no per-episode lines
     }
 }
@@ -144,8 +144,8 @@ fn make_env(cfg) {
 /// Starts episode `index` of `e`: seeding each episode by its index (eval
 /// episodes on another stream) makes a resumed run meet the same episodes
 /// as an uninterrupted one.
-fn reset_episode(e, cfg, index, eval) {
-    let stream = if eval { 500009 } else { 0 };
+fn reset_episode(e, cfg, index, for_eval) {
+    let stream = if for_eval { 500009 } else { 0 };
     e.seed(cfg.seed * 1000003 + stream + index);
     e.reset()
 }
@@ -166,6 +166,7 @@ fn make_models(cfg, e) {
     let wm_opts = #{};
     wm_opts.mixin(w);
     wm_opts.action_dim = e.action_dim;
+    wm_opts.seed = cfg.seed;
     if cfg.pixels {
         wm_opts.obs = "pixels";
     } else {
@@ -176,6 +177,7 @@ fn make_models(cfg, e) {
     let ag_opts = #{};
     ag_opts.mixin(cfg.agent);
     ag_opts.utility = make_utility(cfg);
+    ag_opts.seed = cfg.seed;
     let ag = agent(wm, ag_opts);
     #{ wm: wm, ag: ag }
 }
@@ -384,9 +386,9 @@ fn eval_episodes(m, e, first, n, video, dist_png) {
     let mean = 0.0;
     for r in returns { mean += r; }
     mean /= n;
-    let var = 0.0;
-    for r in returns { var += (r - mean) * (r - mean); }
-    #{ returns: returns, mean: mean, std: (var / n).sqrt(), dist: dist }
+    let variance = 0.0;
+    for r in returns { variance += (r - mean) * (r - mean); }
+    #{ returns: returns, mean: mean, std: (variance / n).sqrt(), dist: dist }
 }
 
 /// `cfg.eval_episodes` episodes with the policy mean, logged as an "eval"

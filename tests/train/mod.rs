@@ -35,6 +35,8 @@ pub fn run_script(script: &Path, settings: &[&str], run_dir: &Path) -> Result<(r
         run_dir: Some(run_dir.to_path_buf()),
         script_stem: Some("test".into()),
         output: Output::Capture(out.clone()),
+        // The stdlib sources themselves (the binary embeds the same files).
+        stdlib_dir: Some(repo().join("stdlib")),
         ..Default::default()
     });
     let result = rt.run_file(script).map_err(|e| format!("{e}\n--- output:\n{}", out.borrow()))?;
