@@ -75,7 +75,7 @@ fn tiny_pixel_run_writes_the_eval_video() {
         "video_frames=4",
         "wm.units=16",
     ]);
-    run_with(&repo().join("scripts/walker.rhai"), &settings, &run).unwrap();
+    let _ = run_with(&repo().join("scripts/walker.rhai"), &settings, &run).unwrap();
     let m = metrics(&run);
     assert_eq!(kind(&m, "train").len(), 2, "{m:?}");
     assert!(run.join("videos/eval_40.gif").is_file(), "no eval video");
@@ -91,7 +91,7 @@ fn risk_scripts_change_the_utility_used() {
     let set = tiny_with(&["steps=100", "eval_every=1000", "checkpoint_every=1000"]);
     let first_train = |script: &str, tag: &str| {
         let run = dir.join(tag);
-        run_with(&repo().join(script), &set, &run).unwrap();
+        let _ = run_with(&repo().join(script), &set, &run).unwrap();
         let config: Value = serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
         let m = metrics(&run);
         let t = kind(&m, "train")[0].clone();

@@ -13,14 +13,14 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
     let quick = repo().join("scripts/quick.rhai");
     let full = tiny_with(&[]);
     let reference = dir.join("reference");
-    run_with(&quick, &full, &reference).unwrap();
+    let _ = run_with(&quick, &full, &reference).unwrap();
     let want = reproducible(&metrics(&reference));
     assert!(want.len() > 8, "{want:?}");
 
     // Stop at 200 env steps, then continue to 400 (steps may change on resume).
     let split = dir.join("split");
-    run_with(&quick, &tiny_with(&["steps=200"]), &split).unwrap();
-    run_with(&quick, &full, &split).unwrap();
+    let _ = run_with(&quick, &tiny_with(&["steps=200"]), &split).unwrap();
+    let _ = run_with(&quick, &full, &split).unwrap();
     assert_eq!(reproducible(&metrics(&split)), want, "continued run differs");
 
     // Interrupt once the second training phase was logged (wherever the loop is then).
@@ -42,7 +42,7 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
     drive::runtime::reset_interrupt();
     let first: Vec<_> = metrics(&interrupted);
     assert!(first.len() < want.len(), "the interrupt did not stop the run early (stopped: {value:?})");
-    run_with(&quick, &full, &interrupted).unwrap();
+    let _ = run_with(&quick, &full, &interrupted).unwrap();
     assert_eq!(reproducible(&metrics(&interrupted)), want, "resumed run differs");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -25,6 +25,10 @@ pub fn scratch(tag: &str) -> PathBuf {
 /// Runs `script` with `settings` (`key=value`), CPU, seed 0, run folder
 /// `run_dir`; returns the script's value and what it printed, or the error report.
 pub fn run_script(script: &Path, settings: &[&str], run_dir: &Path) -> Result<(rhai::Dynamic, String), String> {
+    // libtorch's generator is process-wide and every sampling step reseeds it:
+    // two runs on parallel test threads would draw from each other's stream.
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     drive::device::set_default_device(tch::Device::Cpu);
     tch::set_num_threads(2);
     let out = Rc::new(RefCell::new(String::new()));
