@@ -79,6 +79,12 @@ fn tiny_pixel_run_writes_the_eval_video() {
     let m = metrics(&run);
     assert_eq!(kind(&m, "train").len(), 2, "{m:?}");
     assert!(run.join("videos/eval_40.gif").is_file(), "no eval video");
+    // scripts/eval.rhai evaluates the saved agent and writes its video.
+    let out = dir.join("eval");
+    let checkpoint = format!("checkpoint={}", run.display());
+    let (_, printed) = train::run_script(&repo().join("scripts/eval.rhai"), &[&checkpoint, "episodes=1"], &out).unwrap();
+    assert!(printed.contains("return distribution over"), "{printed}");
+    assert!(out.join("eval.gif").is_file() && out.join("return_dist.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

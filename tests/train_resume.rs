@@ -44,5 +44,32 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
     assert!(first.len() < want.len(), "the interrupt did not stop the run early (stopped: {value:?})");
     let _ = run_with(&quick, &full, &interrupted).unwrap();
     assert_eq!(reproducible(&metrics(&interrupted)), want, "resumed run differs");
+
+    // kill -9 after the last checkpoint's predecessor: the newest checkpoint
+    // never got published (only an unfinished temporary folder) and
+    // metrics.jsonl holds lines past the older one, the last cut mid-line.
+    let crashed = dir.join("crashed");
+    copy_dir(&reference, &crashed);
+    let ckpts = crashed.join("checkpoints");
+    let newest = drive::run::Checkpoints::new(&ckpts, 2).unwrap().list().unwrap().pop().unwrap().1;
+    std::fs::rename(&newest, ckpts.join(".tmp-ckpt-000009")).unwrap();
+    let mut tail = std::fs::OpenOptions::new().append(true).open(crashed.join("metrics.jsonl")).unwrap();
+    std::io::Write::write_all(&mut tail, b"{\"kind\":\"train\",\"env_st").unwrap();
+    drop(tail);
+    let _ = run_with(&quick, &full, &crashed).unwrap();
+    assert_eq!(reproducible(&metrics(&crashed)), want, "run resumed after a crash differs");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
 }
