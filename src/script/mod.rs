@@ -6,6 +6,8 @@ pub mod context;
 pub mod docs;
 pub mod env_api;
 pub mod progress;
+pub mod replay_api;
+pub mod run_api;
 pub mod tensor;
 pub mod testing;
 pub mod utility_api;
@@ -18,9 +20,11 @@ pub fn register_all(engine: &mut rhai::Engine) {
     tensor::register(engine);
     testing::register(engine);
     progress::register(engine);
+    replay_api::register(engine);
+    run_api::register(engine);
+    env_api::register(engine);
     utility_api::register(engine);
     world_model_api::register(engine);
     agent_api::register(engine);
     bandit_api::register(engine);
-    env_api::register(engine);
 }
