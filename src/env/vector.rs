@@ -347,7 +347,7 @@ mod tests {
         assert!(err.contains("available tasks"), "{err}");
         let mut v = VecEnv::dmc("cartpole-balance", 3, opts(0), 2).unwrap();
         v.reset().unwrap();
-        let err = v.step(&[vec![0.0]; 2]).unwrap_err().to_string();
+        let err = v.step(&[vec![0.0], vec![0.0]]).unwrap_err().to_string();
         assert!(err.contains("2 actions for 3"), "{err}");
         let err = v.step(&[vec![0.0], vec![0.0, 1.0], vec![0.0]]).unwrap_err().to_string();
         assert!(err.contains("action 1 has 2 values, expected 1"), "{err}");
