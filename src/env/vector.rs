@@ -354,6 +354,6 @@ mod tests {
         let err = v.step(&[vec![0.0], vec![f64::NAN], vec![0.0]]).unwrap_err();
         assert!(format!("{err:#}").contains("not finite"), "{err:#}");
         // The vector stays usable after an error.
-        assert_eq!(v.step(&[vec![0.0]; 3]).unwrap().len(), 3);
+        assert_eq!(v.step(&vec![vec![0.0]; 3]).unwrap().len(), 3);
     }
 }
