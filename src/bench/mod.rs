@@ -3,6 +3,9 @@
 //! Each bench is `fn run(args: &[String]) -> anyhow::Result<()>` in its own
 //! module; this dispatcher is the one list of them.
 
+pub mod env;
+pub mod learner;
+
 use anyhow::bail;
 
 /// The benchmarks `drive bench` knows, for `--help`-style messages.
@@ -13,9 +16,9 @@ pub const BENCHES: &[(&str, &str)] = &[
 
 /// Runs bench `what` with its command-line `args`.
 pub fn run(what: &str, args: &[String]) -> anyhow::Result<()> {
-    let _ = args;
     match what {
-        "env" | "learner" => bail!("bench `{what}` is not built into this binary yet"),
+        "learner" => learner::run(args),
+        "env" => env::run(args),
         other => {
             let known: Vec<String> = BENCHES
                 .iter()

@@ -4,13 +4,27 @@
 //! [`register_all`] is the one list of them that the runtime calls.
 pub mod context;
 pub mod docs;
+pub mod env_api;
 pub mod progress;
+pub mod replay_api;
+pub mod run_api;
 pub mod tensor;
 pub mod testing;
+pub mod utility_api;
+pub mod world_model_api;
+pub mod agent_api;
+pub mod bandit_api;
 
 /// Registers every layer's script API. Add one line per layer here.
 pub fn register_all(engine: &mut rhai::Engine) {
     tensor::register(engine);
     testing::register(engine);
     progress::register(engine);
+    replay_api::register(engine);
+    run_api::register(engine);
+    env_api::register(engine);
+    utility_api::register(engine);
+    world_model_api::register(engine);
+    agent_api::register(engine);
+    bandit_api::register(engine);
 }
