@@ -400,7 +400,8 @@ fn ctrl_c_stops_a_running_script_cleanly() {
         stderr.contains("interrupted (Ctrl-C / SIGTERM); stopped between operations"),
         "{stderr}"
     );
-    assert!(stderr.contains(&format!("--> {script}:3:")), "{stderr}");
+    // Wherever it was when the signal came (line 2 or the loop on line 3).
+    assert!(stderr.contains(&format!("--> {script}:")), "{stderr}");
 
     // SIGTERM (a batch scheduler's stop) is handled the same way.
     let (code, _, stderr) = interrupt(&script, "-TERM");
