@@ -123,5 +123,33 @@ fn bandit_script_full() {
     let dir = std::env::var("DRIVE_BANDIT_DIR").map(PathBuf::from).unwrap_or_else(|_| std::env::temp_dir().join("drive-bandit"));
     let sets = std::env::var("DRIVE_BANDIT_SET").unwrap_or_default();
     let sets: Vec<&str> = sets.split_whitespace().collect();
-    run_script("scripts/bandit.rhai", &sets, &dir);
+    let _ = run_script("scripts/bandit.rhai", &sets, &dir);
+}
+
+/// `drive doc` documents every learner function, and says for each utility
+/// transform whether it is a likelihood or a risk functional.
+#[test]
+fn learner_functions_are_documented() {
+    let rt = Runtime::new(RuntimeOptions::default());
+    let docs = drive::script::docs::functions(rt.engine());
+    let ours = [
+        "world_model", "train_step", "evaluate", "last_posterior", "observe", "init_state", "filter", "decode",
+        "agent", "behavior_step", "act", "return_dist", "set_utility", "utility", "log_u", "criterion",
+        "entropic_risk", "bandit_experiment", "bandit_plot", "latent", "parameters",
+    ];
+    for name in ours {
+        let found: Vec<_> = docs.iter().filter(|f| f.name == name).collect();
+        assert!(!found.is_empty(), "{name} is not registered");
+        for f in found {
+            assert!(!f.doc_comments.is_empty(), "{} has no doc comment", f.signature);
+        }
+    }
+    let text = |name: &str| -> String {
+        docs.iter().filter(|f| f.name == name).flat_map(|f| f.doc_comments.clone()).collect::<Vec<_>>().join(" ")
+    };
+    for f in docs.iter().filter(|f| f.name == "utility") {
+        assert!(f.doc_comments.join(" ").contains("likelihood"), "{} does not say it is a likelihood", f.signature);
+    }
+    assert!(text("criterion").contains("risk functional"));
+    assert!(text("entropic_risk").contains("risk functional"));
 }

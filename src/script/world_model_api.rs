@@ -180,9 +180,16 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
         return Err(err("world_model: `layers` must be at least 1"));
     }
     let observation = match o.string("obs", "pixels")?.as_str() {
-        "pixels" => ObservationConfig::Pixels {
-            size: o.int("size", 64)?,
-        },
+        "pixels" => {
+            if o.has("obs_dim") || o.has("embed") {
+                return Err(err(
+                    "world_model: `obs_dim` and `embed` are for obs: \"vector\"; pixels are [3, 64, 64]",
+                ));
+            }
+            ObservationConfig::Pixels {
+                size: o.int("size", 64)?,
+            }
+        }
         "vector" | "proprio" => {
             if !o.has("obs_dim") {
                 return Err(err("world_model: `obs_dim` is required for obs: \"vector\""));

@@ -8,3 +8,4 @@ assert_eq(out.starts.len, 4);
 let x = wm.filter(wm.init_state(1), zeros([2]), zeros([3, 64, 64], "uint8"));
 assert_eq(wm.decode(x).shape, [1, 3, 64, 64]);
 assert_err(|| world_model(#{obs: "pixels", size: 32, action_dim: 2}), "64");
+assert_err(|| world_model(#{obs: "pixels", obs_dim: 5, action_dim: 2}), "vector");
