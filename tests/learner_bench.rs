@@ -8,7 +8,10 @@
 /// works end to end.
 #[test]
 fn bench_learner_smoke() {
-    let args: Vec<String> = ["--iters", "1", "--B", "2", "--L", "3", "--no-reference"].iter().map(|s| s.to_string()).collect();
+    let args: Vec<String> = ["--iters", "1", "--B", "2", "--L", "3", "--no-reference"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     drive::bench::learner::run(&args).unwrap();
 }
 
@@ -16,7 +19,10 @@ fn bench_learner_smoke() {
 #[test]
 #[ignore]
 fn bench_learner() {
-    let args: Vec<String> =
-        std::env::var("DRIVE_BENCH_ARGS").unwrap_or_default().split_whitespace().map(str::to_string).collect();
+    let args: Vec<String> = std::env::var("DRIVE_BENCH_ARGS")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(str::to_string)
+        .collect();
     drive::bench::learner::run(&args).unwrap();
 }

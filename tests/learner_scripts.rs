@@ -15,7 +15,9 @@ fn run(name: &str) {
     drive::device::set_default_device(tch::Device::Cpu);
     drive::device::set_seed(0);
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let path = root.join("tests/scripts/learner").join(format!("{name}.rhai"));
+    let path = root
+        .join("tests/scripts/learner")
+        .join(format!("{name}.rhai"));
     let run_dir = std::env::temp_dir().join(format!("drive-learner-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&run_dir);
     let rt = Runtime::new(RuntimeOptions {
@@ -99,7 +101,8 @@ fn run_script(rel: &str, settings: &[&str], run_dir: &std::path::Path) -> rhai::
         script_stem: Some("bandit".into()),
         ..Default::default()
     });
-    rt.run_file(&root.join(rel)).unwrap_or_else(|e| panic!("{rel} failed:\n{e}"))
+    rt.run_file(&root.join(rel))
+        .unwrap_or_else(|e| panic!("{rel} failed:\n{e}"))
 }
 
 /// `scripts/bandit.rhai` at a small size: it runs and writes its plot.
@@ -120,7 +123,9 @@ fn bandit_script_small() {
 #[ignore]
 fn bandit_script_full() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = std::env::var("DRIVE_BANDIT_DIR").map(PathBuf::from).unwrap_or_else(|_| std::env::temp_dir().join("drive-bandit"));
+    let dir = std::env::var("DRIVE_BANDIT_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| std::env::temp_dir().join("drive-bandit"));
     let sets = std::env::var("DRIVE_BANDIT_SET").unwrap_or_default();
     let sets: Vec<&str> = sets.split_whitespace().collect();
     let _ = run_script("scripts/bandit.rhai", &sets, &dir);
@@ -133,22 +138,52 @@ fn learner_functions_are_documented() {
     let rt = Runtime::new(RuntimeOptions::default());
     let docs = drive::script::docs::functions(rt.engine());
     let ours = [
-        "world_model", "train_step", "evaluate", "last_posterior", "observe", "init_state", "filter", "decode",
-        "agent", "behavior_step", "act", "return_dist", "set_utility", "utility", "log_u", "criterion",
-        "entropic_risk", "bandit_experiment", "bandit_plot", "latent", "parameters",
+        "world_model",
+        "train_step",
+        "evaluate",
+        "last_posterior",
+        "observe",
+        "init_state",
+        "filter",
+        "decode",
+        "agent",
+        "behavior_step",
+        "act",
+        "return_dist",
+        "set_utility",
+        "utility",
+        "log_u",
+        "criterion",
+        "entropic_risk",
+        "bandit_experiment",
+        "bandit_plot",
+        "latent",
+        "parameters",
     ];
     for name in ours {
         let found: Vec<_> = docs.iter().filter(|f| f.name == name).collect();
         assert!(!found.is_empty(), "{name} is not registered");
         for f in found {
-            assert!(!f.doc_comments.is_empty(), "{} has no doc comment", f.signature);
+            assert!(
+                !f.doc_comments.is_empty(),
+                "{} has no doc comment",
+                f.signature
+            );
         }
     }
     let text = |name: &str| -> String {
-        docs.iter().filter(|f| f.name == name).flat_map(|f| f.doc_comments.clone()).collect::<Vec<_>>().join(" ")
+        docs.iter()
+            .filter(|f| f.name == name)
+            .flat_map(|f| f.doc_comments.clone())
+            .collect::<Vec<_>>()
+            .join(" ")
     };
     for f in docs.iter().filter(|f| f.name == "utility") {
-        assert!(f.doc_comments.join(" ").contains("likelihood"), "{} does not say it is a likelihood", f.signature);
+        assert!(
+            f.doc_comments.join(" ").contains("likelihood"),
+            "{} does not say it is a likelihood",
+            f.signature
+        );
     }
     assert!(text("criterion").contains("risk functional"));
     assert!(text("entropic_risk").contains("risk functional"));

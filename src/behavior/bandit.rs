@@ -87,8 +87,15 @@ impl Default for DriveBanditConfig {
 impl DriveBanditConfig {
     /// Checks that every setting is usable.
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr), ("min_std", self.min_std)] {
-            ensure!(v.is_finite() && v > 0.0, "drive bandit: {name} must be > 0, got {v}");
+        for (name, v) in [
+            ("actor_lr", self.actor_lr),
+            ("critic_lr", self.critic_lr),
+            ("min_std", self.min_std),
+        ] {
+            ensure!(
+                v.is_finite() && v > 0.0,
+                "drive bandit: {name} must be > 0, got {v}"
+            );
         }
         ensure!(
             self.value_init_std.is_finite() && self.value_init_std > self.min_std,
@@ -96,9 +103,18 @@ impl DriveBanditConfig {
             self.min_std,
             self.value_init_std
         );
-        ensure!(self.value_init_mean.is_finite(), "drive bandit: value_init_mean must be finite");
-        ensure!(self.updates_per_step >= 1, "drive bandit: updates_per_step must be >= 1");
-        ensure!(self.quadrature_nodes >= 1, "drive bandit: quadrature_nodes must be >= 1");
+        ensure!(
+            self.value_init_mean.is_finite(),
+            "drive bandit: value_init_mean must be finite"
+        );
+        ensure!(
+            self.updates_per_step >= 1,
+            "drive bandit: updates_per_step must be >= 1"
+        );
+        ensure!(
+            self.quadrature_nodes >= 1,
+            "drive bandit: quadrature_nodes must be >= 1"
+        );
         ensure!(self.adam_eps > 0.0, "drive bandit: adam_eps must be > 0");
         Ok(())
     }
@@ -116,7 +132,12 @@ pub struct RewardStats {
 
 impl RewardStats {
     pub fn new(runs: usize, arms: usize) -> Self {
-        RewardStats { arms, count: vec![0.0; runs * arms], mean: vec![0.0; runs * arms], sq_dev: vec![0.0; runs * arms] }
+        RewardStats {
+            arms,
+            count: vec![0.0; runs * arms],
+            mean: vec![0.0; runs * arms],
+            sq_dev: vec![0.0; runs * arms],
+        }
     }
 
     /// Adds reward `r` of arm `arm` in run `run`.
@@ -140,7 +161,11 @@ impl RewardStats {
 
     /// Unbiased sample variances (0 where fewer than 2 pulls).
     pub fn variances(&self) -> Vec<f64> {
-        self.count.iter().zip(&self.sq_dev).map(|(&n, &s)| if n >= 2.0 { s / (n - 1.0) } else { 0.0 }).collect()
+        self.count
+            .iter()
+            .zip(&self.sq_dev)
+            .map(|(&n, &s)| if n >= 2.0 { s / (n - 1.0) } else { 0.0 })
+            .collect()
     }
 }
 
@@ -204,18 +229,34 @@ impl DriveBandit {
         // Uniform posterior and policy: nothing is known yet.
         let posterior_logits = actor_vs.root().zeros("posterior_logits", &shape);
         let policy_logits = actor_vs.root().zeros("policy_logits", &shape);
-        let value_mean = critic_vs.root().var_copy("value_mean", &Tensor::full(shape, cfg.value_init_mean, (Kind::Float, Device::Cpu)));
+        let value_mean = critic_vs.root().var_copy(
+            "value_mean",
+            &Tensor::full(shape, cfg.value_init_mean, (Kind::Float, Device::Cpu)),
+        );
         // softplus(raw) + min_std = init std  =>  raw = log(exp(std - min_std) - 1).
         let raw = ((cfg.value_init_std - cfg.min_std).exp() - 1.0).ln();
-        let value_raw_std = critic_vs.root().var_copy("value_raw_std", &Tensor::full(shape, raw, (Kind::Float, Device::Cpu)));
-        let adam = nn::Adam { eps: cfg.adam_eps, ..Default::default() };
-        let actor_opt = adam.build(&actor_vs, cfg.actor_lr).context("drive bandit: actor optimiser")?;
-        let critic_opt = adam.build(&critic_vs, cfg.critic_lr).context("drive bandit: critic optimiser")?;
+        let value_raw_std = critic_vs.root().var_copy(
+            "value_raw_std",
+            &Tensor::full(shape, raw, (Kind::Float, Device::Cpu)),
+        );
+        let adam = nn::Adam {
+            eps: cfg.adam_eps,
+            ..Default::default()
+        };
+        let actor_opt = adam
+            .build(&actor_vs, cfg.actor_lr)
+            .context("drive bandit: actor optimiser")?;
+        let critic_opt = adam
+            .build(&critic_vs, cfg.critic_lr)
+            .context("drive bandit: critic optimiser")?;
         // Midpoint quantiles of N(0,1): symmetric, so their mean is exactly 0.
         let k = cfg.quadrature_nodes;
         let probs = (Tensor::arange(k, (Kind::Double, Device::Cpu)) + 0.5) / k as f64;
         let nodes = ((probs * 2.0 - 1.0).erfinv() * std::f64::consts::SQRT_2).to_kind(Kind::Float);
-        let rngs = seeds.iter().map(|&s| StdRng::seed_from_u64(s ^ 0x5EED_AC7_0000)).collect();
+        let rngs = seeds
+            .iter()
+            .map(|&s| StdRng::seed_from_u64(s ^ 0x05EE_DAC7_0000))
+            .collect();
         Ok(DriveBandit {
             runs,
             arms,
@@ -264,9 +305,15 @@ impl DriveBandit {
 
     /// Draws one arm per run from `pi_theta`.
     pub fn act(&mut self) -> Result<Vec<usize>> {
-        let probs = Vec::<f32>::try_from(self.policy_probs().flatten(0, -1)).context("drive bandit: reading pi")?;
+        let probs = Vec::<f32>::try_from(self.policy_probs().flatten(0, -1))
+            .context("drive bandit: reading pi")?;
         let arms = self.arms;
-        Ok(self.rngs.iter_mut().enumerate().map(|(run, rng)| sample_categorical(&probs[run * arms..(run + 1) * arms], rng)).collect())
+        Ok(self
+            .rngs
+            .iter_mut()
+            .enumerate()
+            .map(|(run, rng)| sample_categorical(&probs[run * arms..(run + 1) * arms], rng))
+            .collect())
     }
 
     /// Records the reward each run got from the arm it pulled.
@@ -279,8 +326,15 @@ impl DriveBandit {
             rewards.len()
         );
         for (run, (&a, &r)) in arms.iter().zip(rewards).enumerate() {
-            ensure!(a < self.arms, "drive bandit: arm {a} out of range 0..{}", self.arms);
-            ensure!(r.is_finite(), "drive bandit: reward must be finite, got {r}");
+            ensure!(
+                a < self.arms,
+                "drive bandit: arm {a} out of range 0..{}",
+                self.arms
+            );
+            ensure!(
+                r.is_finite(),
+                "drive bandit: reward must be finite, got {r}"
+            );
             self.stats.push(run, a, r);
         }
         Ok(())
@@ -290,9 +344,17 @@ impl DriveBandit {
     /// `p_psi` fills in what the data cannot determine (see the module docs).
     pub fn target_moments(&self) -> (Tensor, Tensor, Tensor) {
         let shape = [self.runs as i64, self.arms as i64];
-        let count = Tensor::from_slice(self.stats.counts()).view(shape).to_kind(Kind::Float);
-        let mean = Tensor::from_slice(self.stats.means()).view(shape).to_kind(Kind::Float);
-        let std = Tensor::from_slice(&self.stats.variances()).view(shape).to_kind(Kind::Float).sqrt().clamp_min(self.cfg.min_std);
+        let count = Tensor::from_slice(self.stats.counts())
+            .view(shape)
+            .to_kind(Kind::Float);
+        let mean = Tensor::from_slice(self.stats.means())
+            .view(shape)
+            .to_kind(Kind::Float);
+        let std = Tensor::from_slice(&self.stats.variances())
+            .view(shape)
+            .to_kind(Kind::Float)
+            .sqrt()
+            .clamp_min(self.cfg.min_std);
         let (p_mean, p_std) = self.value_dist();
         let seen = count.ge(1.0);
         let spread_known = count.ge(2.0);
@@ -308,9 +370,11 @@ impl DriveBandit {
         let log_q = self.posterior_logits.log_softmax(-1, Kind::Float);
         let q = log_q.exp();
         let kl1 = categorical_kl(&self.posterior_logits, &self.policy_logits); // J_KL1, eq. 9
-        // E_{q(U|a)}[log u(U)] on the nodes: U = mean + std * node, [runs, arms, nodes].
+                                                                               // E_{q(U|a)}[log u(U)] on the nodes: U = mean + std * node, [runs, arms, nodes].
         let returns = q_mean.unsqueeze(-1) + q_std.unsqueeze(-1) * self.nodes.view([1, 1, -1]);
-        let log_u = utility.log_utility(&returns).with_context(|| format!("drive bandit: utility {}", utility.name()))?;
+        let log_u = utility
+            .log_utility(&returns)
+            .with_context(|| format!("drive bandit: utility {}", utility.name()))?;
         ensure!(
             log_u.size() == returns.size(),
             "drive bandit: utility {} changed the shape {:?} of the returns to {:?}",
@@ -325,13 +389,20 @@ impl DriveBandit {
         let kl2 = (&q * arm_kl2).sum_dim_intlist(-1, false, Kind::Float); // J_KL2, eq. 9
         let actor_loss = -&j_u + &kl1 + &kl2; // eq. 14
         let seen = seen.to_kind(Kind::Float);
-        let weight = if self.cfg.critic_all_arms { seen } else { q.detach() * seen };
-        let value_loss = (weight * normal_cross_entropy(&q_mean, &q_std, &self.value_mean, &p_std)).sum_dim_intlist(
-            -1,
-            false,
-            Kind::Float,
-        ); // eq. 13
-        Ok(BanditTerms { kl1, j_u, kl2, actor_loss, value_loss })
+        let weight = if self.cfg.critic_all_arms {
+            seen
+        } else {
+            q.detach() * seen
+        };
+        let value_loss = (weight * normal_cross_entropy(&q_mean, &q_std, &self.value_mean, &p_std))
+            .sum_dim_intlist(-1, false, Kind::Float); // eq. 13
+        Ok(BanditTerms {
+            kl1,
+            j_u,
+            kl2,
+            actor_loss,
+            value_loss,
+        })
     }
 
     /// `updates_per_step` Adam steps on eq. 14 (phi, theta) and eq. 13 (psi);
@@ -347,7 +418,13 @@ impl DriveBandit {
             self.actor_opt.step();
             self.critic_opt.step();
             let avg = |x: &Tensor| x.mean(Kind::Float).double_value(&[]);
-            last = [avg(&t.kl1), avg(&t.j_u), avg(&t.kl2), avg(&t.actor_loss), avg(&t.value_loss)];
+            last = [
+                avg(&t.kl1),
+                avg(&t.j_u),
+                avg(&t.kl2),
+                avg(&t.actor_loss),
+                avg(&t.value_loss),
+            ];
         }
         if last.iter().any(|v| !v.is_finite()) {
             bail!("drive bandit: a loss term became non-finite: [kl1, j_u, kl2, actor, value] = {last:?}");
@@ -357,13 +434,21 @@ impl DriveBandit {
 
     /// The parameters, for gradient checks: `(phi, theta, psi_mean, psi_raw_std)`.
     pub fn parameters(&self) -> [&Tensor; 4] {
-        [&self.posterior_logits, &self.policy_logits, &self.value_mean, &self.value_raw_std]
+        [
+            &self.posterior_logits,
+            &self.policy_logits,
+            &self.value_mean,
+            &self.value_raw_std,
+        ]
     }
 
     /// Overwrites the logits (tests and analysis).
     pub fn set_logits(&mut self, posterior: &Tensor, policy: &Tensor) -> Result<()> {
         let shape = self.posterior_logits.size();
-        ensure!(posterior.size() == shape && policy.size() == shape, "drive bandit: logits must have shape {shape:?}");
+        ensure!(
+            posterior.size() == shape && policy.size() == shape,
+            "drive bandit: logits must have shape {shape:?}"
+        );
         tch::no_grad(|| {
             self.posterior_logits.copy_(posterior);
             self.policy_logits.copy_(policy);
@@ -396,10 +481,21 @@ pub struct EpsilonGreedy {
 
 impl EpsilonGreedy {
     pub fn new(arms: usize, seeds: &[u64], epsilon: f64) -> Result<Self> {
-        ensure!((0.0..=1.0).contains(&epsilon), "greedy: epsilon must be in [0, 1], got {epsilon}");
+        ensure!(
+            (0.0..=1.0).contains(&epsilon),
+            "greedy: epsilon must be in [0, 1], got {epsilon}"
+        );
         ensure!(arms >= 2, "greedy: need at least 2 arms, got {arms}");
-        let rngs = seeds.iter().map(|&s| StdRng::seed_from_u64(s ^ 0x6EED_AC7_0000)).collect();
-        Ok(EpsilonGreedy { epsilon, arms, stats: RewardStats::new(seeds.len(), arms), rngs })
+        let rngs = seeds
+            .iter()
+            .map(|&s| StdRng::seed_from_u64(s ^ 0x06EE_DAC7_0000))
+            .collect();
+        Ok(EpsilonGreedy {
+            epsilon,
+            arms,
+            stats: RewardStats::new(seeds.len(), arms),
+            rngs,
+        })
     }
 
     /// One arm per run.

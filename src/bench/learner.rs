@@ -46,7 +46,10 @@ fn parse(args: &[String]) -> Result<Args> {
     };
     let mut it = args.iter();
     while let Some(flag) = it.next() {
-        let mut value = || it.next().with_context(|| format!("bench learner: {flag} needs a value"));
+        let mut value = || {
+            it.next()
+                .with_context(|| format!("bench learner: {flag} needs a value"))
+        };
         match flag.as_str() {
             "--iters" => a.iters = value()?.parse().context("bench learner: --iters")?,
             "--threads" => a.threads = value()?.parse().context("bench learner: --threads")?,
@@ -101,9 +104,17 @@ fn sync(device: Device) {
 
 /// Times `iters` iterations (after one warm-up) of our learner.
 fn bench_drive(a: &Args) -> Result<(Vec<f64>, Vec<f64>)> {
-    let wm_cfg = WorldModelConfig { action_dim: 6, ..WorldModelConfig::default() };
+    let wm_cfg = WorldModelConfig {
+        action_dim: 6,
+        ..WorldModelConfig::default()
+    };
     let mut wm = WorldModel::new_seeded(wm_cfg, a.device, 0)?;
-    let agent_cfg = AgentConfig { feature_size: wm.feature_size(), action_size: 6, device: a.device, ..AgentConfig::default() };
+    let agent_cfg = AgentConfig {
+        feature_size: wm.feature_size(),
+        action_size: 6,
+        device: a.device,
+        ..AgentConfig::default()
+    };
     let mut agent = Agent::new_seeded(agent_cfg, 0)?;
     let (l, b) = (a.length, a.batch);
     let opts = (Kind::Float, a.device);
@@ -169,7 +180,10 @@ fn reference_script(a: &Args) -> Result<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let candidates = match &a.reference {
         Some(p) => vec![p.clone()],
-        None => vec![root.join("../shared/bench/ref_drive_torch.py"), PathBuf::from("/work/shared/bench/ref_drive_torch.py")],
+        None => vec![
+            root.join("../shared/bench/ref_drive_torch.py"),
+            PathBuf::from("/work/shared/bench/ref_drive_torch.py"),
+        ],
     };
     candidates
         .iter()
@@ -190,7 +204,11 @@ struct Reference {
 fn bench_reference(a: &Args) -> Result<Reference> {
     let py = find_python(a)?;
     let script = reference_script(a)?;
-    let mut r = Reference { model: Vec::new(), behavior: Vec::new(), line: String::new() };
+    let mut r = Reference {
+        model: Vec::new(),
+        behavior: Vec::new(),
+        line: String::new(),
+    };
     for _ in 0..a.iters {
         let (m, b, line) = reference_once(a, &py, &script)?;
         r.model.push(m);
@@ -202,18 +220,32 @@ fn bench_reference(a: &Args) -> Result<Reference> {
 
 fn reference_once(a: &Args, py: &Path, script: &Path) -> Result<(f64, f64, String)> {
     let device = crate::device::device_name(a.device);
-    let out = std::process::Command::new(&py)
-        .arg(&script)
-        .args(["--iters", "1", "--threads", &a.threads.to_string(), "--device", &device])
+    let out = std::process::Command::new(py)
+        .arg(script)
+        .args([
+            "--iters",
+            "1",
+            "--threads",
+            &a.threads.to_string(),
+            "--device",
+            &device,
+        ])
         .args(["--B", &a.batch.to_string(), "--L", &a.length.to_string()])
         .env("OMP_NUM_THREADS", a.threads.to_string())
         .output()
         .with_context(|| format!("running {} {}", py.display(), script.display()))?;
     let stdout = String::from_utf8_lossy(&out.stdout);
     if !out.status.success() {
-        bail!("the reference failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "the reference failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
-    let line = stdout.lines().find(|l| l.contains("spi_model=")).context("the reference printed no spi_model= line")?;
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("spi_model="))
+        .context("the reference printed no spi_model= line")?;
     let field = |key: &str| -> Result<f64> {
         line.split_whitespace()
             .find_map(|w| w.strip_prefix(key))
@@ -221,7 +253,11 @@ fn reference_once(a: &Args, py: &Path, script: &Path) -> Result<(f64, f64, Strin
             .parse()
             .with_context(|| format!("parsing {key} in: {line}"))
     };
-    Ok((field("spi_model=")?, field("spi_behavior=")?, line.to_string()))
+    Ok((
+        field("spi_model=")?,
+        field("spi_behavior=")?,
+        line.to_string(),
+    ))
 }
 
 /// Entry point of `drive bench learner`.
@@ -240,14 +276,21 @@ pub fn run(args: &[String]) -> Result<()> {
     let (model, behavior) = bench_drive(&a)?;
     let total: Vec<f64> = model.iter().zip(&behavior).map(|(m, b)| m + b).collect();
     let (dm, db, dt) = (median(&model), median(&behavior), median(&total));
-    let peak = peak_rss_mib().map(|m| format!("{m:.0} MiB")).unwrap_or_else(|| "unknown".into());
+    let peak = peak_rss_mib()
+        .map(|m| format!("{m:.0} MiB"))
+        .unwrap_or_else(|| "unknown".into());
     println!("drive   : spi_model={dm:.3} spi_behavior={db:.3} spi_total={dt:.3} (medians, s) peak_rss={peak}");
     if !a.run_reference {
         return Ok(());
     }
     match bench_reference(&a) {
         Ok(r) => {
-            let totals: Vec<f64> = r.model.iter().zip(&r.behavior).map(|(m, b)| m + b).collect();
+            let totals: Vec<f64> = r
+                .model
+                .iter()
+                .zip(&r.behavior)
+                .map(|(m, b)| m + b)
+                .collect();
             let (rm, rb, rt) = (median(&r.model), median(&r.behavior), median(&totals));
             println!(
                 "pytorch : spi_model={rm:.3} spi_behavior={rb:.3} spi_total={rt:.3} (medians of {} runs of ref_drive_torch.py --iters 1)",
@@ -275,7 +318,14 @@ mod tests {
 
     #[test]
     fn arguments_and_medians() {
-        let a = parse(&["--iters".into(), "3".into(), "--B".into(), "2".into(), "--no-reference".into()]).unwrap();
+        let a = parse(&[
+            "--iters".into(),
+            "3".into(),
+            "--B".into(),
+            "2".into(),
+            "--no-reference".into(),
+        ])
+        .unwrap();
         assert_eq!((a.iters, a.batch, a.run_reference), (3, 2, false));
         assert!(parse(&["--bogus".into()]).is_err());
         assert!(parse(&["--iters".into()]).is_err());

@@ -144,9 +144,12 @@ pub mod agent_module {
         }
         let layers = o.int("layers", d.layers as i64)?;
         if layers < 1 {
-            return Err(err(format!("agent: `layers` must be at least 1, got {layers}")));
+            return Err(err(format!(
+                "agent: `layers` must be at least 1, got {layers}"
+            )));
         }
-        let value_loss = ValueLoss::parse(&o.string("value_loss", d.value_loss.name())?).map_err(anyhow_err)?;
+        let value_loss =
+            ValueLoss::parse(&o.string("value_loss", d.value_loss.name())?).map_err(anyhow_err)?;
         let cfg = AgentConfig {
             feature_size: features,
             action_size: actions,
@@ -212,11 +215,18 @@ pub mod agent_module {
     /// `#{mode: "sample"}` draws (collection: the paper adds no other noise), `"mean"` takes the
     /// mean (evaluation).
     #[rhai_fn(return_raw)]
-    pub fn act(ag: &mut AgentHandle, latent: Dynamic, opts: Map) -> Result<Tensor, Box<EvalAltResult>> {
+    pub fn act(
+        ag: &mut AgentHandle,
+        latent: Dynamic,
+        opts: Map,
+    ) -> Result<Tensor, Box<EvalAltResult>> {
         let o = Options::new(&opts, "agent.act", &["mode"])?;
         let mode = ActMode::parse(&o.string("mode", "sample")?).map_err(anyhow_err)?;
         let features = features_of(&latent, "agent.act")?;
-        ag.borrow_mut()?.act(&features, mode).map(Tensor).map_err(anyhow_err)
+        ag.borrow_mut()?
+            .act(&features, mode)
+            .map(Tensor)
+            .map_err(anyhow_err)
     }
     /// `act(latent, #{mode: "sample"})`.
     #[rhai_fn(name = "act", return_raw)]
@@ -226,10 +236,17 @@ pub mod agent_module {
     /// The value distribution p_psi(U|x,a) at latent states and actions ([n, A]):
     /// `#{mean, std}` Tensors [n] (no gradients). Feed it to `criterion` or `entropic_risk`.
     #[rhai_fn(return_raw)]
-    pub fn return_dist(ag: &mut AgentHandle, latent: Dynamic, action: Dynamic) -> Result<Map, Box<EvalAltResult>> {
+    pub fn return_dist(
+        ag: &mut AgentHandle,
+        latent: Dynamic,
+        action: Dynamic,
+    ) -> Result<Map, Box<EvalAltResult>> {
         let features = features_of(&latent, "agent.return_dist")?;
         let action = from_dynamic(&action)?.to_kind(tch::Kind::Float);
-        let dist = ag.borrow()?.return_dist(&features, &action).map_err(anyhow_err)?;
+        let dist = ag
+            .borrow()?
+            .return_dist(&features, &action)
+            .map_err(anyhow_err)?;
         let mut map = Map::new();
         map.insert("mean".into(), Dynamic::from(Tensor(dist.mean)));
         map.insert("std".into(), Dynamic::from(Tensor(dist.std)));

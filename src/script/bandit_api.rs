@@ -23,9 +23,9 @@ pub struct BanditResult(pub Rc<ExperimentResult>);
 
 impl CustomType for BanditResult {
     fn build(mut builder: TypeBuilder<Self>) {
-        builder
-            .with_name("BanditResult")
-            .with_comments(&["/// The curves of one bandit experiment (Fig. 3): per-step averages over seeds."]);
+        builder.with_name("BanditResult").with_comments(&[
+            "/// The curves of one bandit experiment (Fig. 3): per-step averages over seeds.",
+        ]);
     }
 }
 
@@ -68,14 +68,19 @@ pub mod bandit_module {
     /// `min_std` 0.01, `quadrature_nodes` 32, `critic_all_arms` false (true: fit p_psi on every
     /// pulled arm equally instead of weighting by q_phi as the bound does).
     #[rhai_fn(return_raw)]
-    pub fn bandit_experiment(context: NativeCallContext, cfg: Map) -> Result<BanditResult, Box<EvalAltResult>> {
+    pub fn bandit_experiment(
+        context: NativeCallContext,
+        cfg: Map,
+    ) -> Result<BanditResult, Box<EvalAltResult>> {
         let o = Options::new(&cfg, "bandit_experiment", &KEYS)?;
         let d = ExperimentConfig::default();
         let dd = DriveBanditConfig::default();
         let count = |key: &str, default: usize| -> Result<usize, Box<EvalAltResult>> {
             let v = o.int(key, default as i64)?;
             if v < 1 {
-                return Err(err(format!("bandit_experiment: `{key}` must be at least 1, got {v}")));
+                return Err(err(format!(
+                    "bandit_experiment: `{key}` must be at least 1, got {v}"
+                )));
             }
             Ok(v as usize)
         };
@@ -99,10 +104,9 @@ pub mod bandit_module {
         };
         let utility = match o.get("utility") {
             None => UtilityHandle::Builtin(Utility::Exp),
-            Some(v) => v
-                .clone()
-                .try_cast::<UtilityHandle>()
-                .ok_or_else(|| err("bandit_experiment: `utility` must be a Utility (see `utility(...)`)"))?,
+            Some(v) => v.clone().try_cast::<UtilityHandle>().ok_or_else(|| {
+                err("bandit_experiment: `utility` must be a Utility (see `utility(...)`)")
+            })?,
         };
         let result = experiment::run(&config, &utility.bind(&context)).map_err(anyhow_err)?;
         Ok(BanditResult(Rc::new(result)))
@@ -118,7 +122,12 @@ pub mod bandit_module {
                 r.clone()
                     .try_cast::<BanditResult>()
                     .map(|b| CurveSet::from(&*b.0))
-                    .ok_or_else(|| err(format!("bandit_plot: expected BanditResults, got {}", r.type_name())))
+                    .ok_or_else(|| {
+                        err(format!(
+                            "bandit_plot: expected BanditResults, got {}",
+                            r.type_name()
+                        ))
+                    })
             })
             .collect::<Result<Vec<_>, _>>()?;
         match plot::plot(&curves, std::path::Path::new(path)).map_err(anyhow_err)? {
@@ -149,7 +158,10 @@ pub mod bandit_module {
     /// `visitation[a][t]`: fraction of the pulls up to step t that went to arm a (0-based).
     #[rhai_fn(get = "visitation", pure)]
     pub fn visitation(r: &mut BanditResult) -> Array {
-        r.0.visitation.iter().map(|v| Dynamic::from_array(floats(v))).collect()
+        r.0.visitation
+            .iter()
+            .map(|v| Dynamic::from_array(floats(v)))
+            .collect()
     }
     /// The headline figures: `final_average_regret` (rho(T)/T), `optimal_action_last100`
     /// (share of seeds on arm 4 over the last 100 steps), `visitation_arm4`, `visitation_arm5`
@@ -168,9 +180,19 @@ pub mod bandit_module {
             "optimal_action_last100".into(),
             Dynamic::from_float(tail(&r.optimal_action, 100)),
         );
-        m.insert("visitation_arm4".into(), Dynamic::from_float(last(&r.visitation[3])));
-        m.insert("visitation_arm5".into(), Dynamic::from_float(last(&r.visitation[4])));
-        let picks: Array = r.pick_rate.iter().map(|p| Dynamic::from_float(tail(p, 100))).collect();
+        m.insert(
+            "visitation_arm4".into(),
+            Dynamic::from_float(last(&r.visitation[3])),
+        );
+        m.insert(
+            "visitation_arm5".into(),
+            Dynamic::from_float(last(&r.visitation[4])),
+        );
+        let picks: Array = r
+            .pick_rate
+            .iter()
+            .map(|p| Dynamic::from_float(tail(p, 100)))
+            .collect();
         m.insert("pick_rate_last100".into(), Dynamic::from_array(picks));
         m.insert("seeds".into(), Dynamic::from_int(r.seeds as INT));
         m.insert("steps".into(), Dynamic::from_int(r.steps as INT));

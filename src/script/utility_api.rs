@@ -71,7 +71,9 @@ impl LogUtility for BoundUtility<'_> {
             UtilityHandle::Script { f, name } => {
                 let out: Dynamic = f
                     .call_within_context(self.ctx, (Tensor(returns.shallow_clone()),))
-                    .map_err(|e| anyhow::anyhow!("utility {name}: {}", super::testing::bare_message(&e)))?;
+                    .map_err(|e| {
+                        anyhow::anyhow!("utility {name}: {}", super::testing::bare_message(&e))
+                    })?;
                 let type_name = out.type_name().to_string();
                 let t = out.try_cast::<Tensor>().ok_or_else(|| {
                     anyhow::anyhow!("utility {name} must return a Tensor (log u of its argument), got {type_name}")
@@ -97,7 +99,12 @@ fn err(msg: impl std::fmt::Display) -> Box<EvalAltResult> {
     msg.to_string().into()
 }
 
-fn number(map: &Map, key: &str, default: Option<f64>, what: &str) -> Result<f64, Box<EvalAltResult>> {
+fn number(
+    map: &Map,
+    key: &str,
+    default: Option<f64>,
+    what: &str,
+) -> Result<f64, Box<EvalAltResult>> {
     match map.get(key) {
         None => default.ok_or_else(|| err(format!("{what}: the option `{key}` is required"))),
         Some(v) => v
@@ -269,7 +276,11 @@ pub mod utility_module {
     /// (`mu/T + sigma^2/(2T^2)`); a Monte Carlo estimate with 10000 draws otherwise. Returns a
     /// number for scalar inputs, else a Tensor.
     #[rhai_fn(name = "criterion", return_raw)]
-    pub fn criterion(context: NativeCallContext, dist: Map, u: UtilityHandle) -> Result<Dynamic, Box<EvalAltResult>> {
+    pub fn criterion(
+        context: NativeCallContext,
+        dist: Map,
+        u: UtilityHandle,
+    ) -> Result<Dynamic, Box<EvalAltResult>> {
         criterion_samples(context, dist, u, 10_000)
     }
     /// `criterion(dist, u)` with `samples` Monte Carlo draws where no closed form exists
@@ -284,7 +295,9 @@ pub mod utility_module {
         let normal = normal_arg(&dist, "criterion")?;
         let out = match &u {
             UtilityHandle::Builtin(b) => utility::exact_criterion(&normal, b, samples),
-            UtilityHandle::Script { .. } => utility::criterion_monte_carlo(&normal, &u.bind(&context), samples),
+            UtilityHandle::Script { .. } => {
+                utility::criterion_monte_carlo(&normal, &u.bind(&context), samples)
+            }
         }
         .map_err(|e| err(format!("{e:#}")))?;
         Ok(scalar_or_tensor(out))
@@ -302,7 +315,10 @@ pub mod utility_module {
     /// The entropic risk (a **risk functional**) estimated from return samples stacked along
     /// dimension 0 of `samples`, for distributions without a closed form.
     #[rhai_fn(name = "entropic_risk", return_raw)]
-    pub fn entropic_risk_samples(samples: Tensor, beta: FLOAT) -> Result<Dynamic, Box<EvalAltResult>> {
+    pub fn entropic_risk_samples(
+        samples: Tensor,
+        beta: FLOAT,
+    ) -> Result<Dynamic, Box<EvalAltResult>> {
         let s = samples.0.to_kind(tch::Kind::Double);
         utility::entropic_risk_from_samples(&s, beta)
             .map(scalar_or_tensor)

@@ -15,7 +15,9 @@
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
 use crate::nn::{AdamConfig, MlpConfig};
-use crate::world_model::{Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig};
+use crate::world_model::{
+    Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig,
+};
 use rhai::plugin::*;
 use rhai::{CustomType, Dynamic, EvalAltResult, Map, TypeBuilder};
 use std::cell::RefCell;
@@ -86,7 +88,11 @@ pub(crate) struct Options<'m> {
 }
 
 impl<'m> Options<'m> {
-    pub(crate) fn new(map: &'m Map, what: &'static str, allowed: &[&str]) -> Result<Self, Box<EvalAltResult>> {
+    pub(crate) fn new(
+        map: &'m Map,
+        what: &'static str,
+        allowed: &[&str],
+    ) -> Result<Self, Box<EvalAltResult>> {
         for key in map.keys() {
             if !allowed.contains(&key.as_str()) {
                 return Err(err(format!(
@@ -192,7 +198,9 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
         }
         "vector" | "proprio" => {
             if !o.has("obs_dim") {
-                return Err(err("world_model: `obs_dim` is required for obs: \"vector\""));
+                return Err(err(
+                    "world_model: `obs_dim` is required for obs: \"vector\"",
+                ));
             }
             ObservationConfig::Proprio {
                 dim: o.int("obs_dim", 0)?,
@@ -210,7 +218,9 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
         return Err(err("world_model: `action_dim` is required"));
     }
     if o.has("kappa") && o.has("reward_noise") {
-        return Err(err("world_model: give `kappa` or its alias `reward_noise`, not both"));
+        return Err(err(
+            "world_model: give `kappa` or its alias `reward_noise`, not both",
+        ));
     }
     let kappa = if o.has("kappa") {
         o.float("kappa", 0.0)?
@@ -251,9 +261,11 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
 }
 
 fn tensor_entry(batch: &Map, key: &str) -> Result<tch::Tensor, Box<EvalAltResult>> {
-    let v = batch
-        .get(key)
-        .ok_or_else(|| err(format!("batch: the map needs `{key}` (replay's sample gives it)")))?;
+    let v = batch.get(key).ok_or_else(|| {
+        err(format!(
+            "batch: the map needs `{key}` (replay's sample gives it)"
+        ))
+    })?;
     from_dynamic(v)
 }
 
@@ -322,7 +334,8 @@ pub mod world_model_module {
     #[rhai_fn(return_raw)]
     pub fn world_model(cfg: Map) -> Result<WorldModelHandle, Box<EvalAltResult>> {
         let (cfg, seed) = config_from_map(&cfg)?;
-        let model = WorldModel::new_seeded(cfg, crate::device::default_device(), seed).map_err(anyhow_err)?;
+        let model = WorldModel::new_seeded(cfg, crate::device::default_device(), seed)
+            .map_err(anyhow_err)?;
         Ok(WorldModelHandle {
             model: Rc::new(RefCell::new(model)),
             last_posterior: Rc::new(RefCell::new(None)),
@@ -355,7 +368,10 @@ pub mod world_model_module {
             map.insert(k.into(), Dynamic::from_float(v));
         }
         map.insert("updates".into(), Dynamic::from_int(updates));
-        map.insert("starts".into(), Dynamic::from(LatentHandle(out.posterior.clone())));
+        map.insert(
+            "starts".into(),
+            Dynamic::from(LatentHandle(out.posterior.clone())),
+        );
         *wm.last_posterior.borrow_mut() = Some(out.posterior);
         Ok(map)
     }
@@ -404,16 +420,31 @@ pub mod world_model_module {
         map.insert("states".into(), Dynamic::from(LatentHandle(states)));
         map.insert("belief".into(), Dynamic::from(belief));
         map.insert("stoch".into(), Dynamic::from(stoch));
-        map.insert("post_mean".into(), Dynamic::from(batch_major(&o.posterior.mean)));
-        map.insert("post_std".into(), Dynamic::from(batch_major(&o.posterior.std)));
-        map.insert("prior_mean".into(), Dynamic::from(batch_major(&o.prior.mean)));
+        map.insert(
+            "post_mean".into(),
+            Dynamic::from(batch_major(&o.posterior.mean)),
+        );
+        map.insert(
+            "post_std".into(),
+            Dynamic::from(batch_major(&o.posterior.std)),
+        );
+        map.insert(
+            "prior_mean".into(),
+            Dynamic::from(batch_major(&o.prior.mean)),
+        );
         map.insert("prior_std".into(), Dynamic::from(batch_major(&o.prior.std)));
         Ok(map)
     }
     /// The zero latent state of `n` environments (before their first observation).
     #[rhai_fn(return_raw)]
-    pub fn init_state(wm: &mut WorldModelHandle, n: INT) -> Result<LatentHandle, Box<EvalAltResult>> {
-        wm.borrow()?.init_state(n).map(LatentHandle).map_err(anyhow_err)
+    pub fn init_state(
+        wm: &mut WorldModelHandle,
+        n: INT,
+    ) -> Result<LatentHandle, Box<EvalAltResult>> {
+        wm.borrow()?
+            .init_state(n)
+            .map(LatentHandle)
+            .map_err(anyhow_err)
     }
     /// One posterior step for acting (no gradients): from `latent` (n rows), the action taken
     /// `prev_action` ([n, A] or [A] when n = 1; a Tensor or an array) and the observation it led
@@ -441,8 +472,14 @@ pub mod world_model_module {
     /// The decoder's mean observation for each latent state (for videos): pixels [n,3,64,64] in
     /// the normalised space `x / 255 - 0.5` (add 0.5, times 255 for pixel values), or vectors [n, dim].
     #[rhai_fn(return_raw)]
-    pub fn decode(wm: &mut WorldModelHandle, latent: LatentHandle) -> Result<Tensor, Box<EvalAltResult>> {
-        wm.borrow()?.decode(&latent.0).map(Tensor).map_err(anyhow_err)
+    pub fn decode(
+        wm: &mut WorldModelHandle,
+        latent: LatentHandle,
+    ) -> Result<Tensor, Box<EvalAltResult>> {
+        wm.borrow()?
+            .decode(&latent.0)
+            .map(Tensor)
+            .map_err(anyhow_err)
     }
     /// Writes the parameters, Adam's state and the step counters to `path`.
     #[rhai_fn(return_raw)]

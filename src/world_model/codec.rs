@@ -10,7 +10,10 @@ use tch::Tensor;
 /// dimension 1), so initial weights match `nn.Conv2d`/`nn.ConvTranspose2d`.
 fn conv_init(fan_in: i64) -> nn::Init {
     let bound = 1.0 / (fan_in as f64).sqrt();
-    nn::Init::Uniform { lo: -bound, up: bound }
+    nn::Init::Uniform {
+        lo: -bound,
+        up: bound,
+    }
 }
 
 /// Conv encoder: 32-64-128-256 channels, kernel 4, stride 2, ReLU;
@@ -68,7 +71,10 @@ impl PixelDecoder {
         let deconv = |k: usize, in_ch: i64, out_ch: i64, ks: i64| {
             let p = &path / format!("d{k}");
             let init = conv_init(out_ch * ks * ks);
-            (p.var("weight", &[in_ch, out_ch, ks, ks], init), p.var("bias", &[out_ch], init))
+            (
+                p.var("weight", &[in_ch, out_ch, ks, ks], init),
+                p.var("bias", &[out_ch], init),
+            )
         };
         let first = deconv(0, 1024, 128, 5);
         let deconvs = vec![
@@ -85,7 +91,11 @@ impl PixelDecoder {
                 (w, b, 6)
             },
         ];
-        Self { dense, first, deconvs }
+        Self {
+            dense,
+            first,
+            deconvs,
+        }
     }
 
     /// Features `[N, F]` to image means `[N, 3, 64, 64]`.
@@ -94,8 +104,9 @@ impl PixelDecoder {
         let x = self.dense.forward(features);
         // A stride-2 transposed conv of a 1x1 input is x @ W: one GEMM instead of col2im.
         let (w, b) = &self.first;
-        let mut x = (x.matmul(&w.view([1024, 128 * 25])).view([n, 128, 5, 5]) + b.view([1, 128, 1, 1]))
-            .relu();
+        let mut x = (x.matmul(&w.view([1024, 128 * 25])).view([n, 128, 5, 5])
+            + b.view([1, 128, 1, 1]))
+        .relu();
         let last = self.deconvs.len() - 1;
         for (k, (w, b, _)) in self.deconvs.iter().enumerate() {
             x = x.conv_transpose2d(w, Some(b), [2, 2], [0, 0], [0, 0], 1, [1, 1]);

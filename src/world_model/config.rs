@@ -78,7 +78,12 @@ impl Default for WorldModelConfig {
             free_nats: 3.0,
             reward_noise: 0.0,
             reconstruction: ReconstructionLoss::default(),
-            optimizer: AdamConfig { lr: 6e-4, eps: 1e-7, clip_norm: Some(150.0), ..AdamConfig::default() },
+            optimizer: AdamConfig {
+                lr: 6e-4,
+                eps: 1e-7,
+                clip_norm: Some(150.0),
+                ..AdamConfig::default()
+            },
         }
     }
 }
@@ -94,7 +99,10 @@ impl WorldModelConfig {
             ("reward_mlp.units", self.reward_mlp.units),
         ];
         for (key, v) in positive {
-            anyhow::ensure!(v > 0, "world model config: '{key}' must be positive, got {v}");
+            anyhow::ensure!(
+                v > 0,
+                "world model config: '{key}' must be positive, got {v}"
+            );
         }
         match &self.observation {
             ObservationConfig::Pixels { size } => anyhow::ensure!(
@@ -107,9 +115,18 @@ impl WorldModelConfig {
                 anyhow::ensure!(mlp.units > 0, "world model config: 'proprio_mlp.units' must be positive");
             }
         }
-        anyhow::ensure!(self.min_std >= 0.0, "world model config: 'min_std' must be >= 0");
-        anyhow::ensure!(self.reward_noise >= 0.0, "world model config: 'reward_noise' (kappa) must be >= 0");
-        anyhow::ensure!(self.optimizer.lr > 0.0, "world model config: 'lr' must be positive");
+        anyhow::ensure!(
+            self.min_std >= 0.0,
+            "world model config: 'min_std' must be >= 0"
+        );
+        anyhow::ensure!(
+            self.reward_noise >= 0.0,
+            "world model config: 'reward_noise' (kappa) must be >= 0"
+        );
+        anyhow::ensure!(
+            self.optimizer.lr > 0.0,
+            "world model config: 'lr' must be positive"
+        );
         Ok(())
     }
 

@@ -93,7 +93,10 @@ pub struct WorldModel {
 
 impl std::fmt::Debug for WorldModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("WorldModel").field("cfg", &self.cfg).field("device", &self.device).finish()
+        f.debug_struct("WorldModel")
+            .field("cfg", &self.cfg)
+            .field("device", &self.device)
+            .finish()
     }
 }
 
@@ -127,12 +130,29 @@ impl WorldModel {
                 *embed,
             ),
         };
-        let rssm =
-            Rssm::new(&root / "rssm", cfg.stoch, cfg.belief, cfg.hidden, cfg.action_dim, embed, cfg.min_std);
+        let rssm = Rssm::new(
+            &root / "rssm",
+            cfg.stoch,
+            cfg.belief,
+            cfg.hidden,
+            cfg.action_dim,
+            embed,
+            cfg.min_std,
+        );
         let reward_head = Mlp::new(&root / "reward", features, 2, &cfg.reward_mlp);
         let opt = Adam::new(&vs, cfg.optimizer);
         let counters = StepCounters::new(crate::device::seed(), &STEP_KINDS);
-        Ok(Self { cfg, device, vs, encoder, decoder, rssm, reward_head, opt, counters })
+        Ok(Self {
+            cfg,
+            device,
+            vs,
+            encoder,
+            decoder,
+            rssm,
+            reward_head,
+            opt,
+            counters,
+        })
     }
 
     /// The configuration the model was built with.
@@ -152,7 +172,11 @@ impl WorldModel {
 
     /// Number of scalar parameters.
     pub fn parameter_count(&self) -> i64 {
-        self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+        self.vs
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum()
     }
 
     /// Updates taken so far.
@@ -167,14 +191,20 @@ impl WorldModel {
 
     /// Sets the std kappa of the noise added to the reward targets (App. B.1).
     pub fn set_reward_noise(&mut self, kappa: f64) -> Result<()> {
-        ensure!(kappa.is_finite() && kappa >= 0.0, "world model: kappa (reward noise) must be >= 0, got {kappa}");
+        ensure!(
+            kappa.is_finite() && kappa >= 0.0,
+            "world model: kappa (reward noise) must be >= 0, got {kappa}"
+        );
         self.cfg.reward_noise = kappa;
         Ok(())
     }
 
     /// Sets the learning rate of the model's Adam.
     pub fn set_lr(&mut self, lr: f64) -> Result<()> {
-        ensure!(lr.is_finite() && lr > 0.0, "world model: lr must be positive, got {lr}");
+        ensure!(
+            lr.is_finite() && lr > 0.0,
+            "world model: lr must be positive, got {lr}"
+        );
         self.cfg.optimizer.lr = lr;
         self.opt.cfg.lr = lr;
         Ok(())
@@ -214,7 +244,11 @@ impl WorldModel {
                     size.len() == 3 && size[2] == *dim,
                     "state observations must be [L, B, {dim}], got {size:?}"
                 );
-                ensure!(obs.is_floating_point(), "state observations must be floats, got {:?}", obs.kind());
+                ensure!(
+                    obs.is_floating_point(),
+                    "state observations must be floats, got {:?}",
+                    obs.kind()
+                );
                 Ok(obs.to_device(self.device).to_kind(Kind::Float))
             }
         }
@@ -229,7 +263,11 @@ impl WorldModel {
             self.cfg.action_dim,
             [o[0], o[1], self.cfg.action_dim]
         );
-        ensure!(actions.is_floating_point(), "actions must be floats, got {:?}", actions.kind());
+        ensure!(
+            actions.is_floating_point(),
+            "actions must be floats, got {:?}",
+            actions.kind()
+        );
         Ok((o[0], o[1]))
     }
 
@@ -264,12 +302,17 @@ impl WorldModel {
         let x = self.preprocess(obs)?;
         let actions = actions.to_device(self.device).to_kind(Kind::Float);
         self.counters.seed_next("wm_observe");
-        Ok(tch::no_grad(|| self.observe_preprocessed(&x, &actions, batch)))
+        Ok(tch::no_grad(|| {
+            self.observe_preprocessed(&x, &actions, batch)
+        }))
     }
 
     /// The zero latent state of `n` environments (before the first step).
     pub fn init_state(&self, n: i64) -> Result<Latent> {
-        ensure!(n >= 1, "world model: init_state needs at least one state, got {n}");
+        ensure!(
+            n >= 1,
+            "world model: init_state needs at least one state, got {n}"
+        );
         let opts = (Kind::Float, self.device);
         Ok(Latent {
             belief: Tensor::zeros([n, self.cfg.belief], opts),
@@ -297,13 +340,19 @@ impl WorldModel {
             self.cfg.action_dim,
             prev_action.size()
         );
-        ensure!(prev_action.is_floating_point(), "world model filter: prev_action must be floats");
+        ensure!(
+            prev_action.is_floating_point(),
+            "world model filter: prev_action must be floats"
+        );
         ensure!(
             obs.dim() >= 1 && obs.size()[0] == n,
             "world model filter: obs must have {n} rows (one per state), got {:?}",
             obs.size()
         );
-        let x = self.preprocess(&obs.unsqueeze(0)).context("world model filter")?.squeeze_dim(0);
+        let x = self
+            .preprocess(&obs.unsqueeze(0))
+            .context("world model filter")?
+            .squeeze_dim(0);
         let action = prev_action.to_device(self.device).to_kind(Kind::Float);
         self.counters.seed_next("wm_filter");
         Ok(tch::no_grad(|| {
@@ -311,7 +360,9 @@ impl WorldModel {
                 Encoder::Pixels(enc) => enc.forward(&x),
                 Encoder::Proprio(enc) => enc.forward(&x),
             };
-            let (belief, stoch, _) = self.rssm.obs_step(&state.belief, &state.stoch, &action, &embed);
+            let (belief, stoch, _) =
+                self.rssm
+                    .obs_step(&state.belief, &state.stoch, &action, &embed);
             Latent { belief, stoch }
         }))
     }
@@ -322,7 +373,11 @@ impl WorldModel {
     pub fn decode(&self, state: &Latent) -> Result<Tensor> {
         self.check_latent(state)?;
         let features = state.features().to_device(self.device).to_kind(Kind::Float);
-        ensure!(features.dim() == 2, "world model decode: the latent state must be [n, ..], got {:?}", features.size());
+        ensure!(
+            features.dim() == 2,
+            "world model decode: the latent state must be [n, ..], got {:?}",
+            features.size()
+        );
         Ok(tch::no_grad(|| match &self.decoder {
             Decoder::Pixels(dec) => dec.forward(&features),
             Decoder::Proprio(dec) => dec.forward(&features),
@@ -341,7 +396,10 @@ impl WorldModel {
     pub fn reward_dist(&self, features: &Tensor) -> (Tensor, Tensor) {
         let out = self.reward_head.forward(features);
         let parts = out.chunk(2, -1);
-        (parts[0].squeeze_dim(-1), parts[1].squeeze_dim(-1).softplus() + REWARD_MIN_STD)
+        (
+            parts[0].squeeze_dim(-1),
+            parts[1].squeeze_dim(-1).softplus() + REWARD_MIN_STD,
+        )
     }
 
     /// The mean reward predicted from features `[.., F]`.
@@ -351,7 +409,12 @@ impl WorldModel {
 
     /// One prior step from `(h, s)` under `action`, sampled by
     /// reparameterisation: returns `(h', s', prior mean, prior std)`.
-    pub fn img_step(&self, h: &Tensor, s: &Tensor, action: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+    pub fn img_step(
+        &self,
+        h: &Tensor,
+        s: &Tensor,
+        action: &Tensor,
+    ) -> (Tensor, Tensor, Tensor, Tensor) {
         let (h, s, NormalStats { mean, std }) = self.rssm.img_step(h, s, action);
         (h, s, mean, std)
     }
@@ -382,8 +445,17 @@ impl WorldModel {
             ss.push(s.shallow_clone());
             acts.push(a);
         }
-        ensure!(horizon > 0, "imagination horizon must be positive, got {horizon}");
-        Ok((Latent { belief: Tensor::stack(&hs, 0), stoch: Tensor::stack(&ss, 0) }, Tensor::stack(&acts, 0)))
+        ensure!(
+            horizon > 0,
+            "imagination horizon must be positive, got {horizon}"
+        );
+        Ok((
+            Latent {
+                belief: Tensor::stack(&hs, 0),
+                stoch: Tensor::stack(&ss, 0),
+            },
+            Tensor::stack(&acts, 0),
+        ))
     }
 
     fn losses(&self, batch: &Batch) -> Result<(Losses, Observed)> {
@@ -417,12 +489,26 @@ impl WorldModel {
         let (r_mean, r_std) = self.reward_dist(&features);
         let reward = dist::normal_log_prob(&targets, &r_mean, &r_std).mean(Kind::Float);
         // KL(q || p) summed over the state, mean over steps, then clamped at the free nats.
-        let kl = dist::normal_kl(&obs.posterior.mean, &obs.posterior.std, &obs.prior.mean, &obs.prior.std)
-            .sum_dim_intlist(-1, false, Kind::Float)
-            .mean(Kind::Float);
+        let kl = dist::normal_kl(
+            &obs.posterior.mean,
+            &obs.posterior.std,
+            &obs.prior.mean,
+            &obs.prior.std,
+        )
+        .sum_dim_intlist(-1, false, Kind::Float)
+        .mean(Kind::Float);
         let kl_clamped = kl.clamp_min(self.cfg.free_nats);
         let total = -(&recon + &reward) + &kl_clamped;
-        Ok((Losses { recon, reward, kl, kl_clamped, total }, obs))
+        Ok((
+            Losses {
+                recon,
+                reward,
+                kl,
+                kl_clamped,
+                total,
+            },
+            obs,
+        ))
     }
 
     fn stats(losses: &Losses, grad_norm: f64) -> TrainStats {
@@ -447,7 +533,10 @@ impl WorldModel {
             belief: obs.beliefs.detach().flatten(0, 1),
             stoch: obs.stochs.detach().flatten(0, 1),
         };
-        Ok(TrainOutput { stats: Self::stats(&losses, grad_norm), posterior })
+        Ok(TrainOutput {
+            stats: Self::stats(&losses, grad_norm),
+            posterior,
+        })
     }
 
     /// The loss terms on `batch` without an update (no gradients). It

@@ -27,7 +27,10 @@ struct GruCell {
 impl GruCell {
     fn new(path: nn::Path, input: i64, hidden: i64) -> Self {
         let bound = 1.0 / (hidden as f64).sqrt();
-        let init = nn::Init::Uniform { lo: -bound, up: bound };
+        let init = nn::Init::Uniform {
+            lo: -bound,
+            up: bound,
+        };
         Self {
             w_ih: path.var("weight_ih", &[3 * hidden, input], init),
             w_hh: path.var("weight_hh", &[3 * hidden, hidden], init),
@@ -37,7 +40,13 @@ impl GruCell {
     }
 
     fn step(&self, input: &Tensor, h: &Tensor) -> Tensor {
-        input.gru_cell(h, &self.w_ih, &self.w_hh, Some(&self.b_ih), Some(&self.b_hh))
+        input.gru_cell(
+            h,
+            &self.w_ih,
+            &self.w_hh,
+            Some(&self.b_ih),
+            Some(&self.b_hh),
+        )
     }
 }
 
@@ -102,7 +111,10 @@ impl Rssm {
 
     fn stats(&self, raw: &Tensor) -> NormalStats {
         let parts = raw.chunk(2, -1);
-        NormalStats { mean: parts[0].shallow_clone(), std: parts[1].softplus() + self.min_std }
+        NormalStats {
+            mean: parts[0].shallow_clone(),
+            std: parts[1].softplus() + self.min_std,
+        }
     }
 
     /// The prior `p(s_t | h_t)` for any leading shape of `h`.
@@ -118,7 +130,12 @@ impl Rssm {
 
     /// One prior step: `h' = GRU(h, [s, a])`, `s' ~ p(s'|h')` by
     /// reparameterisation. Returns `(h', s', prior stats)`.
-    pub fn img_step(&self, h: &Tensor, s: &Tensor, action: &Tensor) -> (Tensor, Tensor, NormalStats) {
+    pub fn img_step(
+        &self,
+        h: &Tensor,
+        s: &Tensor,
+        action: &Tensor,
+    ) -> (Tensor, Tensor, NormalStats) {
         let h = self.transition(h, s, action);
         let prior = self.prior(&h);
         let s = &prior.mean + prior.std.randn_like() * &prior.std;
@@ -128,9 +145,20 @@ impl Rssm {
     /// One posterior step for acting: `h' = GRU(h, [s, a])`, then
     /// `s' ~ q(s'|h', e)` for the embedding `e` of the new observation.
     /// Returns `(h', s', posterior stats)`.
-    pub fn obs_step(&self, h: &Tensor, s: &Tensor, action: &Tensor, embed: &Tensor) -> (Tensor, Tensor, NormalStats) {
+    pub fn obs_step(
+        &self,
+        h: &Tensor,
+        s: &Tensor,
+        action: &Tensor,
+        embed: &Tensor,
+    ) -> (Tensor, Tensor, NormalStats) {
         let h = self.transition(h, s, action);
-        let raw = self.post_out.forward(&self.post_hidden.forward(&Tensor::cat(&[&h, embed], -1)).elu());
+        let raw = self.post_out.forward(
+            &self
+                .post_hidden
+                .forward(&Tensor::cat(&[&h, embed], -1))
+                .elu(),
+        );
         let post = self.stats(&raw);
         let s = &post.mean + post.std.randn_like() * &post.std;
         (h, s, post)
@@ -148,17 +176,25 @@ impl Rssm {
         // layers, grouped differently).
         let w_in = &self.input.ws;
         let w_in_s = w_in.narrow(1, 0, self.stoch);
-        let action_part = actions.linear(&w_in.narrow(1, self.stoch, self.action), self.input.bs.as_ref());
+        let action_part = actions.linear(
+            &w_in.narrow(1, self.stoch, self.action),
+            self.input.bs.as_ref(),
+        );
         let w_post = &self.post_hidden.ws;
         let w_post_h = w_post.narrow(1, 0, self.belief);
         let embed_width = w_post.size()[1] - self.belief;
-        let embed_part = embed.linear(&w_post.narrow(1, self.belief, embed_width), self.post_hidden.bs.as_ref());
+        let embed_part = embed.linear(
+            &w_post.narrow(1, self.belief, embed_width),
+            self.post_hidden.bs.as_ref(),
+        );
         let (mut h, mut s) = (h0.shallow_clone(), s0.shallow_clone());
         let (mut hs, mut ss, mut post_raw) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..steps {
             let x = (s.linear::<Tensor>(&w_in_s, None) + action_part.get(t)).elu();
             h = self.gru.step(&x, &h);
-            let raw = self.post_out.forward(&(h.linear::<Tensor>(&w_post_h, None) + embed_part.get(t)).elu());
+            let raw = self
+                .post_out
+                .forward(&(h.linear::<Tensor>(&w_post_h, None) + embed_part.get(t)).elu());
             let post = self.stats(&raw);
             s = &post.mean + post.std.randn_like() * &post.std;
             hs.push(h.shallow_clone());
@@ -169,7 +205,12 @@ impl Rssm {
         let posterior = self.stats(&Tensor::stack(&post_raw, 0));
         // The prior depends only on h_t, so it runs once over all steps.
         let prior = self.prior(&beliefs);
-        Observed { beliefs, stochs: Tensor::stack(&ss, 0), posterior, prior }
+        Observed {
+            beliefs,
+            stochs: Tensor::stack(&ss, 0),
+            posterior,
+            prior,
+        }
     }
 }
 

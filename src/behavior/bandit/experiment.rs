@@ -24,7 +24,9 @@ impl Method {
         match name {
             "drive" => Ok(Method::Drive),
             "greedy" => Ok(Method::Greedy),
-            other => bail!("bandit experiment: unknown method {other:?}; valid methods: \"drive\", \"greedy\""),
+            other => bail!(
+                "bandit experiment: unknown method {other:?}; valid methods: \"drive\", \"greedy\""
+            ),
         }
     }
 
@@ -105,8 +107,16 @@ impl ExperimentResult {
 
 /// Runs the experiment. `utility` is `log u` of DRIVE's `J_U` (ignored by greedy).
 pub fn run(cfg: &ExperimentConfig, utility: &dyn LogUtility) -> Result<ExperimentResult> {
-    ensure!(cfg.seeds >= 1, "bandit experiment: seeds must be >= 1, got {}", cfg.seeds);
-    ensure!(cfg.steps >= 1, "bandit experiment: steps must be >= 1, got {}", cfg.steps);
+    ensure!(
+        cfg.seeds >= 1,
+        "bandit experiment: seeds must be >= 1, got {}",
+        cfg.seeds
+    );
+    ensure!(
+        cfg.steps >= 1,
+        "bandit experiment: steps must be >= 1, got {}",
+        cfg.steps
+    );
     let start = Instant::now();
     let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
     let mut envs: Vec<Bandit> = seeds.iter().map(|&s| Bandit::paper(s)).collect();
@@ -115,7 +125,11 @@ pub fn run(cfg: &ExperimentConfig, utility: &dyn LogUtility) -> Result<Experimen
     let optimal_arm = envs[0].optimal_arm();
 
     let mut learner = match cfg.method {
-        Method::Drive => Learner::Drive(Box::new(DriveBandit::new(num_arms, &seeds, cfg.drive.clone())?)),
+        Method::Drive => Learner::Drive(Box::new(DriveBandit::new(
+            num_arms,
+            &seeds,
+            cfg.drive.clone(),
+        )?)),
         Method::Greedy => Learner::Greedy(EpsilonGreedy::new(num_arms, &seeds, cfg.epsilon)?),
     };
     let mut arms = vec![Vec::with_capacity(cfg.steps); cfg.seeds];
@@ -126,12 +140,21 @@ pub fn run(cfg: &ExperimentConfig, utility: &dyn LogUtility) -> Result<Experimen
             .zip(envs.iter_mut())
             .map(|(&a, env)| env.pull(a))
             .collect::<Result<Vec<f64>>>()?;
-        learner.learn(&chosen, &rewards, utility).with_context(|| format!("bandit experiment, step {step}"))?;
+        learner
+            .learn(&chosen, &rewards, utility)
+            .with_context(|| format!("bandit experiment, step {step}"))?;
         for (run, &a) in chosen.iter().enumerate() {
             arms[run].push(a);
         }
     }
-    Ok(curves(cfg, arms, &regrets, optimal_arm, num_arms, start.elapsed().as_secs_f64()))
+    Ok(curves(
+        cfg,
+        arms,
+        &regrets,
+        optimal_arm,
+        num_arms,
+        start.elapsed().as_secs_f64(),
+    ))
 }
 
 enum Learner {
@@ -179,11 +202,13 @@ fn curves(
     // Averages over seeds commute with running means over steps.
     let running_mean = |xs: &[f64]| -> Vec<f64> {
         let mut sum = 0.0;
-        xs.iter().enumerate().map(|(t, x)| {
-            sum += x;
-            sum / (t + 1) as f64
-        })
-        .collect()
+        xs.iter()
+            .enumerate()
+            .map(|(t, x)| {
+                sum += x;
+                sum / (t + 1) as f64
+            })
+            .collect()
     };
     let average_regret = running_mean(&regret); // rho(t) / t, eq. 28
     let visitation = pick_rate.iter().map(|p| running_mean(p)).collect();
