@@ -14,6 +14,10 @@
 //! installs the full set under its own cache key and links it as
 //! `.deps/reference` without touching the build's links (`DRIVE_TORCH=full
 //! tools/setup.sh` also works, but re-points the build at the full set).
+//!
+//! On a shared, oversubscribed machine OpenMP's spinning barriers dominate
+//! (a tiny B=2 step took 8 s at 2 threads against 0.55 s at 1 thread here):
+//! run with `OMP_WAIT_POLICY=PASSIVE`, which the reference inherits too.
 
 use crate::agent::{Agent, AgentConfig};
 use crate::world_model::{Batch, WorldModel, WorldModelConfig};
