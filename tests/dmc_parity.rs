@@ -2,7 +2,7 @@
 //! `tools/gen_dmc_golden.py` (dm_control's own reset state, a fixed action
 //! sequence partly outside the action bounds, per-step rewards, discounts,
 //! observations and 64x64 frames) and checks the specs, rewards and
-//! observations within 1e-6 and the frames pixel for pixel.
+//! observations within 1e-6 at every step and the frames pixel for pixel.
 //!
 //! Run `cargo test --test dmc_parity -- --nocapture` to see the maxima.
 
@@ -37,6 +37,8 @@ fn field<'a>(v: &'a Value, key: &str) -> Result<&'a Value> {
 struct Maxima {
     reward: f64,
     obs: f64,
+    /// Time steps whose observations were compared.
+    obs_steps: usize,
     frames: usize,
     differing_pixels: usize,
 }
@@ -53,6 +55,9 @@ fn compare_obs(step: usize, ts: &TimeStep, want: &Value, maxima: &mut Maxima) ->
         let wname = w[0].as_str().unwrap_or_default();
         assert_eq!(name, wname, "step {step}: observation order");
         let wdata = floats(&w[1])?;
+        if name == &got[0].0 {
+            maxima.obs_steps += 1;
+        }
         assert_eq!(arr.data.len(), wdata.len(), "step {step}: size of {name}");
         let d = max_abs(&arr.data, &wdata);
         maxima.obs = maxima.obs.max(d);
@@ -183,9 +188,12 @@ fn replay(task: &str) -> Result<Maxima> {
         assert_eq!(ts.last(), lasts[i].as_bool().unwrap(), "step {step}: last");
         check(step, &ts, &mut env, &mut maxima)?;
     }
+    // Every step's observations, and a few frames, must have been compared.
+    assert_eq!(maxima.obs_steps, actions.len() + 1, "observations compared at every step");
+    assert!(maxima.frames >= 3, "at least 3 frames compared");
     println!(
-        "{task}: max |reward diff| {:.3e}, max |obs diff| {:.3e}, {} frames, max differing pixels {}",
-        maxima.reward, maxima.obs, maxima.frames, maxima.differing_pixels
+        "{task}: {} steps, max |reward diff| {:.3e}, max |obs diff| {:.3e} ({} steps), {} frames, max differing pixels {}",
+        actions.len(), maxima.reward, maxima.obs, maxima.obs_steps, maxima.frames, maxima.differing_pixels
     );
     Ok(maxima)
 }

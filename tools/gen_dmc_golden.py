@@ -28,7 +28,7 @@ TASKS = [
     "ball_in_cup-catch", "quadruped-walk", "quadruped-run",
 ]
 STEPS = 240             # replayed control steps
-OBS_EVERY = 12          # observations recorded every this many steps
+OBS_EVERY = 1           # observations recorded every this many steps (every step)
 FRAME_STEPS = (0, 120, 240)
 SEED = 7
 RESET_SAMPLES = 200     # resets for the distribution statistics
