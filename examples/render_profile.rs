@@ -2,25 +2,41 @@
 //! render per frame with the model's settings, or with one rendering
 //! feature changed through `PROFILE_SHADOWSIZE` / `PROFILE_SAMPLES` to
 //! see its share (those change pixels; the env never does this).
-use std::time::Instant;
 use drive::env::dmc::{self, DmcOptions, ObsMode};
 use drive::env::Env;
+use std::time::Instant;
 
 fn main() -> anyhow::Result<()> {
-    let mut env = dmc::make("walker-walk", DmcOptions { obs: ObsMode::Dict, action_repeat: 1, ..Default::default() })?;
+    let mut env = dmc::make(
+        "walker-walk",
+        DmcOptions {
+            obs: ObsMode::Dict,
+            action_repeat: 1,
+            ..Default::default()
+        },
+    )?;
     {
         // SAFETY: value edits of rendering-only fields before any renderer exists.
         let m = unsafe { env.physics_mut().model_mut() };
         let vis = m.vis_mut();
-        if let Some(s) = std::env::var("PROFILE_SHADOWSIZE").ok().and_then(|s| s.parse().ok()) {
+        if let Some(s) = std::env::var("PROFILE_SHADOWSIZE")
+            .ok()
+            .and_then(|s| s.parse().ok())
+        {
             vis.quality.shadowsize = s;
         }
-        if let Some(s) = std::env::var("PROFILE_SAMPLES").ok().and_then(|s| s.parse().ok()) {
+        if let Some(s) = std::env::var("PROFILE_SAMPLES")
+            .ok()
+            .and_then(|s| s.parse().ok())
+        {
             vis.quality.offsamples = s;
         }
     }
     env.reset()?;
-    let n: usize = std::env::var("PROFILE_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(100);
+    let n: usize = std::env::var("PROFILE_FRAMES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100);
     env.render(64, 64, 0)?;
     let cpu0 = cpu_seconds();
     let t = Instant::now();
@@ -39,7 +55,17 @@ fn main() -> anyhow::Result<()> {
 /// User + system CPU seconds of this process so far (all threads).
 fn cpu_seconds() -> f64 {
     let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
-    let ticks = |i: usize| fields.get(i).and_then(|s| s.parse::<f64>().ok()).unwrap_or(0.0);
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|s| s.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
     (ticks(11) + ticks(12)) / 100.0
 }

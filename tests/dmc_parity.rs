@@ -192,8 +192,8 @@ fn replay(task: &str) -> Result<Maxima> {
     assert_eq!(maxima.obs_steps, actions.len() + 1, "observations compared at every step");
     assert!(maxima.frames >= 3, "at least 3 frames compared");
     println!(
-        "{task}: {} steps, max |reward diff| {:.3e}, max |obs diff| {:.3e} ({} steps), {} frames, max differing pixels {}",
-        actions.len(), maxima.reward, maxima.obs, maxima.obs_steps, maxima.frames, maxima.differing_pixels
+        "{task}: {} steps (reward sum {:.3}), max |reward diff| {:.3e}, max |obs diff| {:.3e} ({} steps), {} frames, max differing pixels {}",
+        actions.len(), rewards.iter().sum::<f64>(), maxima.reward, maxima.obs, maxima.obs_steps, maxima.frames, maxima.differing_pixels
     );
     Ok(maxima)
 }

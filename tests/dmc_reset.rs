@@ -25,12 +25,17 @@ use serde_json::Value;
 const SAMPLES: usize = 300;
 
 fn fixture(task: &str) -> Value {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("tests/fixtures/dmc/{task}.json"));
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("tests/fixtures/dmc/{task}.json"));
     serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
 }
 
 fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 fn env(task: &str, seed: u64) -> DmcEnv {
@@ -99,8 +104,12 @@ fn compare(task: &str) -> f64 {
     let mut worst_z: f64 = 0.0;
     for (k, key) in keys.iter().enumerate() {
         let f = &fields[key];
-        let (dm_mean, dm_std, dm_min, dm_max) =
-            (floats(&f["mean"]), floats(&f["std"]), floats(&f["min"]), floats(&f["max"]));
+        let (dm_mean, dm_std, dm_min, dm_max) = (
+            floats(&f["mean"]),
+            floats(&f["std"]),
+            floats(&f["min"]),
+            floats(&f["max"]),
+        );
         assert_eq!(rows[k][0].len(), dm_mean.len(), "{task}: size of {key}");
         for d in 0..dm_mean.len() {
             let s = stats(rows[k].iter().map(|r| r[d]));
@@ -109,7 +118,10 @@ fn compare(task: &str) -> f64 {
                 s.mean, s.std, s.min, s.max, dm_mean[d], dm_std[d], dm_min[d], dm_max[d]
             );
             if dm_std[d] < 1e-9 {
-                assert!((s.mean - dm_mean[d]).abs() < 1e-6 && s.std < 1e-6, "constant entry differs: {what}");
+                assert!(
+                    (s.mean - dm_mean[d]).abs() < 1e-6 && s.std < 1e-6,
+                    "constant entry differs: {what}"
+                );
                 continue;
             }
             let se = (dm_std[d].powi(2) / dm_n + s.std.powi(2) / SAMPLES as f64).sqrt();
@@ -117,7 +129,10 @@ fn compare(task: &str) -> f64 {
             worst_z = worst_z.max(z);
             assert!(z < 5.0, "mean differs by {z:.1} standard errors: {what}");
             let ratio = s.std / dm_std[d];
-            assert!((0.65..1.35).contains(&ratio), "std ratio {ratio:.2}: {what}");
+            assert!(
+                (0.65..1.35).contains(&ratio),
+                "std ratio {ratio:.2}: {what}"
+            );
             // Tails after physics (cheetah settles for 200 steps) reach a
             // little further than dm_control's 200 draws did.
             let slack = 0.25 * (dm_max[d] - dm_min[d]) + 1.5 * dm_std[d];
@@ -127,9 +142,10 @@ fn compare(task: &str) -> f64 {
             );
         }
     }
-    println!("{task}: {} entries compared over {SAMPLES} resets, worst mean difference {worst_z:.2} SE", {
-        rows.iter().map(|r| r[0].len()).sum::<usize>()
-    });
+    println!(
+        "{task}: {} entries compared over {SAMPLES} resets, worst mean difference {worst_z:.2} SE",
+        { rows.iter().map(|r| r[0].len()).sum::<usize>() }
+    );
     worst_z
 }
 
@@ -171,7 +187,10 @@ fn definitions_hold_exactly() {
     for _ in 0..500 {
         e.reset().unwrap();
         let q = e.physics().qpos();
-        assert!((-0.1..0.1).contains(&q[0]) && (-0.034..0.034).contains(&q[1]), "{q:?}");
+        assert!(
+            (-0.1..0.1).contains(&q[0]) && (-0.034..0.034).contains(&q[1]),
+            "{q:?}"
+        );
     }
     // pendulum: angle U(-pi, pi).
     let mut e = env("pendulum-swingup", 1);
@@ -203,7 +222,10 @@ fn definitions_hold_exactly() {
             let p = e.physics();
             let pos = p.model_field("geom_pos", "target").unwrap();
             let r = (pos[0] * pos[0] + pos[1] * pos[1]).sqrt();
-            assert!((0.05 - 1e-12..=0.2 + 1e-12).contains(&r), "{task}: radius {r}");
+            assert!(
+                (0.05 - 1e-12..=0.2 + 1e-12).contains(&r),
+                "{task}: radius {r}"
+            );
             assert_eq!(p.model_field("geom_size", "target").unwrap()[0], size);
         }
     }
@@ -213,7 +235,10 @@ fn definitions_hold_exactly() {
         e.reset().unwrap();
         let p = e.physics();
         let q = p.qpos();
-        assert!((-0.2..0.2).contains(&q[2]) && (0.2..0.5).contains(&q[3]), "{q:?}");
+        assert!(
+            (-0.2..0.2).contains(&q[2]) && (0.2..0.5).contains(&q[3]),
+            "{q:?}"
+        );
         assert_eq!(p.data().ncon(), 0);
     }
     // quadruped: unit root quaternion, no contacts at the start, and the

@@ -28,7 +28,13 @@ fn run(file: &str) {
     let _ = std::fs::remove_dir_all(&run_dir);
 }
 
-const FILES: &[&str] = &["all_tasks.rhai", "options.rhai", "bad_input.rhai", "vector.rhai", "bandit.rhai"];
+const FILES: &[&str] = &[
+    "all_tasks.rhai",
+    "options.rhai",
+    "bad_input.rhai",
+    "vector.rhai",
+    "bandit.rhai",
+];
 
 #[test]
 fn every_fixture_is_listed() {

@@ -31,6 +31,10 @@ STEPS = 240             # replayed control steps
 OBS_EVERY = 1           # observations recorded every this many steps (every step)
 FRAME_STEPS = (0, 120, 240)
 SEED = 7
+# Sparse-reward tasks whose seed-7 run never pays: seeds (for the reset and
+# the actions) found by search so that the replay earns nonzero rewards.
+TASK_SEED = {"pendulum-swingup": 14, "ball_in_cup-catch": 14,
+             "finger-turn_hard": 3, "finger-spin": 6}
 RESET_SAMPLES = 200     # resets for the distribution statistics
 PIXEL_CAMERA = {"quadruped": 2}
 # Model fields that a reset draws at random (recorded so the replay can
@@ -102,7 +106,8 @@ def reset_stats(domain, task, fields):
 
 def generate(name):
     domain, task = name.split("-", 1)
-    env = suite.load(domain, task, task_kwargs={"random": SEED})
+    seed = TASK_SEED.get(name, SEED)
+    env = suite.load(domain, task, task_kwargs={"random": seed})
     camera = PIXEL_CAMERA.get(domain, 0)
     fields = RANDOM_MODEL_FIELDS.get(domain, [])
     ts = env.reset()
@@ -111,7 +116,7 @@ def generate(name):
     fixture = {
         "task": name,
         "dm_control": "1.0.50",
-        "seed": SEED,
+        "seed": seed,
         "control_timestep": float(env.control_timestep()),
         "physics_timestep": float(physics.timestep()),
         "step_limit": float(env._step_limit),
@@ -138,7 +143,7 @@ def generate(name):
             fixture["frames"][str(step)] = f"{name}/{fname}"
 
     record(0, ts)
-    actions = actions_for(spec, np.random.RandomState(SEED))
+    actions = actions_for(spec, np.random.RandomState(seed))
     rewards, discounts, last = [], [], []
     for i, a in enumerate(actions, start=1):
         ts = env.step(a)

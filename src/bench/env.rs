@@ -56,9 +56,9 @@ pub fn parse_args(args: &[String]) -> Result<BenchOptions> {
                 .with_context(|| format!("bench env: {name} needs a value"))
         };
         let count = |name: &str, v: String| -> Result<usize> {
-            let n: usize = v
-                .parse()
-                .with_context(|| format!("bench env: {name} must be a positive integer, got {v:?}"))?;
+            let n: usize = v.parse().with_context(|| {
+                format!("bench env: {name} must be a positive integer, got {v:?}")
+            })?;
             if n == 0 {
                 bail!("bench env: {name} must be at least 1");
             }
@@ -86,7 +86,11 @@ pub fn rust_rate(task: &str, steps: usize, pixels: bool, size: usize) -> Result<
     let mut env = dmc::make(
         task,
         DmcOptions {
-            obs: if pixels { ObsMode::Pixels } else { ObsMode::Dict },
+            obs: if pixels {
+                ObsMode::Pixels
+            } else {
+                ObsMode::Dict
+            },
             size,
             action_repeat: 1,
             seed: 0,
@@ -145,14 +149,20 @@ fn python_rates(o: &BenchOptions) -> Result<(f64, f64, String)> {
             "1".into(),
             o.size.to_string(),
         ])
-        .env("MUJOCO_GL", std::env::var("MUJOCO_GL").unwrap_or_else(|_| "egl".into()))
+        .env(
+            "MUJOCO_GL",
+            std::env::var("MUJOCO_GL").unwrap_or_else(|_| "egl".into()),
+        )
         .output()
         .with_context(|| format!("running {}", script.display()))?;
     if !out.status.success() {
         bail!(
             "bench env: {} failed: {}",
             script.display(),
-            String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
         );
     }
     let text = String::from_utf8_lossy(&out.stdout);
@@ -205,13 +215,20 @@ pub fn run(args: &[String]) -> Result<()> {
     }
     let rows = [
         ("no rendering", median(&rust_plain), median(&py_plain)),
-        (&*format!("{0}x{0} frame each step", o.size), median(&rust_pixels), median(&py_pixels)),
+        (
+            &*format!("{0}x{0} frame each step", o.size),
+            median(&rust_pixels),
+            median(&py_pixels),
+        ),
     ];
     println!(
         "{} control steps/s, medians of {} repeats ({} / {} steps per run); dm_control {version}",
         o.task, o.repeats, o.steps, o.render_steps
     );
-    println!("{:<24} {:>12} {:>14} {:>8}", "", "drive (Rust)", "dm_control", "ratio");
+    println!(
+        "{:<24} {:>12} {:>14} {:>8}",
+        "", "drive (Rust)", "dm_control", "ratio"
+    );
     for (label, rust, py) in rows {
         if o.python {
             println!("{label:<24} {rust:>12.1} {py:>14.1} {:>7.2}x", rust / py);
@@ -233,7 +250,10 @@ mod tests {
             .map(|s| s.to_string())
             .collect();
         let o = parse_args(&args).unwrap();
-        assert_eq!((o.task.as_str(), o.steps, o.python), ("cartpole-balance", 10, false));
+        assert_eq!(
+            (o.task.as_str(), o.steps, o.python),
+            ("cartpole-balance", 10, false)
+        );
         assert!(parse_args(&["--steps".into(), "0".into()]).is_err());
         assert!(parse_args(&["--bogus".into()]).is_err());
         assert!(parse_args(&["--task".into()]).is_err());

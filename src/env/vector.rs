@@ -200,7 +200,12 @@ impl VecEnv {
     }
 
     /// A frame of every environment, in environment order.
-    pub fn render(&mut self, width: usize, height: usize, camera: i64) -> Result<Vec<super::Frame>> {
+    pub fn render(
+        &mut self,
+        width: usize,
+        height: usize,
+        camera: i64,
+    ) -> Result<Vec<super::Frame>> {
         for w in &self.workers {
             send(w, Command::Render(width, height, camera))?;
         }
@@ -213,14 +218,19 @@ impl VecEnv {
                         out[i] = Some(f);
                     }
                 }
-                Ok(Reply::Steps(_)) => first_err = first_err.or(Some(anyhow!("worker replied out of turn"))),
+                Ok(Reply::Steps(_)) => {
+                    first_err = first_err.or(Some(anyhow!("worker replied out of turn")))
+                }
                 Err(e) => first_err = first_err.or(Some(e)),
             }
         }
         if let Some(e) = first_err {
             return Err(e);
         }
-        Ok(out.into_iter().map(|f| f.expect("every environment rendered")).collect())
+        Ok(out
+            .into_iter()
+            .map(|f| f.expect("every environment rendered"))
+            .collect())
     }
 
     /// Collects one reply from every worker (all of them, even after an
@@ -235,14 +245,19 @@ impl VecEnv {
                         out[i] = Some(ts);
                     }
                 }
-                Ok(Reply::Frames(_)) => first_err = first_err.or(Some(anyhow!("worker replied out of turn"))),
+                Ok(Reply::Frames(_)) => {
+                    first_err = first_err.or(Some(anyhow!("worker replied out of turn")))
+                }
                 Err(e) => first_err = first_err.or(Some(e)),
             }
         }
         if let Some(e) = first_err {
             return Err(e);
         }
-        Ok(out.into_iter().map(|t| t.expect("every environment replied")).collect())
+        Ok(out
+            .into_iter()
+            .map(|t| t.expect("every environment replied"))
+            .collect())
     }
 }
 
@@ -275,7 +290,11 @@ fn worker_main<E: VecMember>(
     let mut envs = match built {
         Ok(envs) => {
             let e = &envs[0];
-            let s = (e.name().to_string(), e.action_spec(), e.observation_fields());
+            let s = (
+                e.name().to_string(),
+                e.action_spec(),
+                e.observation_fields(),
+            );
             let _ = spec.send(Ok((worker, s)));
             envs
         }
@@ -290,20 +309,29 @@ fn worker_main<E: VecMember>(
             Command::Reset => envs
                 .iter_mut()
                 .zip(&indices)
-                .map(|(e, i)| e.reset().with_context(|| format!("resetting environment {i}")))
+                .map(|(e, i)| {
+                    e.reset()
+                        .with_context(|| format!("resetting environment {i}"))
+                })
                 .collect::<Result<Vec<_>>>()
                 .map(Reply::Steps),
             Command::Step(actions) => envs
                 .iter_mut()
                 .zip(&indices)
                 .zip(&actions)
-                .map(|((e, i), a)| e.step(a).with_context(|| format!("stepping environment {i}")))
+                .map(|((e, i), a)| {
+                    e.step(a)
+                        .with_context(|| format!("stepping environment {i}"))
+                })
                 .collect::<Result<Vec<_>>>()
                 .map(Reply::Steps),
             Command::Render(w, h, c) => envs
                 .iter_mut()
                 .zip(&indices)
-                .map(|(e, i)| e.render_frame(w, h, c).with_context(|| format!("rendering environment {i}")))
+                .map(|(e, i)| {
+                    e.render_frame(w, h, c)
+                        .with_context(|| format!("rendering environment {i}"))
+                })
                 .collect::<Result<Vec<_>>>()
                 .map(Reply::Frames),
         };
@@ -343,17 +371,23 @@ mod tests {
     #[test]
     fn rejects_bad_sizes() {
         assert!(VecEnv::dmc("cartpole-balance", 0, opts(0), 0).is_err());
-        let err = VecEnv::dmc("nope", 2, opts(0), 0).err().unwrap().to_string();
+        let err = VecEnv::dmc("nope", 2, opts(0), 0)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("available tasks"), "{err}");
         let mut v = VecEnv::dmc("cartpole-balance", 3, opts(0), 2).unwrap();
         v.reset().unwrap();
-        let err = v.step(&[vec![0.0]; 2]).unwrap_err().to_string();
+        let err = v.step(&[vec![0.0], vec![0.0]]).unwrap_err().to_string();
         assert!(err.contains("2 actions for 3"), "{err}");
-        let err = v.step(&[vec![0.0], vec![0.0, 1.0], vec![0.0]]).unwrap_err().to_string();
+        let err = v
+            .step(&[vec![0.0], vec![0.0, 1.0], vec![0.0]])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("action 1 has 2 values, expected 1"), "{err}");
         let err = v.step(&[vec![0.0], vec![f64::NAN], vec![0.0]]).unwrap_err();
         assert!(format!("{err:#}").contains("not finite"), "{err:#}");
         // The vector stays usable after an error.
-        assert_eq!(v.step(&[vec![0.0]; 3]).unwrap().len(), 3);
+        assert_eq!(v.step(&[vec![0.0], vec![0.0], vec![0.0]]).unwrap().len(), 3);
     }
 }

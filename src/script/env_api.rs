@@ -40,7 +40,14 @@ fn native(e: anyhow::Error) -> Box<EvalAltResult> {
 // ---- options ----------------------------------------------------------------
 
 const ENV_KEYS: &[&str] = &["pixels", "size", "action_repeat", "seed", "camera"];
-const ENVS_KEYS: &[&str] = &["pixels", "size", "action_repeat", "seed", "camera", "threads"];
+const ENVS_KEYS: &[&str] = &[
+    "pixels",
+    "size",
+    "action_repeat",
+    "seed",
+    "camera",
+    "threads",
+];
 
 /// Script options of `env` / `envs`, checked.
 struct Opts {
@@ -74,7 +81,9 @@ fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
     };
     let size = opt_int(opts, "size", what)?.unwrap_or(64);
     if size < 1 {
-        return Err(err(format!("{what}: option `size` must be at least 1, got {size}")));
+        return Err(err(format!(
+            "{what}: option `size` must be at least 1, got {size}"
+        )));
     }
     let repeat = opt_int(opts, "action_repeat", what)?.unwrap_or(2);
     if repeat < 1 {
@@ -99,11 +108,19 @@ fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
     let threads = match opt_int(opts, "threads", what)? {
         None => 0,
         Some(t) if t >= 0 => t as usize,
-        Some(t) => return Err(err(format!("{what}: option `threads` must be >= 0, got {t}"))),
+        Some(t) => {
+            return Err(err(format!(
+                "{what}: option `threads` must be >= 0, got {t}"
+            )))
+        }
     };
     Ok(Opts {
         dmc: DmcOptions {
-            obs: if pixels { ObsMode::Pixels } else { ObsMode::Dict },
+            obs: if pixels {
+                ObsMode::Pixels
+            } else {
+                ObsMode::Dict
+            },
             size: size as usize,
             camera,
             action_repeat: repeat as usize,
@@ -140,7 +157,11 @@ fn obs_tensor(obs: &Observation, pixels: bool) -> ApiResult<tch::Tensor> {
             .ok_or_else(|| err("internal: a pixel environment returned no frame"))?;
         return frame_chw(frame);
     }
-    let flat: Vec<f32> = dmc::flatten(&obs.fields).data.iter().map(|&x| x as f32).collect();
+    let flat: Vec<f32> = dmc::flatten(&obs.fields)
+        .data
+        .iter()
+        .map(|&x| x as f32)
+        .collect();
     Ok(tch::Tensor::from_slice(&flat))
 }
 
@@ -164,7 +185,10 @@ fn obs_dict(obs: &Observation) -> ApiResult<Map> {
 fn step_map(obs: tch::Tensor, ts: &TimeStep) -> Map {
     let mut m = Map::new();
     m.insert("obs".into(), Dynamic::from(Tensor(obs)));
-    m.insert("reward".into(), Dynamic::from_float(ts.reward.unwrap_or(0.0)));
+    m.insert(
+        "reward".into(),
+        Dynamic::from_float(ts.reward.unwrap_or(0.0)),
+    );
     m.insert("discount".into(), Dynamic::from_float(ts.discount));
     m.insert("last".into(), Dynamic::from_bool(ts.last()));
     m.insert(
@@ -185,22 +209,21 @@ fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResult<Vec<f64>
                 t.0.numel()
             )));
         }
-        let flat = t
-            .0
-            .f_detach()
-            .and_then(|x| x.f_to_device(tch::Device::Cpu))
-            .and_then(|x| x.f_to_kind(Kind::Double))
-            .and_then(|x| x.f_reshape([-1]))
-            .map_err(torch_error(what))?;
+        let flat =
+            t.0.f_detach()
+                .and_then(|x| x.f_to_device(tch::Device::Cpu))
+                .and_then(|x| x.f_to_kind(Kind::Double))
+                .and_then(|x| x.f_reshape([-1]))
+                .map_err(torch_error(what))?;
         Vec::<f64>::try_from(&flat).map_err(torch_error(what))?
     } else if let Some(items) = action.clone().try_cast::<Array>() {
         items
             .iter()
             .enumerate()
             .map(|(i, x)| {
-                x.as_float().or_else(|_| x.as_int().map(|v| v as f64)).map_err(|t| {
-                    err(format!("{what}: action[{i}] must be a number, got {t}"))
-                })
+                x.as_float()
+                    .or_else(|_| x.as_int().map(|v| v as f64))
+                    .map_err(|t| err(format!("{what}: action[{i}] must be a number, got {t}")))
             })
             .collect::<ApiResult<_>>()?
     } else if let Ok(x) = action.as_float() {
@@ -231,13 +254,12 @@ fn action_rows(actions: &Dynamic, n: usize, dim: usize, what: &str) -> ApiResult
                 "{what}: actions have shape {size:?}, expected [{n}, {dim}] (n, action_dim)"
             )));
         }
-        let flat = t
-            .0
-            .f_detach()
-            .and_then(|x| x.f_to_device(tch::Device::Cpu))
-            .and_then(|x| x.f_to_kind(Kind::Double))
-            .and_then(|x| x.f_reshape([-1]))
-            .map_err(torch_error(what))?;
+        let flat =
+            t.0.f_detach()
+                .and_then(|x| x.f_to_device(tch::Device::Cpu))
+                .and_then(|x| x.f_to_kind(Kind::Double))
+                .and_then(|x| x.f_reshape([-1]))
+                .map_err(torch_error(what))?;
         let flat = Vec::<f64>::try_from(&flat).map_err(torch_error(what))?;
         return Ok(flat.chunks(dim).map(<[f64]>::to_vec).collect());
     }
@@ -289,7 +311,10 @@ fn obs_spec_of(fields: &[(String, Vec<usize>)], opts: &DmcOptions) -> Map {
         } else {
             shape.iter().map(|&d| d as i64).collect()
         };
-        m.insert(name.as_str().into(), Dynamic::from_array(shape_array(&shape)));
+        m.insert(
+            name.as_str().into(),
+            Dynamic::from_array(shape_array(&shape)),
+        );
     }
     m
 }
@@ -328,7 +353,11 @@ fn frame_of_tensor(frame: &Tensor) -> ApiResult<Frame> {
         .and_then(|x| x.f_reshape([-1]))
         .map_err(torch_error("save_frame"))?;
     let rgb = Vec::<u8>::try_from(&hwc).map_err(torch_error("save_frame"))?;
-    let (height, width) = if size[2] == 3 { (size[0], size[1]) } else { (size[1], size[2]) };
+    let (height, width) = if size[2] == 3 {
+        (size[0], size[1])
+    } else {
+        (size[1], size[2])
+    };
     Ok(Frame {
         width: width as usize,
         height: height as usize,
@@ -393,7 +422,10 @@ impl ScriptVecEnv {
             .map(|ts| obs_tensor(&ts.observation, s.pixels))
             .collect::<ApiResult<_>>()?;
         let obs = tch::Tensor::f_stack(&obs, 0).map_err(torch_error("envs"))?;
-        let rewards: Vec<f32> = steps.iter().map(|t| t.reward.unwrap_or(0.0) as f32).collect();
+        let rewards: Vec<f32> = steps
+            .iter()
+            .map(|t| t.reward.unwrap_or(0.0) as f32)
+            .collect();
         let discounts: Vec<f32> = steps.iter().map(|t| t.discount as f32).collect();
         let mut per_env = Array::with_capacity(steps.len());
         for (i, ts) in steps.iter().enumerate() {
@@ -402,7 +434,10 @@ impl ScriptVecEnv {
         }
         let mut m = Map::new();
         m.insert("obs".into(), Dynamic::from(Tensor(obs)));
-        m.insert("reward".into(), Dynamic::from(Tensor(tch::Tensor::from_slice(&rewards))));
+        m.insert(
+            "reward".into(),
+            Dynamic::from(Tensor(tch::Tensor::from_slice(&rewards))),
+        );
         m.insert(
             "discount".into(),
             Dynamic::from(Tensor(tch::Tensor::from_slice(&discounts))),
@@ -448,7 +483,10 @@ pub mod env_module {
 
     /// The names of all available suite tasks, `"domain-task"`.
     pub fn tasks() -> Array {
-        dmc::tasks().into_iter().map(|t| Dynamic::from(t.to_string())).collect()
+        dmc::tasks()
+            .into_iter()
+            .map(|t| Dynamic::from(t.to_string()))
+            .collect()
     }
 
     /// A suite task with the default options (64x64 pixels, action repeat 2,
@@ -523,8 +561,14 @@ pub mod env_module {
     pub fn action_spec(e: &mut ScriptEnv) -> Map {
         let spec = e.0.borrow().env.action_spec();
         let mut m = Map::new();
-        m.insert("minimum".into(), Dynamic::from_array(floats_array(&spec.minimum)));
-        m.insert("maximum".into(), Dynamic::from_array(floats_array(&spec.maximum)));
+        m.insert(
+            "minimum".into(),
+            Dynamic::from_array(floats_array(&spec.minimum)),
+        );
+        m.insert(
+            "maximum".into(),
+            Dynamic::from_array(floats_array(&spec.maximum)),
+        );
         m
     }
 
@@ -532,7 +576,11 @@ pub mod env_module {
     #[rhai_fn(get = "obs_shape", pure)]
     pub fn obs_shape(e: &mut ScriptEnv) -> Array {
         let s = e.0.borrow();
-        shape_array(&obs_shape_of(&s.env.observation_fields(), s.env.options(), s.pixels))
+        shape_array(&obs_shape_of(
+            &s.env.observation_fields(),
+            s.env.options(),
+            s.pixels,
+        ))
     }
 
     /// The observation dict's fields and shapes, `#{name: [shape], ..}`
@@ -585,14 +633,19 @@ pub mod env_module {
     /// Writes the pixel-observation view of the current state as a PNG file.
     #[rhai_fn(name = "save_frame", return_raw, pure)]
     pub fn env_save_frame(e: &mut ScriptEnv, path: &str) -> ApiResult<()> {
-        e.0.borrow_mut().env.save_frame(Path::new(path)).map_err(native)
+        e.0.borrow_mut()
+            .env
+            .save_frame(Path::new(path))
+            .map_err(native)
     }
 
     /// Writes a frame (uint8 `[H, W, 3]`, or `[3, H, W]` as pixel
     /// observations are) as a PNG file.
     #[rhai_fn(return_raw)]
     pub fn save_frame(frame: Tensor, path: &str) -> ApiResult<()> {
-        frame_of_tensor(&frame)?.save_png(Path::new(path)).map_err(native)
+        frame_of_tensor(&frame)?
+            .save_png(Path::new(path))
+            .map_err(native)
     }
 
     // ---- vector of environments ----
@@ -640,11 +693,18 @@ pub mod env_module {
 
     /// Renders every environment: uint8 `[n, H, W, 3]` from `camera` (-1 = free camera).
     #[rhai_fn(name = "render", return_raw, pure)]
-    pub fn vec_render(v: &mut ScriptVecEnv, width: INT, height: INT, camera: INT) -> ApiResult<Tensor> {
+    pub fn vec_render(
+        v: &mut ScriptVecEnv,
+        width: INT,
+        height: INT,
+        camera: INT,
+    ) -> ApiResult<Tensor> {
         let (w, h, c) = check_render_args(width, height, camera)?;
         let frames = v.0.borrow_mut().envs.render(w, h, c).map_err(native)?;
         let t: Vec<tch::Tensor> = frames.iter().map(frame_hwc).collect::<ApiResult<_>>()?;
-        Ok(Tensor(tch::Tensor::f_stack(&t, 0).map_err(torch_error("render"))?))
+        Ok(Tensor(
+            tch::Tensor::f_stack(&t, 0).map_err(torch_error("render"))?,
+        ))
     }
 
     /// The number of environments.
@@ -663,7 +723,11 @@ pub mod env_module {
     #[rhai_fn(get = "obs_shape", pure)]
     pub fn vec_obs_shape(v: &mut ScriptVecEnv) -> Array {
         let s = v.0.borrow();
-        shape_array(&obs_shape_of(s.envs.observation_fields(), &s.options, s.pixels))
+        shape_array(&obs_shape_of(
+            s.envs.observation_fields(),
+            &s.options,
+            s.pixels,
+        ))
     }
 
     /// One environment's observation dict fields and shapes, as `e.obs_spec`.
@@ -692,7 +756,9 @@ pub mod env_module {
     #[rhai_fn(return_raw)]
     pub fn bandit(opts: Map) -> ApiResult<ScriptBandit> {
         if let Some(k) = opts.keys().find(|k| k.as_str() != "seed") {
-            return Err(err(format!("bandit: unknown option `{k}`; options are seed")));
+            return Err(err(format!(
+                "bandit: unknown option `{k}`; options are seed"
+            )));
         }
         let seed = match opt_int(&opts, "seed", "bandit")? {
             None => crate::device::seed(),

@@ -111,7 +111,7 @@ impl Renderer {
         if !self.usable_here() {
             anyhow::bail!("a renderer is bound to the thread that created it");
         }
-        let ncam = physics.model().ffi().ncam as i64;
+        let ncam = physics.model().ffi().ncam;
         let cam = if camera == -1 {
             MjvCamera::new_free(physics.model())
         } else if (0..ncam).contains(&camera) {
