@@ -1,8 +1,10 @@
 """dm_control side of `drive bench env`: control steps per second of one
 suite task, without rendering and with a 64x64 frame each step.
 
-Prints one JSON object: {"dm_control": version, "no_render": [steps/s per
-repeat], "render": [...]}. Run by src/bench/env.rs with the pinned venv:
+Prints one JSON object: {"dm_control": version, "no_render": [steps per
+wall-clock second, per repeat], "render": [...], and the same per CPU second
+of the process (all threads, llvmpipe's included) as "no_render_cpu" and
+"render_cpu"}. Run by src/bench/env.rs with the pinned venv:
     MUJOCO_GL=egl .deps/venv/bin/python tools/bench_env_dmc.py walker-walk 2000 500 5
 """
 import json
@@ -19,14 +21,16 @@ PIXEL_CAMERA = {"quadruped": 2}
 
 
 def rate(env, actions, size, camera):
+    """(steps per wall-clock second, steps per CPU second of this process)."""
     env.reset()
     physics = env.physics
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for a in actions:
         env.step(a)
         if size:
             physics.render(size, size, camera_id=camera)
-    return len(actions) / (time.perf_counter() - start)
+    n = len(actions)
+    return n / (time.perf_counter() - start), n / (time.process_time() - cpu)
 
 
 def main():
@@ -41,10 +45,14 @@ def main():
     # Warm up (GL context, caches) before timing.
     rate(env, actions[:50], size, camera)
     out = {"dm_control": version("dm-control"), "task": task,
-           "no_render": [], "render": []}
+           "no_render": [], "render": [], "no_render_cpu": [], "render_cpu": []}
     for _ in range(repeats):
-        out["no_render"].append(rate(env, actions, 0, camera))
-        out["render"].append(rate(env, actions[:render_steps], size, camera))
+        wall, cpu = rate(env, actions, 0, camera)
+        out["no_render"].append(wall)
+        out["no_render_cpu"].append(cpu)
+        wall, cpu = rate(env, actions[:render_steps], size, camera)
+        out["render"].append(wall)
+        out["render_cpu"].append(cpu)
     print(json.dumps(out))
 
 

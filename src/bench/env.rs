@@ -80,9 +80,36 @@ pub fn parse_args(args: &[String]) -> Result<BenchOptions> {
     Ok(o)
 }
 
+/// CPU seconds used so far by this process's live threads (llvmpipe's
+/// rasteriser threads included), from `/proc/self/task/*/schedstat`
+/// (nanoseconds, unlike the 10 ms ticks of `/proc/self/stat`). Threads live
+/// through a timed run, so differences over one are exact.
+pub fn process_cpu_seconds() -> f64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
+    let mut ns = 0u64;
+    for task in tasks.flatten() {
+        let text = std::fs::read_to_string(task.path().join("schedstat")).unwrap_or_default();
+        ns += text
+            .split_whitespace()
+            .next()
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0);
+    }
+    ns as f64 * 1e-9
+}
+
+/// A measured rate: steps per wall-clock second and per CPU second.
+#[derive(Debug, Clone, Copy)]
+pub struct Rate {
+    pub wall: f64,
+    pub cpu: f64,
+}
+
 /// Control steps per second of `steps` random actions, rendering a
 /// `size` x `size` pixel observation each step when `pixels`.
-pub fn rust_rate(task: &str, steps: usize, pixels: bool, size: usize) -> Result<f64> {
+pub fn rust_rate(task: &str, steps: usize, pixels: bool, size: usize) -> Result<Rate> {
     let mut env = dmc::make(
         task,
         DmcOptions {
@@ -114,11 +141,19 @@ pub fn rust_rate(task: &str, steps: usize, pixels: bool, size: usize) -> Result<
         env.step(a)?;
     }
     env.reset()?;
-    let start = Instant::now();
+    let (start, cpu) = (Instant::now(), process_cpu_seconds());
     for a in &actions {
         std::hint::black_box(env.step(a)?);
     }
-    Ok(steps as f64 / start.elapsed().as_secs_f64())
+    let wall = steps as f64 / start.elapsed().as_secs_f64();
+    let cpu_used = process_cpu_seconds() - cpu;
+    // Tick resolution is 10 ms: a run too short to tick reports no CPU rate.
+    let cpu = if cpu_used > 0.0 {
+        steps as f64 / cpu_used
+    } else {
+        f64::NAN
+    };
+    Ok(Rate { wall, cpu })
 }
 
 /// The Python interpreter of the repository's pinned venv.
@@ -137,8 +172,8 @@ fn python() -> Result<PathBuf> {
     Ok(p)
 }
 
-/// One run of `tools/bench_env_dmc.py`: (steps/s without, with rendering).
-fn python_rates(o: &BenchOptions) -> Result<(f64, f64, String)> {
+/// One run of `tools/bench_env_dmc.py`: rates without and with rendering.
+fn python_rates(o: &BenchOptions) -> Result<(Rate, Rate, String)> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench_env_dmc.py");
     let out = Command::new(python()?)
         .arg(&script)
@@ -175,7 +210,15 @@ fn python_rates(o: &BenchOptions) -> Result<(f64, f64, String)> {
             .with_context(|| format!("bench env: Python output lacks {k}"))
     };
     let version = v["dm_control"].as_str().unwrap_or("?").to_string();
-    Ok((first("no_render")?, first("render")?, version))
+    let plain = Rate {
+        wall: first("no_render")?,
+        cpu: first("no_render_cpu")?,
+    };
+    let pixels = Rate {
+        wall: first("render")?,
+        cpu: first("render_cpu")?,
+    };
+    Ok((plain, pixels, version))
 }
 
 /// The median of some numbers (mean of the middle two for an even count).
@@ -213,29 +256,50 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         eprintln!("bench env: repeat {}/{} done", r + 1, o.repeats);
     }
-    let rows = [
-        ("no rendering", median(&rust_plain), median(&py_plain)),
-        (
-            &*format!("{0}x{0} frame each step", o.size),
-            median(&rust_pixels),
-            median(&py_pixels),
-        ),
-    ];
+    let frame = format!("{0}x{0} frame each step", o.size);
     println!(
-        "{} control steps/s, medians of {} repeats ({} / {} steps per run); dm_control {version}",
+        "{} control steps/s, medians of {} interleaved repeats ({} / {} steps per run); dm_control {version}",
         o.task, o.repeats, o.steps, o.render_steps
     );
     println!(
-        "{:<24} {:>12} {:>14} {:>8}",
+        "{:<34} {:>12} {:>12} {:>8}",
         "", "drive (Rust)", "dm_control", "ratio"
     );
+    let wall = |v: &[Rate]| median(&v.iter().map(|r| r.wall).collect::<Vec<_>>());
+    let cpu = |v: &[Rate]| median(&v.iter().map(|r| r.cpu).collect::<Vec<_>>());
+    let rows = [
+        (
+            "no rendering, per wall second",
+            wall(&rust_plain),
+            wall(&py_plain),
+        ),
+        (
+            "no rendering, per CPU second",
+            cpu(&rust_plain),
+            cpu(&py_plain),
+        ),
+        (
+            &*format!("{frame}, per wall s"),
+            wall(&rust_pixels),
+            wall(&py_pixels),
+        ),
+        (
+            &*format!("{frame}, per CPU s"),
+            cpu(&rust_pixels),
+            cpu(&py_pixels),
+        ),
+    ];
     for (label, rust, py) in rows {
         if o.python {
-            println!("{label:<24} {rust:>12.1} {py:>14.1} {:>7.2}x", rust / py);
+            println!("{label:<34} {rust:>12.1} {py:>12.1} {:>7.2}x", rust / py);
         } else {
-            println!("{label:<24} {rust:>12.1} {:>14} {:>8}", "-", "-");
+            println!("{label:<34} {rust:>12.1} {:>12} {:>8}", "-", "-");
         }
     }
+    println!(
+        "(CPU seconds count every thread of the process, llvmpipe's included; they are the \
+         fairer figure when other work shares the machine)"
+    );
     Ok(())
 }
 
@@ -263,7 +327,14 @@ mod tests {
 
     #[test]
     fn rust_rates_are_positive() {
-        assert!(rust_rate("cartpole-balance", 20, false, 64).unwrap() > 0.0);
-        assert!(rust_rate("cartpole-balance", 5, true, 16).unwrap() > 0.0);
+        assert!(rust_rate("cartpole-balance", 20, false, 64).unwrap().wall > 0.0);
+        assert!(rust_rate("cartpole-balance", 5, true, 16).unwrap().wall > 0.0);
+        let before = process_cpu_seconds();
+        let mut x = 0u64;
+        let t = Instant::now();
+        while t.elapsed().as_millis() < 60 {
+            x = x.wrapping_add(std::hint::black_box(1));
+        }
+        assert!(x > 0 && process_cpu_seconds() > before, "CPU time advances");
     }
 }
