@@ -9,10 +9,10 @@ import "train" as train;
 let cfg = train::config(#{
     task: "cartpole-balance",
     pixels: false,            // the state vector, no rendering
-    steps: 40000,
-    prefill: 2000,
-    train_every: 500,         // 50 updates every 500 env steps: the paper's ratio
-    train_steps: 50,
+    steps: 30000,
+    prefill: 2000,            // the paper's 100 updates every 1000 env steps
+    train_every: 1000,
+    train_steps: 100,
     batch: 16,
     length: 32,
     eval_every: 5000,

@@ -30,6 +30,16 @@
 //! to an uninterrupted one: the checkpoint holds the models and optimisers,
 //! the replay buffer, the random generators' states and the counters, and
 //! episodes are seeded by their index.
+//!
+//! Inspection, e.g. in `drive repl`:
+//!
+//! ```rhai
+//! let m = train::load_agent("runs/walker/20261213-101500");   // a run folder or a checkpoint
+//! let d = train::return_dist_at(m, 50);      // p(U|x,a) at 50 states of an episode
+//! print(return_histogram(d, 20));            // as a terminal histogram
+//! plot_return_dist("dist.png", d, "walker"); // or a PNG
+//! criterion(d, utility("logistic"));         // log E[u(U)] under another utility
+//! ```
 
 /// Keys of metrics records that measure time or memory, so differ between
 /// two runs of the same settings (everything else is reproducible).
@@ -420,11 +430,35 @@ fn evaluate() {
     }
 }
 
-/// The progress line: env steps, last return, eval return, SPI (seconds per update).
+/// Seconds as `59s`, `12m05s`, `3h20m`.
+private fn short_time(secs) {
+    let s = secs.to_int();
+    if s < 60 { return `${s}s`; }
+    if s < 3600 { let r = s % 60; return `${s / 60}m${if r < 10 { "0" } else { "" }}${r}s`; }
+    let m = (s % 3600) / 60;
+    `${s / 3600}h${if m < 10 { "0" } else { "" }}${m}m`
+}
+
+/// The progress line: env steps, last return, eval return, SPI (seconds per
+/// update) and an ETA from the pace since training started (random prefill
+/// is much faster than the rest, so the bar's own estimate runs early).
 fn show() {
     let ev = if this.c.last_eval == () { "-" } else { `${this.c.last_eval.round()}` };
     let spi = if this.spi == () { "-" } else { `${(this.spi * 1000.0).round() / 1000.0}s` };
-    this.bar.set_message(`${this.c.env_steps} env steps | return ${this.c.last_return.round()} | eval ${ev} | SPI ${spi} | ${this.c.updates} updates`);
+    let eta = "after the first updates";
+    if this.c.updates > 0 {
+        if this.pace == () {
+            this.pace = #{ t0: timestamp(), steps0: this.c.env_steps };
+        } else {
+            let done = this.c.env_steps - this.pace.steps0;
+            let secs = this.pace.t0.elapsed;
+            if done > 0 && secs > 0.0 {
+                let left = if this.cfg.steps > this.c.env_steps { this.cfg.steps - this.c.env_steps } else { 0 };
+                eta = short_time(left * secs / done);
+            }
+        }
+    }
+    this.bar.set_message(`${this.c.env_steps} env steps | return ${this.c.last_return.round()} | eval ${ev} | SPI ${spi} | ${this.c.updates} updates | ETA ${eta}`);
 }
 
 /// The learning curve, the objective terms and the last state of the run, as PNGs.
@@ -451,7 +485,7 @@ fn plots() {
 /// Runs (or resumes) training with `cfg` (from `config()`); returns the final counters.
 fn run(cfg) {
     handle_interrupts(true);
-    let s = #{ cfg: cfg, spi: (), wall_before: 0.0, started: timestamp() };
+    let s = #{ cfg: cfg, spi: (), pace: (), wall_before: 0.0, started: timestamp() };
     s.run = open_run(run_dir(), resolved(cfg));
     s.env = make_env(cfg);
     s.eval_env = make_env(cfg);
