@@ -1,2 +1,4 @@
-//! (filled in by its issue)
+//! Native benchmarks, one module per area (`drive bench WHAT`).
+
 pub mod env;
+pub mod learner;
