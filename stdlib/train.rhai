@@ -77,6 +77,7 @@ fn defaults() {
         wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: 0.0, lr: 6e-4, clip: 150.0 },
         agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
         quiet: false,             // no per-episode lines
+        threads: 0,               // libtorch CPU threads (0: libtorch's default)
     }
 }
 
@@ -485,6 +486,7 @@ fn plots() {
 /// Runs (or resumes) training with `cfg` (from `config()`); returns the final counters.
 fn run(cfg) {
     handle_interrupts(true);
+    if cfg.threads > 0 { set_torch_threads(cfg.threads); }
     let s = #{ cfg: cfg, spi: (), pace: (), wall_before: 0.0, started: timestamp() };
     s.run = open_run(run_dir(), resolved(cfg));
     s.env = make_env(cfg);

@@ -690,6 +690,20 @@ pub mod run_module {
         )
         .map_err(ctx_err("write_video"))
     }
+    /// Sets the CPU threads libtorch uses within one operation (`n` >= 1). On a
+    /// busy machine fewer threads than cores can be much faster.
+    #[rhai_fn(return_raw)]
+    pub fn set_torch_threads(n: INT) -> ApiResult<()> {
+        if !(1..=1024).contains(&n) {
+            return Err(err(format!("set_torch_threads: expected 1..=1024 threads, got {n}")));
+        }
+        tch::set_num_threads(n as i32);
+        Ok(())
+    }
+    /// The CPU threads libtorch uses within one operation.
+    pub fn torch_threads() -> INT {
+        tch::get_num_threads() as INT
+    }
     /// Resident memory of this process, `#{rss_mib, peak_mib}`.
     pub fn process_memory() -> Map {
         let mut m = Map::new();
