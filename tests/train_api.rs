@@ -8,20 +8,40 @@ use train::{repo, run_script, scratch};
 #[test]
 fn replay_never_crosses_episodes_and_converts_pixels_once() {
     let dir = scratch("replay");
-    let _ = run_script(&repo().join("tests/scripts/train/replay_boundaries.rhai"), &[], &dir).unwrap();
+    let _ = run_script(
+        &repo().join("tests/scripts/train/replay_boundaries.rhai"),
+        &[],
+        &dir,
+    )
+    .unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn run_folder_metrics_checkpoints_and_nan_detection() {
     let dir = scratch("run-folder");
-    let _ = run_script(&repo().join("tests/scripts/train/run_folder.rhai"), &[], &dir).unwrap();
-    for f in ["run/config.json", "run/metrics.jsonl", "run/plots/curve.png", "run/plots/dist.png", "run/videos/v.gif"] {
+    let _ = run_script(
+        &repo().join("tests/scripts/train/run_folder.rhai"),
+        &[],
+        &dir,
+    )
+    .unwrap();
+    for f in [
+        "run/config.json",
+        "run/metrics.jsonl",
+        "run/plots/curve.png",
+        "run/plots/dist.png",
+        "run/videos/v.gif",
+    ] {
         assert!(dir.join(f).is_file(), "{f} was not written");
     }
-    let config: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("run/config.json")).unwrap()).unwrap();
+    let config: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("run/config.json")).unwrap()).unwrap();
     assert_eq!(config["settings"]["task"], "walker-walk");
-    assert!(config["versions"]["libtorch"].is_string() && config["versions"]["drive"].is_string(), "{config}");
+    assert!(
+        config["versions"]["libtorch"].is_string() && config["versions"]["drive"].is_string(),
+        "{config}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -61,14 +81,26 @@ fn corrupted_checkpoint_is_refused_and_the_older_survives() {
     std::fs::write(&state, &bytes).unwrap();
     // Resuming reads the older checkpoint (n = 1) and writes ckpt-000002.
     let (value, _) = run_script(&script, &["n=1"], &run_dir).unwrap();
-    assert_eq!(value.as_int().unwrap(), 1, "resumed from the older checkpoint");
-    assert_eq!(std::fs::read(&state).unwrap(), bytes, "the corrupted checkpoint is left as it was");
+    assert_eq!(
+        value.as_int().unwrap(),
+        1,
+        "resumed from the older checkpoint"
+    );
+    assert_eq!(
+        std::fs::read(&state).unwrap(),
+        bytes,
+        "the corrupted checkpoint is left as it was"
+    );
     assert!(ckpts.join("ckpt-000002").is_dir());
     // Opening the corrupted one directly is a clear error naming the part.
     let (err, _) = match run_script(
         &{
             let s = dir.join("open.rhai");
-            std::fs::write(&s, format!("open_checkpoint({:?});", newest.display().to_string())).unwrap();
+            std::fs::write(
+                &s,
+                format!("open_checkpoint({:?});", newest.display().to_string()),
+            )
+            .unwrap();
             s
         },
         &[],
@@ -84,6 +116,11 @@ fn corrupted_checkpoint_is_refused_and_the_older_survives() {
 #[test]
 fn environment_steps_go_into_the_replay() {
     let dir = scratch("env-replay");
-    let _ = run_script(&repo().join("tests/scripts/train/env_into_replay.rhai"), &[], &dir).unwrap();
+    let _ = run_script(
+        &repo().join("tests/scripts/train/env_into_replay.rhai"),
+        &[],
+        &dir,
+    )
+    .unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -7,7 +7,10 @@ mod train;
 use serde_json::Value;
 use train::{metrics, repo, run_with, scratch, tiny_with};
 
-fn kind<'a>(records: &'a [serde_json::Map<String, Value>], k: &str) -> Vec<&'a serde_json::Map<String, Value>> {
+fn kind<'a>(
+    records: &'a [serde_json::Map<String, Value>],
+    k: &str,
+) -> Vec<&'a serde_json::Map<String, Value>> {
     records.iter().filter(|r| r["kind"] == k).collect()
 }
 
@@ -27,14 +30,33 @@ fn tiny_end_to_end_run_through_the_stdlib_loop_and_set_overrides() {
     // Prefill 100, then 3 updates per 100 env steps: at 100, 200, 300, 400.
     assert_eq!(trains.len(), 4, "{trains:?}");
     assert_eq!(trains.last().unwrap()["updates"], 12);
-    for key in ["wm_loss", "wm_kl", "wm_recon_log_lik", "j_u", "kl1", "kl2", "value_loss", "policy_loss", "u_mean", "spi"] {
-        assert!(trains[0].get(key).and_then(Value::as_f64).is_some_and(f64::is_finite), "no finite {key} in {:?}", trains[0]);
+    for key in [
+        "wm_loss",
+        "wm_kl",
+        "wm_recon_log_lik",
+        "j_u",
+        "kl1",
+        "kl2",
+        "value_loss",
+        "policy_loss",
+        "u_mean",
+        "spi",
+    ] {
+        assert!(
+            trains[0]
+                .get(key)
+                .and_then(Value::as_f64)
+                .is_some_and(f64::is_finite),
+            "no finite {key} in {:?}",
+            trains[0]
+        );
     }
     // Evals at 200 and 400, one episode each.
     assert_eq!(evals.len(), 2, "{evals:?}");
     assert!(evals[0]["eval_return"].is_number() && evals[0]["return_std"].is_number());
     // --set reached the loop and is recorded in config.json.
-    let config: Value = serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
+    let config: Value =
+        serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
     let s = &config["settings"];
     assert_eq!(s["task"], "cartpole-balance");
     assert_eq!(s["train_steps"], 3);
@@ -42,16 +64,35 @@ fn tiny_end_to_end_run_through_the_stdlib_loop_and_set_overrides() {
     assert_eq!(s["agent"]["horizon"], 3);
     assert_eq!(s["utility"], "exp");
     // Plots and checkpoints.
-    for f in ["plots/learning_curve.png", "plots/terms.png", "plots/return_dist_200.png"] {
+    for f in [
+        "plots/learning_curve.png",
+        "plots/terms.png",
+        "plots/return_dist_200.png",
+    ] {
         assert!(run.join(f).is_file(), "{f} missing");
     }
     let ck = drive::run::checkpoint::Checkpoint::open(run.join("checkpoints/ckpt-000001")).unwrap();
     assert_eq!(ck.meta()["env_steps"], 400);
-    for part in ["world_model.ckpt", "agent.ckpt", "state.json", "config.json", "replay/replay.json"] {
-        assert!(ck.parts().iter().any(|p| p == part), "checkpoint lacks {part}: {:?}", ck.parts());
+    for part in [
+        "world_model.ckpt",
+        "agent.ckpt",
+        "state.json",
+        "config.json",
+        "replay/replay.json",
+    ] {
+        assert!(
+            ck.parts().iter().any(|p| p == part),
+            "checkpoint lacks {part}: {:?}",
+            ck.parts()
+        );
     }
     // A --set of the wrong type names the key.
-    let err = run_with(&repo().join("scripts/quick.rhai"), &tiny_with(&["train_steps=many"]), &dir.join("bad")).unwrap_err();
+    let err = run_with(
+        &repo().join("scripts/quick.rhai"),
+        &tiny_with(&["train_steps=many"]),
+        &dir.join("bad"),
+    )
+    .unwrap_err();
     assert!(err.contains("train_steps"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -82,7 +123,12 @@ fn tiny_pixel_run_writes_the_eval_video() {
     // scripts/eval.rhai evaluates the saved agent and writes its video.
     let out = dir.join("eval");
     let checkpoint = format!("checkpoint={}", run.display());
-    let (_, printed) = train::run_script(&repo().join("scripts/eval.rhai"), &[&checkpoint, "episodes=1"], &out).unwrap();
+    let (_, printed) = train::run_script(
+        &repo().join("scripts/eval.rhai"),
+        &[&checkpoint, "episodes=1"],
+        &out,
+    )
+    .unwrap();
     assert!(printed.contains("return distribution over"), "{printed}");
     assert!(out.join("eval.gif").is_file() && out.join("return_dist.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
@@ -98,7 +144,8 @@ fn risk_scripts_change_the_utility_used() {
     let first_train = |script: &str, tag: &str| {
         let run = dir.join(tag);
         let _ = run_with(&repo().join(script), &set, &run).unwrap();
-        let config: Value = serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
+        let config: Value =
+            serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
         let m = metrics(&run);
         let t = kind(&m, "train")[0].clone();
         (config["settings"]["utility"].clone(), t)
@@ -110,7 +157,10 @@ fn risk_scripts_change_the_utility_used() {
     assert_eq!(u1, "logistic");
     assert!(u2.as_str().unwrap().starts_with("custom"), "{u2}");
     for other in [&averse, &seeking] {
-        assert_eq!(base["wm_loss"], other["wm_loss"], "the same data and seed give the same world-model step");
+        assert_eq!(
+            base["wm_loss"], other["wm_loss"],
+            "the same data and seed give the same world-model step"
+        );
         assert_ne!(base["j_u"], other["j_u"], "the utility did not change J_U");
     }
     // Risk averse: log sigmoid(k (U - c)) < 0; risk seeking: t exp(U / t) > 0.
@@ -144,10 +194,16 @@ fn nan_in_a_loss_stops_the_run_and_keeps_the_last_checkpoint() {
     .unwrap();
     let run = dir.join("run");
     let err = run_with(&script, &tiny_with(&[]), &run).unwrap_err();
-    assert!(err.contains("behavior: loss term `value_loss` is NaN"), "{err}");
+    assert!(
+        err.contains("behavior: loss term `value_loss` is NaN"),
+        "{err}"
+    );
     assert!(err.contains("ckpt-000000 is kept"), "{err}");
     let ck = drive::run::checkpoint::Checkpoint::open(run.join("checkpoints/ckpt-000000")).unwrap();
     assert_eq!(ck.meta()["env_steps"], 200);
-    assert!(!run.join("checkpoints/ckpt-000001").exists(), "no checkpoint after the NaN");
+    assert!(
+        !run.join("checkpoints/ckpt-000001").exists(),
+        "no checkpoint after the NaN"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -21,7 +21,11 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
     let split = dir.join("split");
     let _ = run_with(&quick, &tiny_with(&["steps=200"]), &split).unwrap();
     let _ = run_with(&quick, &full, &split).unwrap();
-    assert_eq!(reproducible(&metrics(&split)), want, "continued run differs");
+    assert_eq!(
+        reproducible(&metrics(&split)),
+        want,
+        "continued run differs"
+    );
 
     // Interrupt once the second training phase was logged (wherever the loop is then).
     let interrupted = dir.join("interrupted");
@@ -38,12 +42,22 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
         false
     });
     let (value, _) = run_with(&quick, &full, &interrupted).unwrap();
-    assert!(waiter.join().unwrap(), "the run ended before it could be interrupted");
+    assert!(
+        waiter.join().unwrap(),
+        "the run ended before it could be interrupted"
+    );
     drive::runtime::reset_interrupt();
     let first: Vec<_> = metrics(&interrupted);
-    assert!(first.len() < want.len(), "the interrupt did not stop the run early (stopped: {value:?})");
+    assert!(
+        first.len() < want.len(),
+        "the interrupt did not stop the run early (stopped: {value:?})"
+    );
     let _ = run_with(&quick, &full, &interrupted).unwrap();
-    assert_eq!(reproducible(&metrics(&interrupted)), want, "resumed run differs");
+    assert_eq!(
+        reproducible(&metrics(&interrupted)),
+        want,
+        "resumed run differs"
+    );
 
     // kill -9 after the last checkpoint's predecessor: the newest checkpoint
     // never got published (only an unfinished temporary folder) and
@@ -51,13 +65,26 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
     let crashed = dir.join("crashed");
     copy_dir(&reference, &crashed);
     let ckpts = crashed.join("checkpoints");
-    let newest = drive::run::Checkpoints::new(&ckpts, 2).unwrap().list().unwrap().pop().unwrap().1;
+    let newest = drive::run::Checkpoints::new(&ckpts, 2)
+        .unwrap()
+        .list()
+        .unwrap()
+        .pop()
+        .unwrap()
+        .1;
     std::fs::rename(&newest, ckpts.join(".tmp-ckpt-000009")).unwrap();
-    let mut tail = std::fs::OpenOptions::new().append(true).open(crashed.join("metrics.jsonl")).unwrap();
+    let mut tail = std::fs::OpenOptions::new()
+        .append(true)
+        .open(crashed.join("metrics.jsonl"))
+        .unwrap();
     std::io::Write::write_all(&mut tail, b"{\"kind\":\"train\",\"env_st").unwrap();
     drop(tail);
     let _ = run_with(&quick, &full, &crashed).unwrap();
-    assert_eq!(reproducible(&metrics(&crashed)), want, "run resumed after a crash differs");
+    assert_eq!(
+        reproducible(&metrics(&crashed)),
+        want,
+        "run resumed after a crash differs"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

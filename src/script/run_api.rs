@@ -695,7 +695,9 @@ pub mod run_module {
     #[rhai_fn(return_raw)]
     pub fn set_torch_threads(n: INT) -> ApiResult<()> {
         if !(1..=1024).contains(&n) {
-            return Err(err(format!("set_torch_threads: expected 1..=1024 threads, got {n}")));
+            return Err(err(format!(
+                "set_torch_threads: expected 1..=1024 threads, got {n}"
+            )));
         }
         tch::set_num_threads(n as i32);
         Ok(())

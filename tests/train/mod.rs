@@ -24,7 +24,11 @@ pub fn scratch(tag: &str) -> PathBuf {
 
 /// Runs `script` with `settings` (`key=value`), CPU, seed 0, run folder
 /// `run_dir`; returns the script's value and what it printed, or the error report.
-pub fn run_script(script: &Path, settings: &[&str], run_dir: &Path) -> Result<(rhai::Dynamic, String), String> {
+pub fn run_script(
+    script: &Path,
+    settings: &[&str],
+    run_dir: &Path,
+) -> Result<(rhai::Dynamic, String), String> {
     // libtorch's generator is process-wide and every sampling step reseeds it:
     // two runs on parallel test threads would draw from each other's stream.
     static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -43,7 +47,9 @@ pub fn run_script(script: &Path, settings: &[&str], run_dir: &Path) -> Result<(r
         stdlib_dir: Some(repo().join("stdlib")),
         ..Default::default()
     });
-    let result = rt.run_file(script).map_err(|e| format!("{e}\n--- output:\n{}", out.borrow()))?;
+    let result = rt
+        .run_file(script)
+        .map_err(|e| format!("{e}\n--- output:\n{}", out.borrow()))?;
     let printed = out.borrow().clone();
     Ok((result, printed))
 }
@@ -55,11 +61,20 @@ pub fn metrics(run_dir: &Path) -> Vec<serde_json::Map<String, serde_json::Value>
 
 /// The records without the keys that measure time or memory (those differ
 /// between two runs of the same settings; everything else must not).
-pub fn reproducible(records: &[serde_json::Map<String, serde_json::Value>]) -> Vec<serde_json::Map<String, serde_json::Value>> {
-    const TIMING: &[&str] = &["wall_s", "spi", "env_sps", "update_s", "rss_mib", "peak_mib", "eval_s"];
+pub fn reproducible(
+    records: &[serde_json::Map<String, serde_json::Value>],
+) -> Vec<serde_json::Map<String, serde_json::Value>> {
+    const TIMING: &[&str] = &[
+        "wall_s", "spi", "env_sps", "update_s", "rss_mib", "peak_mib", "eval_s",
+    ];
     records
         .iter()
-        .map(|r| r.iter().filter(|(k, _)| !TIMING.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect())
+        .map(|r| {
+            r.iter()
+                .filter(|(k, _)| !TIMING.contains(&k.as_str()))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect()
+        })
         .collect()
 }
 
@@ -102,7 +117,11 @@ pub fn tiny_with(extra: &[&str]) -> Vec<String> {
 }
 
 /// `run_script` with owned settings.
-pub fn run_with(script: &Path, settings: &[String], run_dir: &Path) -> Result<(rhai::Dynamic, String), String> {
+pub fn run_with(
+    script: &Path,
+    settings: &[String],
+    run_dir: &Path,
+) -> Result<(rhai::Dynamic, String), String> {
     let refs: Vec<&str> = settings.iter().map(String::as_str).collect();
     run_script(script, &refs, run_dir)
 }
