@@ -23,7 +23,9 @@ fn main() {
 /// `stdlib/**/*.rhai`, so the binary carries its standard library.
 fn embed_stdlib(root: &str) {
     fn walk(dir: &std::path::Path, base: &std::path::Path, out: &mut Vec<(String, String)>) {
-        let Ok(entries) = std::fs::read_dir(dir) else { return };
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
         let mut paths: Vec<_> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
         paths.sort();
         for path in paths {

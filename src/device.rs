@@ -160,7 +160,10 @@ mod tests {
         assert!(parse_device("tpu").is_err());
         assert!(parse_device("cuda:x").is_err());
         assert!(parse_device("cuda:999").is_err());
-        assert_eq!(parse_device("auto").unwrap(), tch::Device::cuda_if_available());
+        assert_eq!(
+            parse_device("auto").unwrap(),
+            tch::Device::cuda_if_available()
+        );
     }
 
     #[test]
@@ -174,7 +177,11 @@ mod tests {
 
     #[test]
     fn versions_are_found() {
-        assert!(libtorch_version().starts_with("2."), "{}", libtorch_version());
+        assert!(
+            libtorch_version().starts_with("2."),
+            "{}",
+            libtorch_version()
+        );
         assert!(mujoco_version().starts_with('3'));
         assert!(devices_found().starts_with("cpu"));
     }

@@ -13,8 +13,8 @@
 
 use crate::script::context::{RunContext, Settings};
 use rhai::module_resolvers::ModuleResolver;
-use rhai::{Dynamic, Engine, EvalAltResult, Module, ParseError, Position, Scope, AST};
 use rhai::Shared;
+use rhai::{Dynamic, Engine, EvalAltResult, Module, ParseError, Position, Scope, AST};
 
 /// A compiled module as Rhai shares it between imports.
 type SharedModule = Shared<Module>;
@@ -260,7 +260,12 @@ impl Resolver {
         let mut dirs = Vec::new();
         match importer {
             Some(src) if src.starts_with(EMBEDDED_PREFIX) => {}
-            Some(src) => dirs.push(Path::new(src).parent().unwrap_or(Path::new("")).to_path_buf()),
+            Some(src) => dirs.push(
+                Path::new(src)
+                    .parent()
+                    .unwrap_or(Path::new(""))
+                    .to_path_buf(),
+            ),
             None => dirs.push(PathBuf::new()),
         }
         dirs.extend(self.override_dir.clone());
@@ -332,7 +337,8 @@ impl ModuleResolver for Resolver {
             Ok::<_, Box<EvalAltResult>>(SharedModule::from(module))
         })();
         self.loading.borrow_mut().remove(&name);
-        let module = result.map_err(|e| Box::new(EvalAltResult::ErrorInModule(name.clone(), e, pos)))?;
+        let module =
+            result.map_err(|e| Box::new(EvalAltResult::ErrorInModule(name.clone(), e, pos)))?;
         self.cache.borrow_mut().insert(name, module.clone());
         Ok(module)
     }
@@ -395,7 +401,12 @@ impl Runtime {
         });
         crate::script::register_all(&mut engine);
         let stem = options.script_stem.unwrap_or_else(|| "repl".into());
-        let context = Rc::new(RunContext::new(options.settings, options.seed, options.run_dir, &stem));
+        let context = Rc::new(RunContext::new(
+            options.settings,
+            options.seed,
+            options.run_dir,
+            &stem,
+        ));
         crate::script::context::register(&mut engine, context.clone());
         Runtime {
             engine,
@@ -461,8 +472,12 @@ impl Runtime {
         let source = ast.source().unwrap_or("<repl>").to_string();
         let mut kept = Vec::new();
         for stmt in ast.statements() {
-            let Stmt::Import(import, pos) = stmt else { continue };
-            let (Expr::StringConstant(path, _), alias) = (&import.0, &import.1) else { continue };
+            let Stmt::Import(import, pos) = stmt else {
+                continue;
+            };
+            let (Expr::StringConstant(path, _), alias) = (&import.0, &import.1) else {
+                continue;
+            };
             if alias.name.is_empty() {
                 continue;
             }
@@ -471,14 +486,20 @@ impl Runtime {
                 .module_resolver()
                 .resolve(&self.engine, Some(&source), path, *pos)
                 .map_err(|e| self.script_error(&source, &e))?;
-            self.engine.register_static_module(alias.name.as_str(), module);
+            self.engine
+                .register_static_module(alias.name.as_str(), module);
             kept.push(alias.name.to_string());
         }
         Ok(kept)
     }
 
     /// Compiles `text` (named `name` in errors) against the variables of `scope`.
-    pub fn compile_source(&self, name: &str, text: &str, scope: &Scope) -> Result<AST, ScriptError> {
+    pub fn compile_source(
+        &self,
+        name: &str,
+        text: &str,
+        scope: &Scope,
+    ) -> Result<AST, ScriptError> {
         self.sources.insert(name, text);
         let mut ast = self
             .engine
@@ -524,7 +545,10 @@ impl Runtime {
                 let Some((name, text)) = resolver.find(Some(&file), &import) else {
                     return Err(self.located(
                         ErrorKind::Syntax,
-                        format!("module `{import}` not found (looked in {})", resolver.searched(Some(&file))),
+                        format!(
+                            "module `{import}` not found (looked in {})",
+                            resolver.searched(Some(&file))
+                        ),
                         &file,
                         pos,
                         Vec::new(),
@@ -550,7 +574,13 @@ impl Runtime {
     }
 
     fn parse_error(&self, file: &str, e: &ParseError) -> ScriptError {
-        self.located(ErrorKind::Syntax, format!("syntax error: {}", e.0), file, e.1, Vec::new())
+        self.located(
+            ErrorKind::Syntax,
+            format!("syntax error: {}", e.0),
+            file,
+            e.1,
+            Vec::new(),
+        )
     }
 
     /// Turns an engine error into a report, following calls and imports
@@ -747,7 +777,10 @@ mod tests {
         });
         let err = eval(&rt, "let i = 0;\nloop { i += 1; }").unwrap_err();
         assert_eq!(err.kind, ErrorKind::OperationLimit);
-        assert!(err.to_string().contains("operation limit of 10000"), "{err}");
+        assert!(
+            err.to_string().contains("operation limit of 10000"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -762,9 +795,17 @@ mod tests {
         let (rt, _) = runtime(Limits::default());
         let err = eval(&rt, "let a = 1;\nfn f(x) {\n    x + missing_fn(x)\n}\nf(a)").unwrap_err();
         let loc = err.location.clone().unwrap();
-        assert_eq!((loc.file.as_str(), loc.line, loc.column), ("t.rhai", 3, 9), "{err}");
+        assert_eq!(
+            (loc.file.as_str(), loc.line, loc.column),
+            ("t.rhai", 3, 9),
+            "{err}"
+        );
         assert!(err.to_string().contains("x + missing_fn(x)"), "{err}");
-        assert!(err.to_string().contains("function `f`, called at t.rhai:5:1"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("function `f`, called at t.rhai:5:1"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -799,7 +840,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("drive-rt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let script = dir.join("s.rhai");
-        std::fs::write(&script, "if type_of(steps) != \"i64\" { throw \"type\"; }\nsteps * 2 + setting(\"lr\", 0.5)").unwrap();
+        std::fs::write(
+            &script,
+            "if type_of(steps) != \"i64\" { throw \"type\"; }\nsteps * 2 + setting(\"lr\", 0.5)",
+        )
+        .unwrap();
         let rt = Runtime::new(RuntimeOptions {
             settings: Settings::parse(&["steps=3", "lr=1", "stpes=4", "env.task=x"]).unwrap(),
             ..Default::default()
@@ -808,14 +853,20 @@ mod tests {
         assert_eq!(v.as_float(), Ok(7.0));
         let unread = rt.context().unread_settings();
         assert_eq!(unread, vec!["env.task".to_string(), "stpes".to_string()]);
-        assert!(mentions("a steps b", "steps") && !mentions("a_steps", "steps") && !mentions("stepsx", "steps"));
+        assert!(
+            mentions("a steps b", "steps")
+                && !mentions("a_steps", "steps")
+                && !mentions("stepsx", "steps")
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
     fn kept_imports_outlive_their_input() {
         let (mut rt, _) = runtime(Limits::default());
-        let ast = rt.compile_source("<repl:1>", "import \"util\" as u;", &Scope::new()).unwrap();
+        let ast = rt
+            .compile_source("<repl:1>", "import \"util\" as u;", &Scope::new())
+            .unwrap();
         let _ = rt.eval_ast(&mut Scope::new(), &ast).unwrap();
         assert_eq!(rt.keep_imports(&ast).unwrap(), vec!["u".to_string()]);
         let v = eval(&rt, "u::mean([2.0, 4.0])").unwrap();
@@ -827,7 +878,11 @@ mod tests {
         let (rt, _) = runtime(Limits::default());
         let err = rt.run_file(Path::new("/no/such/script.rhai")).unwrap_err();
         assert_eq!(err.kind, ErrorKind::Io);
-        assert!(err.to_string().contains("cannot read script /no/such/script.rhai: no such file"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("cannot read script /no/such/script.rhai: no such file"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -24,7 +24,10 @@ fn floats(v: &Value) -> Result<Vec<f64>> {
     v.as_array()
         .ok_or_else(|| anyhow!("expected an array, got {v}"))?
         .iter()
-        .map(|x| x.as_f64().ok_or_else(|| anyhow!("expected a number, got {x}")))
+        .map(|x| {
+            x.as_f64()
+                .ok_or_else(|| anyhow!("expected a number, got {x}"))
+        })
         .collect()
 }
 
@@ -44,13 +47,22 @@ struct Maxima {
 }
 
 fn max_abs(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn compare_obs(step: usize, ts: &TimeStep, want: &Value, maxima: &mut Maxima) -> Result<()> {
-    let want = want.as_array().ok_or_else(|| anyhow!("observations[{step}] is not a list"))?;
+    let want = want
+        .as_array()
+        .ok_or_else(|| anyhow!("observations[{step}] is not a list"))?;
     let got = &ts.observation.fields;
-    assert_eq!(got.len(), want.len(), "step {step}: number of observation fields");
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "step {step}: number of observation fields"
+    );
     for ((name, arr), w) in got.iter().zip(want) {
         let wname = w[0].as_str().unwrap_or_default();
         assert_eq!(name, wname, "step {step}: observation order");
@@ -73,7 +85,11 @@ fn compare_obs(step: usize, ts: &TimeStep, want: &Value, maxima: &mut Maxima) ->
 
 fn compare_frame(step: usize, got: &Frame, path: &Path, maxima: &mut Maxima) -> Result<()> {
     let want = Frame::load_png(path)?;
-    assert_eq!((got.width, got.height), (want.width, want.height), "frame size");
+    assert_eq!(
+        (got.width, got.height),
+        (want.width, want.height),
+        "frame size"
+    );
     let differing = got
         .rgb
         .chunks(3)
@@ -85,7 +101,9 @@ fn compare_frame(step: usize, got: &Frame, path: &Path, maxima: &mut Maxima) -> 
     if differing > 0 {
         let out = std::env::temp_dir().join(format!(
             "drive-parity-{}",
-            path.file_name().and_then(|n| n.to_str()).unwrap_or("frame.png")
+            path.file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("frame.png")
         ));
         got.save_png(&out)?;
         panic!(
@@ -116,17 +134,36 @@ fn replay(task: &str) -> Result<Maxima> {
 
     // Specs: timing, episode length, action bounds, observation layout, camera.
     let ct = field(&fx, "control_timestep")?.as_f64().unwrap();
-    assert!((env.control_timestep() - ct).abs() < 1e-12, "control timestep");
-    assert_eq!(env.step_limit(), field(&fx, "step_limit")?.as_f64().unwrap(), "step limit");
+    assert!(
+        (env.control_timestep() - ct).abs() < 1e-12,
+        "control timestep"
+    );
+    assert_eq!(
+        env.step_limit(),
+        field(&fx, "step_limit")?.as_f64().unwrap(),
+        "step limit"
+    );
     let spec = env.action_spec();
-    assert_eq!(spec.minimum, floats(field(&fx, "action_minimum")?)?, "action minimum");
-    assert_eq!(spec.maximum, floats(field(&fx, "action_maximum")?)?, "action maximum");
+    assert_eq!(
+        spec.minimum,
+        floats(field(&fx, "action_minimum")?)?,
+        "action minimum"
+    );
+    assert_eq!(
+        spec.maximum,
+        floats(field(&fx, "action_maximum")?)?,
+        "action maximum"
+    );
     let want_obs: Vec<(String, Vec<usize>)> = field(&fx, "observation_spec")?
         .as_array()
         .unwrap()
         .iter()
         .map(|e| {
-            let shape = e[1].as_array().unwrap().iter().map(|d| d.as_u64().unwrap() as usize);
+            let shape = e[1]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|d| d.as_u64().unwrap() as usize);
             (e[0].as_str().unwrap().to_string(), shape.collect())
         })
         .collect();
@@ -159,7 +196,11 @@ fn replay(task: &str) -> Result<Maxima> {
     let mut maxima = Maxima::default();
     let observations = field(&fx, "observations")?;
     let frames = field(&fx, "frames")?;
-    let check = |step: usize, ts: &TimeStep, env: &mut drive::env::dmc::DmcEnv, maxima: &mut Maxima| -> Result<()> {
+    let check = |step: usize,
+                 ts: &TimeStep,
+                 env: &mut drive::env::dmc::DmcEnv,
+                 maxima: &mut Maxima|
+     -> Result<()> {
         if let Some(want) = observations.get(step.to_string()) {
             compare_obs(step, ts, want, maxima)?;
         }
@@ -183,13 +224,21 @@ fn replay(task: &str) -> Result<Maxima> {
         let r = ts.reward.expect("a step has a reward");
         let d = (r - rewards[i]).abs();
         maxima.reward = maxima.reward.max(d);
-        assert!(d <= TOLERANCE, "step {step}: reward {r} vs dm_control {}", rewards[i]);
+        assert!(
+            d <= TOLERANCE,
+            "step {step}: reward {r} vs dm_control {}",
+            rewards[i]
+        );
         assert_eq!(ts.discount, discounts[i], "step {step}: discount");
         assert_eq!(ts.last(), lasts[i].as_bool().unwrap(), "step {step}: last");
         check(step, &ts, &mut env, &mut maxima)?;
     }
     // Every step's observations, and a few frames, must have been compared.
-    assert_eq!(maxima.obs_steps, actions.len() + 1, "observations compared at every step");
+    assert_eq!(
+        maxima.obs_steps,
+        actions.len() + 1,
+        "observations compared at every step"
+    );
     assert!(maxima.frames >= 3, "at least 3 frames compared");
     println!(
         "{task}: {} steps (reward sum {:.3}), max |reward diff| {:.3e}, max |obs diff| {:.3e} ({} steps), {} frames, max differing pixels {}",

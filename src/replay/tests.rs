@@ -37,8 +37,11 @@ fn to_vec_u8(t: &tch::Tensor) -> Vec<u8> {
     Vec::<u8>::try_from(t.flatten(0, -1)).unwrap()
 }
 
+/// A batch's pixels and its four float tensors, flattened.
+type FlatBatch = (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
 /// All tensors of a batch as flat vectors, to compare batches exactly.
-fn flat(b: &Batch) -> (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+fn flat(b: &Batch) -> FlatBatch {
     (
         to_vec_u8(b.pixels.as_ref().unwrap()),
         to_vec_f32(&b.action),

@@ -66,7 +66,10 @@ fn check_name(name: &str) -> Result<()> {
         && name
             .split('/')
             .all(|c| !c.is_empty() && c != "." && c != ".." && !c.contains('\\'));
-    ensure!(ok, "checkpoint part name {name:?} must be a relative path without '..' (and not {MANIFEST})");
+    ensure!(
+        ok,
+        "checkpoint part name {name:?} must be a relative path without '..' (and not {MANIFEST})"
+    );
     Ok(())
 }
 
@@ -76,7 +79,10 @@ impl Checkpoints {
     pub fn new(dir: impl Into<PathBuf>, keep: usize) -> Result<Self> {
         let dir = dir.into();
         fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        Ok(Self { dir, keep: keep.max(2) })
+        Ok(Self {
+            dir,
+            keep: keep.max(2),
+        })
     }
 
     /// The folder holding the checkpoints.
@@ -87,7 +93,9 @@ impl Checkpoints {
     /// Published checkpoints, oldest first, as `(sequence, path)`.
     pub fn list(&self) -> Result<Vec<(u64, PathBuf)>> {
         let mut found = Vec::new();
-        for entry in fs::read_dir(&self.dir).with_context(|| format!("reading {}", self.dir.display()))? {
+        for entry in
+            fs::read_dir(&self.dir).with_context(|| format!("reading {}", self.dir.display()))?
+        {
             let entry = entry?;
             if let Some(seq) = entry.file_name().to_str().and_then(sequence_of) {
                 if entry.path().is_dir() {
@@ -104,7 +112,8 @@ impl Checkpoints {
         let mut next = 0;
         for entry in fs::read_dir(&self.dir)? {
             let name = entry?.file_name().to_string_lossy().into_owned();
-            let seq = sequence_of(&name).or_else(|| name.strip_prefix(".tmp-").and_then(sequence_of));
+            let seq =
+                sequence_of(&name).or_else(|| name.strip_prefix(".tmp-").and_then(sequence_of));
             if let Some(seq) = seq {
                 next = next.max(seq + 1);
             }
@@ -112,7 +121,11 @@ impl Checkpoints {
         // Leftovers of writes that never finished (a crash mid-checkpoint).
         for entry in fs::read_dir(&self.dir)? {
             let entry = entry?;
-            if entry.file_name().to_string_lossy().starts_with(".tmp-ckpt-") {
+            if entry
+                .file_name()
+                .to_string_lossy()
+                .starts_with(".tmp-ckpt-")
+            {
                 fs::remove_dir_all(entry.path())
                     .with_context(|| format!("removing unfinished {}", entry.path().display()))?;
             }
@@ -135,7 +148,10 @@ impl Checkpoints {
         for (_, path) in self.list()?.into_iter().rev() {
             match Checkpoint::open(&path) {
                 Ok(ckpt) => return Ok((Some(ckpt), refused)),
-                Err(err) => refused.push(Refusal { path, reason: format!("{err:#}") }),
+                Err(err) => refused.push(Refusal {
+                    path,
+                    reason: format!("{err:#}"),
+                }),
             }
         }
         Ok((None, refused))
@@ -148,9 +164,14 @@ impl Checkpoints {
         let all = self.list()?;
         let excess = all.len().saturating_sub(self.keep);
         for (_, path) in all.into_iter().take(excess) {
-            match Checkpoint::read_manifest(&path).and_then(|m| Checkpoint::check_sizes(&path, &m)) {
-                Ok(()) => fs::remove_dir_all(&path).with_context(|| format!("removing old {}", path.display()))?,
-                Err(err) => tracing::warn!("leaving damaged checkpoint {} in place: {err:#}", path.display()),
+            match Checkpoint::read_manifest(&path).and_then(|m| Checkpoint::check_sizes(&path, &m))
+            {
+                Ok(()) => fs::remove_dir_all(&path)
+                    .with_context(|| format!("removing old {}", path.display()))?,
+                Err(err) => tracing::warn!(
+                    "leaving damaged checkpoint {} in place: {err:#}",
+                    path.display()
+                ),
             }
         }
         Ok(())
@@ -187,7 +208,10 @@ impl CheckpointWriter {
     /// Stores a named blob.
     pub fn put_bytes(&mut self, name: &str, bytes: &[u8]) -> Result<()> {
         let path = self.path(name)?;
-        ensure!(!self.files.contains_key(name), "checkpoint part {name:?} was already written");
+        ensure!(
+            !self.files.contains_key(name),
+            "checkpoint part {name:?} was already written"
+        );
         let saved = write_synced(&path, name, bytes)?;
         self.files.insert(name.to_string(), saved);
         Ok(())
@@ -201,8 +225,14 @@ impl CheckpointWriter {
     /// Stores the whole replay buffer (with its RNG) under `replay/`.
     pub fn put_replay(&mut self, replay: &ReplayBuffer) -> Result<()> {
         let dir = self.tmp.join(REPLAY_PART);
-        ensure!(!dir.exists(), "this checkpoint already holds a replay buffer");
-        for mut saved in replay.save(&dir).context("saving the replay buffer into the checkpoint")? {
+        ensure!(
+            !dir.exists(),
+            "this checkpoint already holds a replay buffer"
+        );
+        for mut saved in replay
+            .save(&dir)
+            .context("saving the replay buffer into the checkpoint")?
+        {
             saved.path = format!("{REPLAY_PART}/{}", saved.path);
             self.files.insert(saved.path.clone(), saved);
         }
@@ -233,7 +263,14 @@ impl CheckpointWriter {
                         .and_then(|f| f.sync_all())
                         .with_context(|| format!("syncing {}", path.display()))?;
                     let (bytes, crc32) = checksum_file(&path)?;
-                    self.files.insert(rel.clone(), SavedFile { path: rel, bytes, crc32 });
+                    self.files.insert(
+                        rel.clone(),
+                        SavedFile {
+                            path: rel,
+                            bytes,
+                            crc32,
+                        },
+                    );
                 }
             }
         }
@@ -243,17 +280,36 @@ impl CheckpointWriter {
             meta: self.meta.clone(),
             files: self.files.values().cloned().collect(),
         };
-        write_synced(&self.tmp.join(MANIFEST), MANIFEST, &serde_json::to_vec_pretty(&manifest)?)?;
+        write_synced(
+            &self.tmp.join(MANIFEST),
+            MANIFEST,
+            &serde_json::to_vec_pretty(&manifest)?,
+        )?;
         for dir in dirs.iter().rev() {
             sync_dir(dir)?;
         }
-        let dest = self.checkpoints.dir.join(format!("ckpt-{:06}", self.sequence));
-        ensure!(!dest.exists(), "{} already exists; refusing to overwrite it", dest.display());
-        fs::rename(&self.tmp, &dest)
-            .with_context(|| format!("publishing checkpoint {} as {}", self.tmp.display(), dest.display()))?;
+        let dest = self
+            .checkpoints
+            .dir
+            .join(format!("ckpt-{:06}", self.sequence));
+        ensure!(
+            !dest.exists(),
+            "{} already exists; refusing to overwrite it",
+            dest.display()
+        );
+        fs::rename(&self.tmp, &dest).with_context(|| {
+            format!(
+                "publishing checkpoint {} as {}",
+                self.tmp.display(),
+                dest.display()
+            )
+        })?;
         sync_dir(&self.checkpoints.dir)?;
         self.checkpoints.prune()?;
-        Ok(Checkpoint { path: dest, manifest })
+        Ok(Checkpoint {
+            path: dest,
+            manifest,
+        })
     }
 }
 
@@ -267,7 +323,8 @@ pub struct Checkpoint {
 impl Checkpoint {
     fn read_manifest(dir: &Path) -> Result<Manifest> {
         let path = dir.join(MANIFEST);
-        let bytes = fs::read(&path).with_context(|| format!("checkpoint {} has no readable {MANIFEST}", dir.display()))?;
+        let bytes = fs::read(&path)
+            .with_context(|| format!("checkpoint {} has no readable {MANIFEST}", dir.display()))?;
         let manifest: Manifest = serde_json::from_slice(&bytes)
             .with_context(|| format!("checkpoint {}: {MANIFEST} does not parse", dir.display()))?;
         ensure!(
@@ -283,7 +340,9 @@ impl Checkpoint {
         for f in &manifest.files {
             let path = dir.join(&f.path);
             let bytes = fs::metadata(&path)
-                .with_context(|| format!("checkpoint {}: part {} is missing", dir.display(), f.path))?
+                .with_context(|| {
+                    format!("checkpoint {}: part {} is missing", dir.display(), f.path)
+                })?
                 .len();
             ensure!(
                 bytes == f.bytes,
@@ -312,7 +371,10 @@ impl Checkpoint {
                 f.crc32
             );
         }
-        Ok(Checkpoint { path: dir.to_path_buf(), manifest })
+        Ok(Checkpoint {
+            path: dir.to_path_buf(),
+            manifest,
+        })
     }
 
     /// The checkpoint's folder.
@@ -354,21 +416,36 @@ impl Checkpoint {
 
     /// Part `name` parsed as JSON.
     pub fn json(&self, name: &str) -> Result<Value> {
-        serde_json::from_slice(&self.bytes(name)?)
-            .with_context(|| format!("checkpoint {}: part {name} is not JSON", self.path.display()))
+        serde_json::from_slice(&self.bytes(name)?).with_context(|| {
+            format!(
+                "checkpoint {}: part {name} is not JSON",
+                self.path.display()
+            )
+        })
     }
 
     /// Whether it holds a replay buffer.
     pub fn has_replay(&self) -> bool {
-        self.manifest.files.iter().any(|f| f.path.starts_with("replay/"))
+        self.manifest
+            .files
+            .iter()
+            .any(|f| f.path.starts_with("replay/"))
     }
 
     /// The replay buffer it holds (pixels into a disk store at `disk_dir`, or
     /// memory). The manifest was verified on open, so pixels are not re-hashed.
     pub fn replay(&self, disk_dir: Option<&Path>) -> Result<ReplayBuffer> {
-        ensure!(self.has_replay(), "checkpoint {} holds no replay buffer", self.path.display());
-        ReplayBuffer::load(&self.path.join(REPLAY_PART), disk_dir, false)
-            .with_context(|| format!("loading the replay buffer of checkpoint {}", self.path.display()))
+        ensure!(
+            self.has_replay(),
+            "checkpoint {} holds no replay buffer",
+            self.path.display()
+        );
+        ReplayBuffer::load(&self.path.join(REPLAY_PART), disk_dir, false).with_context(|| {
+            format!(
+                "loading the replay buffer of checkpoint {}",
+                self.path.display()
+            )
+        })
     }
 
     /// Checks that the checkpoint's `meta` agrees with `expected` on every
@@ -381,7 +458,11 @@ impl Checkpoint {
             .iter()
             .filter(|(k, v)| self.manifest.meta.get(k.as_str()) != Some(v))
             .map(|(k, v)| {
-                let found = self.manifest.meta.get(k.as_str()).map_or("nothing".into(), Value::to_string);
+                let found = self
+                    .manifest
+                    .meta
+                    .get(k.as_str())
+                    .map_or("nothing".into(), Value::to_string);
                 format!("{k}: checkpoint has {found}, this run has {v}")
             })
             .collect();

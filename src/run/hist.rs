@@ -12,15 +12,29 @@ fn render(edges_lo: f64, edges_hi: f64, heights: &[f64], width: usize, header: S
     let mut out = header;
     for (i, &h) in heights.iter().enumerate() {
         let lo = edges_lo + step * i as f64;
-        let n = if top > 0.0 { (h / top * width as f64).round() as usize } else { 0 };
-        out.push_str(&format!("{lo:>10.3} .. {:<10.3} |{:<width$}| {h:.4}\n", lo + step, "#".repeat(n)));
+        let n = if top > 0.0 {
+            (h / top * width as f64).round() as usize
+        } else {
+            0
+        };
+        out.push_str(&format!(
+            "{lo:>10.3} .. {:<10.3} |{:<width$}| {h:.4}\n",
+            lo + step,
+            "#".repeat(n)
+        ));
     }
     out
 }
 
 fn check(bins: usize, width: usize) -> Result<()> {
-    ensure!(bins > 0 && bins <= 200, "histogram bins must be in 1..=200, got {bins}");
-    ensure!(width > 0 && width <= 400, "histogram width must be in 1..=400, got {width}");
+    ensure!(
+        bins > 0 && bins <= 200,
+        "histogram bins must be in 1..=200, got {bins}"
+    );
+    ensure!(
+        width > 0 && width <= 400,
+        "histogram width must be in 1..=400, got {width}"
+    );
     Ok(())
 }
 
@@ -29,7 +43,10 @@ fn check(bins: usize, width: usize) -> Result<()> {
 pub fn histogram_text(values: &[f64], bins: usize, width: usize) -> Result<String> {
     check(bins, width)?;
     ensure!(!values.is_empty(), "histogram of no values");
-    ensure!(values.iter().all(|v| v.is_finite()), "histogram values hold a NaN or infinity");
+    ensure!(
+        values.iter().all(|v| v.is_finite()),
+        "histogram values hold a NaN or infinity"
+    );
     let lo = values.iter().cloned().fold(f64::INFINITY, f64::min);
     let mut hi = values.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     if hi <= lo {
@@ -44,7 +61,13 @@ pub fn histogram_text(values: &[f64], bins: usize, width: usize) -> Result<Strin
     let mean = values.iter().sum::<f64>() / n;
     let std = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
     let fractions: Vec<f64> = counts.iter().map(|c| c / n).collect();
-    Ok(render(lo, hi, &fractions, width, format!("{} samples, mean {mean:.3}, std {std:.3}\n", values.len())))
+    Ok(render(
+        lo,
+        hi,
+        &fractions,
+        width,
+        format!("{} samples, mean {mean:.3}, std {std:.3}\n", values.len()),
+    ))
 }
 
 /// The density of the equal mixture of `N(mu_i, sigma_i^2)` (one Normal per
@@ -53,13 +76,26 @@ pub fn histogram_text(values: &[f64], bins: usize, width: usize) -> Result<Strin
 pub fn normal_text(mu: &[f64], sigma: &[f64], bins: usize, width: usize) -> Result<String> {
     check(bins, width)?;
     ensure!(!mu.is_empty(), "return distribution of no states");
-    ensure!(mu.len() == sigma.len(), "{} means but {} standard deviations", mu.len(), sigma.len());
+    ensure!(
+        mu.len() == sigma.len(),
+        "{} means but {} standard deviations",
+        mu.len(),
+        sigma.len()
+    );
     ensure!(
         mu.iter().chain(sigma).all(|v| v.is_finite()) && sigma.iter().all(|&s| s > 0.0),
         "means must be finite and standard deviations positive"
     );
-    let lo = mu.iter().zip(sigma).map(|(m, s)| m - SPAN_SIGMAS * s).fold(f64::INFINITY, f64::min);
-    let hi = mu.iter().zip(sigma).map(|(m, s)| m + SPAN_SIGMAS * s).fold(f64::NEG_INFINITY, f64::max);
+    let lo = mu
+        .iter()
+        .zip(sigma)
+        .map(|(m, s)| m - SPAN_SIGMAS * s)
+        .fold(f64::INFINITY, f64::min);
+    let hi = mu
+        .iter()
+        .zip(sigma)
+        .map(|(m, s)| m + SPAN_SIGMAS * s)
+        .fold(f64::NEG_INFINITY, f64::max);
     let step = (hi - lo) / bins as f64;
     let density: Vec<f64> = (0..bins)
         .map(|i| mixture_density(mu, sigma, lo + step * (i as f64 + 0.5)))
@@ -67,7 +103,12 @@ pub fn normal_text(mu: &[f64], sigma: &[f64], bins: usize, width: usize) -> Resu
     let n = mu.len() as f64;
     let mean = mu.iter().sum::<f64>() / n;
     // Law of total variance over the mixture.
-    let var = mu.iter().zip(sigma).map(|(m, s)| s * s + (m - mean).powi(2)).sum::<f64>() / n;
+    let var = mu
+        .iter()
+        .zip(sigma)
+        .map(|(m, s)| s * s + (m - mean).powi(2))
+        .sum::<f64>()
+        / n;
     let header = format!(
         "return distribution over {} state(s): mean {mean:.3}, std {:.3}\n",
         mu.len(),
@@ -97,14 +138,21 @@ mod tests {
         let rows: Vec<&str> = text.lines().collect();
         assert_eq!(rows.len(), 3, "{text}");
         assert!(rows[0].starts_with("6 samples"));
-        assert!(rows[1].ends_with("| 0.5000") && rows[2].ends_with("| 0.5000"), "{text}");
+        assert!(
+            rows[1].ends_with("| 0.5000") && rows[2].ends_with("| 0.5000"),
+            "{text}"
+        );
         assert_eq!(rows[1].matches('#').count(), 10);
     }
 
     #[test]
     fn normal_text_peaks_at_the_mean() {
         let text = normal_text(&[2.0], &[0.5], 7, 20).unwrap();
-        let bars: Vec<usize> = text.lines().skip(1).map(|l| l.matches('#').count()).collect();
+        let bars: Vec<usize> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.matches('#').count())
+            .collect();
         assert_eq!(bars.len(), 7);
         assert_eq!(bars[3], 20, "{text}");
         assert!(bars[0] < bars[2] && bars[6] < bars[4], "{text}");
@@ -117,7 +165,9 @@ mod tests {
     fn mixture_density_integrates_to_one() {
         let (mu, sigma) = ([0.0, 3.0], [1.0, 0.5]);
         let dx = 0.001;
-        let total: f64 = (-8000..11000).map(|i| mixture_density(&mu, &sigma, i as f64 * dx) * dx).sum();
+        let total: f64 = (-8000..11000)
+            .map(|i| mixture_density(&mu, &sigma, i as f64 * dx) * dx)
+            .sum();
         assert!((total - 1.0).abs() < 1e-4, "{total}");
     }
 }

@@ -29,7 +29,14 @@ use serde_json::{json, Map, Value};
 pub use checkpoint::{Checkpoint, CheckpointWriter, Checkpoints, Refusal};
 
 /// Settings a resumed run may change (a longer run, another device, ...).
-pub const RESUME_MAY_CHANGE: &[&str] = &["steps", "device", "run_dir", "log_every", "threads", "checkpoint"];
+pub const RESUME_MAY_CHANGE: &[&str] = &[
+    "steps",
+    "device",
+    "run_dir",
+    "log_every",
+    "threads",
+    "checkpoint",
+];
 /// The key under which checkpoints written through a [`RunDir`] record the
 /// length of `metrics.jsonl`.
 pub const METRICS_BYTES: &str = "metrics_bytes";
@@ -57,7 +64,10 @@ impl MetricsWriter {
 
     /// Appends one record (a JSON object) as one line.
     pub fn write(&mut self, record: &Value) -> Result<()> {
-        ensure!(record.is_object(), "a metrics record must be a map, got {record}");
+        ensure!(
+            record.is_object(),
+            "a metrics record must be a map, got {record}"
+        );
         let mut line = serde_json::to_vec(record)?;
         line.push(b'\n');
         self.file
@@ -75,7 +85,9 @@ impl MetricsWriter {
 
     /// Forces the lines to disk.
     pub fn sync(&self) -> Result<()> {
-        self.file.sync_data().with_context(|| format!("syncing {}", self.path.display()))
+        self.file
+            .sync_data()
+            .with_context(|| format!("syncing {}", self.path.display()))
     }
 
     /// Cuts the file back to `bytes` (lines written after a checkpoint).
@@ -107,7 +119,8 @@ pub fn read_metrics(path: &Path) -> Result<Vec<Map<String, Value>>> {
         if line.trim().is_empty() {
             continue;
         }
-        let value: Value = serde_json::from_str(line).with_context(|| format!("{}:{}: not JSON", path.display(), i + 1))?;
+        let value: Value = serde_json::from_str(line)
+            .with_context(|| format!("{}:{}: not JSON", path.display(), i + 1))?;
         match value {
             Value::Object(map) => records.push(map),
             other => anyhow::bail!("{}:{}: expected a map, got {other}", path.display(), i + 1),
@@ -132,9 +145,13 @@ impl RunDir {
     /// (keys in [`RESUME_MAY_CHANGE`] may differ).
     pub fn open(root: impl Into<PathBuf>, settings: &Value, versions: &Value) -> Result<Self> {
         let root = root.into();
-        ensure!(settings.is_object(), "run settings must be a map, got {settings}");
+        ensure!(
+            settings.is_object(),
+            "run settings must be a map, got {settings}"
+        );
         for sub in ["checkpoints", "plots", "videos"] {
-            fs::create_dir_all(root.join(sub)).with_context(|| format!("creating {}", root.join(sub).display()))?;
+            fs::create_dir_all(root.join(sub))
+                .with_context(|| format!("creating {}", root.join(sub).display()))?;
         }
         let config_path = root.join("config.json");
         let resumed = config_path.exists();
@@ -156,12 +173,21 @@ impl RunDir {
             }
             let config = json!({ "settings": settings, "versions": all_versions });
             let tmp = root.join(".config.json.tmp");
-            crate::replay::persist::write_synced(&tmp, "config.json", &serde_json::to_vec_pretty(&config)?)?;
+            crate::replay::persist::write_synced(
+                &tmp,
+                "config.json",
+                &serde_json::to_vec_pretty(&config)?,
+            )?;
             fs::rename(&tmp, &config_path)?;
         }
         let metrics = MetricsWriter::open(root.join("metrics.jsonl"))?;
         let checkpoints = Checkpoints::new(root.join("checkpoints"), 2)?;
-        Ok(Self { root, metrics, checkpoints, resumed })
+        Ok(Self {
+            root,
+            metrics,
+            checkpoints,
+            resumed,
+        })
     }
 
     /// The folder.

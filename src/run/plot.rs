@@ -23,7 +23,9 @@ fn plot_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + 
 
 /// `(min, max)` padded by 5% (and widened when flat).
 fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
     if !lo.is_finite() || !hi.is_finite() {
         return (0.0, 1.0);
     }
@@ -38,9 +40,15 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// A short axis label: `15k` for 15000, `0.25` for 0.25.
 fn tick(v: f64) -> String {
     if v.abs() >= 1e6 {
-        format!("{:.3}M", v / 1e6).trim_end_matches('0').trim_end_matches('.').to_string()
+        format!("{:.3}M", v / 1e6)
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_string()
     } else if v.abs() >= 1e4 {
-        format!("{:.2}k", v / 1e3).trim_end_matches('0').trim_end_matches('.').to_string()
+        format!("{:.2}k", v / 1e3)
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_string()
     } else {
         let s = format!("{v:.3}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
@@ -85,7 +93,10 @@ fn line_chart(
         .draw()
         .map_err(plot_err(path))?;
     chart
-        .draw_series(LineSeries::new(points.iter().copied(), BLUE.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            points.iter().copied(),
+            BLUE.stroke_width(2),
+        ))
         .map_err(plot_err(path))?;
     if points.len() <= 200 {
         chart
@@ -97,7 +108,13 @@ fn line_chart(
 
 /// The learning curve: `y_key` (e.g. `eval_return`) against `x_key` (e.g.
 /// `env_steps`) from the records of `metrics.jsonl`, written to `out`.
-pub fn plot_learning_curve(metrics: &Path, out: &Path, x_key: &str, y_key: &str, title: &str) -> Result<()> {
+pub fn plot_learning_curve(
+    metrics: &Path,
+    out: &Path,
+    x_key: &str,
+    y_key: &str,
+    title: &str,
+) -> Result<()> {
     check_out(out)?;
     let records = read_metrics(metrics)?;
     let points = series(&records, x_key, y_key);
@@ -131,7 +148,11 @@ pub fn numeric_keys(records: &[Map<String, Value>], x_key: &str) -> Vec<String> 
 pub fn plot_terms(metrics: &Path, out: &Path, x_key: &str, keys: &[String]) -> Result<()> {
     check_out(out)?;
     let records = read_metrics(metrics)?;
-    let keys = if keys.is_empty() { numeric_keys(&records, x_key) } else { keys.to_vec() };
+    let keys = if keys.is_empty() {
+        numeric_keys(&records, x_key)
+    } else {
+        keys.to_vec()
+    };
     let panels: Vec<(String, Vec<(f64, f64)>)> = keys
         .iter()
         .map(|k| (k.clone(), series(&records, x_key, k)))
@@ -160,21 +181,48 @@ pub fn plot_terms(metrics: &Path, out: &Path, x_key: &str, keys: &[String]) -> R
 pub fn plot_return_dist(out: &Path, mu: &[f64], sigma: &[f64], title: &str) -> Result<()> {
     check_out(out)?;
     ensure!(!mu.is_empty(), "return distribution of no states");
-    ensure!(mu.len() == sigma.len(), "{} means but {} standard deviations", mu.len(), sigma.len());
+    ensure!(
+        mu.len() == sigma.len(),
+        "{} means but {} standard deviations",
+        mu.len(),
+        sigma.len()
+    );
     ensure!(
         mu.iter().chain(sigma).all(|v| v.is_finite()) && sigma.iter().all(|&s| s > 0.0),
         "means must be finite and standard deviations positive"
     );
-    let lo = mu.iter().zip(sigma).map(|(m, s)| m - 3.5 * s).fold(f64::INFINITY, f64::min);
-    let hi = mu.iter().zip(sigma).map(|(m, s)| m + 3.5 * s).fold(f64::NEG_INFINITY, f64::max);
-    let xs: Vec<f64> = (0..=400).map(|i| lo + (hi - lo) * i as f64 / 400.0).collect();
+    let lo = mu
+        .iter()
+        .zip(sigma)
+        .map(|(m, s)| m - 3.5 * s)
+        .fold(f64::INFINITY, f64::min);
+    let hi = mu
+        .iter()
+        .zip(sigma)
+        .map(|(m, s)| m + 3.5 * s)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let xs: Vec<f64> = (0..=400)
+        .map(|i| lo + (hi - lo) * i as f64 / 400.0)
+        .collect();
     let curves: Vec<Vec<(f64, f64)>> = mu
         .iter()
         .zip(sigma)
-        .map(|(&m, &s)| xs.iter().map(|&x| (x, mixture_density(&[m], &[s], x))).collect())
+        .map(|(&m, &s)| {
+            xs.iter()
+                .map(|&x| (x, mixture_density(&[m], &[s], x)))
+                .collect()
+        })
         .collect();
-    let mixture: Vec<(f64, f64)> = xs.iter().map(|&x| (x, mixture_density(mu, sigma, x))).collect();
-    let top = curves.iter().flatten().chain(&mixture).map(|p| p.1).fold(0.0, f64::max);
+    let mixture: Vec<(f64, f64)> = xs
+        .iter()
+        .map(|&x| (x, mixture_density(mu, sigma, x)))
+        .collect();
+    let top = curves
+        .iter()
+        .flatten()
+        .chain(&mixture)
+        .map(|p| p.1)
+        .fold(0.0, f64::max);
     let root = BitMapBackend::new(out, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err(out))?;
     let mut chart = ChartBuilder::on(&root)
@@ -194,11 +242,17 @@ pub fn plot_return_dist(out: &Path, mu: &[f64], sigma: &[f64], title: &str) -> R
     for (i, curve) in curves.iter().take(shown).enumerate() {
         let colour = Palette99::pick(i).mix(0.6);
         chart
-            .draw_series(LineSeries::new(curve.iter().copied(), colour.stroke_width(1)))
+            .draw_series(LineSeries::new(
+                curve.iter().copied(),
+                colour.stroke_width(1),
+            ))
             .map_err(plot_err(out))?;
     }
     chart
-        .draw_series(LineSeries::new(mixture.iter().copied(), BLACK.stroke_width(3)))
+        .draw_series(LineSeries::new(
+            mixture.iter().copied(),
+            BLACK.stroke_width(3),
+        ))
         .map_err(plot_err(out))?
         .label(format!("mixture of {} state(s)", mu.len()))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
@@ -214,7 +268,15 @@ pub fn plot_return_dist(out: &Path, mu: &[f64], sigma: &[f64], title: &str) -> R
 
 /// Checks that a PNG path's folder exists, for a clear error before drawing.
 fn check_out(out: &Path) -> Result<()> {
-    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    ensure!(parent.is_dir(), "cannot write {}: folder {} does not exist", out.display(), parent.display());
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    ensure!(
+        parent.is_dir(),
+        "cannot write {}: folder {} does not exist",
+        out.display(),
+        parent.display()
+    );
     Ok(())
 }

@@ -13,7 +13,10 @@ fn small_replay() -> ReplayBuffer {
     for t in 0..12 {
         let frame = [t as u8; 12];
         rb.add(Step {
-            pixels: Some(Pixels { data: &frame, shape: [3, 2, 2] }),
+            pixels: Some(Pixels {
+                data: &frame,
+                shape: [3, 2, 2],
+            }),
             proprio: None,
             action: &[t as f32],
             reward: 1.0,
@@ -29,9 +32,12 @@ fn small_replay() -> ReplayBuffer {
 /// Writes a checkpoint holding a blob, a JSON part, a file written by a
 /// "learner" and the replay buffer.
 fn write_checkpoint(ck: &Checkpoints, step: u64) -> Checkpoint {
-    let mut w = ck.begin(json!({ "env_steps": step, "task": "walker-walk" })).unwrap();
+    let mut w = ck
+        .begin(json!({ "env_steps": step, "task": "walker-walk" }))
+        .unwrap();
     w.put_bytes("model.pt", &[step as u8; 100]).unwrap();
-    w.put_json("state.json", &json!({ "env_steps": step })).unwrap();
+    w.put_json("state.json", &json!({ "env_steps": step }))
+        .unwrap();
     fs::write(w.path("agent/optim.pt").unwrap(), [7u8; 33]).unwrap();
     w.put_replay(&small_replay()).unwrap();
     w.commit().unwrap()
@@ -45,7 +51,10 @@ fn checkpoint_round_trip() {
     let back = Checkpoint::open(written.path()).unwrap();
     assert_eq!(back.bytes("model.pt").unwrap(), vec![136u8; 100]);
     assert_eq!(back.json("state.json").unwrap()["env_steps"], 5000);
-    assert_eq!(fs::read(back.file("agent/optim.pt").unwrap()).unwrap(), vec![7u8; 33]);
+    assert_eq!(
+        fs::read(back.file("agent/optim.pt").unwrap()).unwrap(),
+        vec![7u8; 33]
+    );
     let mut rb = back.replay(None).unwrap();
     let mut orig = small_replay();
     assert_eq!(rb.episode_lengths(), vec![12]);
@@ -54,8 +63,14 @@ fn checkpoint_round_trip() {
     let err = back.file("missing.pt").unwrap_err().to_string();
     assert!(err.contains("no part \"missing.pt\""), "{err}");
     back.check_meta(&json!({ "task": "walker-walk" })).unwrap();
-    let err = back.check_meta(&json!({ "task": "cheetah-run" })).unwrap_err().to_string();
-    assert!(err.contains("task: checkpoint has \"walker-walk\", this run has \"cheetah-run\""), "{err}");
+    let err = back
+        .check_meta(&json!({ "task": "cheetah-run" }))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("task: checkpoint has \"walker-walk\", this run has \"cheetah-run\""),
+        "{err}"
+    );
     assert!(ck.begin(json!({})).unwrap().path("../escape").is_err());
     let _ = fs::remove_dir_all(&dir);
 }
@@ -81,7 +96,11 @@ fn checkpoint_write_is_atomic_and_keeps_the_previous() {
     let names: Vec<u64> = ck.list().unwrap().iter().map(|(s, _)| *s).collect();
     assert_eq!(names, vec![2, 3]);
     let leftovers = fs::read_dir(ck.dir()).unwrap().filter(|e| {
-        e.as_ref().unwrap().file_name().to_string_lossy().starts_with(".tmp")
+        e.as_ref()
+            .unwrap()
+            .file_name()
+            .to_string_lossy()
+            .starts_with(".tmp")
     });
     assert_eq!(leftovers.count(), 0);
     assert_eq!(ck.latest().unwrap().0.unwrap().meta()["env_steps"], 3000);
@@ -100,7 +119,10 @@ fn corrupted_checkpoint_is_refused_and_the_older_survives() {
     bytes[5] ^= 0x40;
     fs::write(&victim, &bytes).unwrap();
     let err = Checkpoint::open(newest.path()).unwrap_err().to_string();
-    assert!(err.contains("replay/replay-pixels/ep-0000000000.u8 is corrupted"), "{err}");
+    assert!(
+        err.contains("replay/replay-pixels/ep-0000000000.u8 is corrupted"),
+        "{err}"
+    );
     let (latest, refused) = ck.latest().unwrap();
     assert_eq!(latest.unwrap().meta()["env_steps"], 1000);
     assert_eq!(refused.len(), 1);
@@ -125,7 +147,8 @@ fn run_dir_writes_config_and_refuses_other_settings() {
     for sub in ["checkpoints", "plots", "videos"] {
         assert!(dir.join(sub).is_dir());
     }
-    let config: Value = serde_json::from_slice(&fs::read(dir.join("config.json")).unwrap()).unwrap();
+    let config: Value =
+        serde_json::from_slice(&fs::read(dir.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["settings"]["task"], "walker-walk");
     assert_eq!(config["versions"]["mujoco"], "3.17.0");
     assert_eq!(config["versions"]["drive"], env!("CARGO_PKG_VERSION"));
@@ -134,8 +157,13 @@ fn run_dir_writes_config_and_refuses_other_settings() {
     let longer = json!({ "task": "walker-walk", "seed": 0, "steps": 5000 });
     assert!(RunDir::open(&dir, &longer, &json!({})).unwrap().resumed());
     let other = json!({ "task": "cheetah-run", "seed": 0, "steps": 1000 });
-    let err = RunDir::open(&dir, &other, &json!({})).unwrap_err().to_string();
-    assert!(err.contains("task: \"walker-walk\" -> \"cheetah-run\""), "{err}");
+    let err = RunDir::open(&dir, &other, &json!({}))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("task: \"walker-walk\" -> \"cheetah-run\""),
+        "{err}"
+    );
     let _ = fs::remove_dir_all(dir.parent().unwrap());
 }
 
@@ -144,11 +172,15 @@ fn resume_cuts_metrics_back_to_the_checkpoint() {
     let dir = tempdir("resume").join("run");
     let settings = json!({ "task": "cartpole-swingup" });
     let mut run = RunDir::open(&dir, &settings, &json!({})).unwrap();
-    run.metrics().write(&json!({ "env_steps": 1, "loss": 0.5 })).unwrap();
+    run.metrics()
+        .write(&json!({ "env_steps": 1, "loss": 0.5 }))
+        .unwrap();
     let w = run.begin_checkpoint(json!({ "env_steps": 1 })).unwrap();
     w.commit().unwrap();
     // Lines after the checkpoint, then a kill.
-    run.metrics().write(&json!({ "env_steps": 2, "loss": 0.4 })).unwrap();
+    run.metrics()
+        .write(&json!({ "env_steps": 2, "loss": 0.4 }))
+        .unwrap();
     assert!(run.metrics().write(&json!([1, 2])).is_err());
     drop(run);
     let mut run = RunDir::open(&dir, &settings, &json!({})).unwrap();
@@ -158,7 +190,9 @@ fn resume_cuts_metrics_back_to_the_checkpoint() {
     assert_eq!(records.len(), 1);
     assert_eq!(records[0]["env_steps"], 1);
     // Appending continues after the cut.
-    run.metrics().write(&json!({ "env_steps": 2, "loss": 0.4 })).unwrap();
+    run.metrics()
+        .write(&json!({ "env_steps": 2, "loss": 0.4 }))
+        .unwrap();
     assert_eq!(read_metrics(&dir.join("metrics.jsonl")).unwrap().len(), 2);
     let _ = fs::remove_dir_all(dir.parent().unwrap());
 }
@@ -185,7 +219,8 @@ fn plots_are_written_as_png() {
         w.write(&json!({ "env_steps": step, "model_loss": 50.0 / (1.0 + i as f64), "kl1": 0.1 * i as f64 }))
             .unwrap();
         if i % 5 == 4 {
-            w.write(&json!({ "env_steps": step, "eval_return": 10.0 * i as f64 })).unwrap();
+            w.write(&json!({ "env_steps": step, "eval_return": 10.0 * i as f64 }))
+                .unwrap();
         }
     }
     let png_header = |p: &Path| fs::read(p).unwrap()[..8].to_vec();
@@ -197,9 +232,17 @@ fn plots_are_written_as_png() {
     plot::plot_terms(&metrics, &terms, "env_steps", &[]).unwrap();
     assert_eq!(png_header(&terms), magic);
     let dist = dir.join("dist.png");
-    plot::plot_return_dist(&dist, &[10.0, 12.0, 30.0], &[2.0, 1.0, 4.0], "p(U|x,a) at 3 states").unwrap();
+    plot::plot_return_dist(
+        &dist,
+        &[10.0, 12.0, 30.0],
+        &[2.0, 1.0, 4.0],
+        "p(U|x,a) at 3 states",
+    )
+    .unwrap();
     assert_eq!(png_header(&dist), magic);
-    let err = plot::plot_learning_curve(&metrics, &curve, "env_steps", "nope", "t").unwrap_err().to_string();
+    let err = plot::plot_learning_curve(&metrics, &curve, "env_steps", "nope", "t")
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("\"nope\""), "{err}");
     assert!(plot::plot_return_dist(&dir.join("no/such/dir.png"), &[0.0], &[1.0], "t").is_err());
     let _ = fs::remove_dir_all(&dir);

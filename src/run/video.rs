@@ -44,7 +44,13 @@ const GAP: usize = 2;
 /// Writes an animated GIF whose frame `t` shows `env[t]` on the left and
 /// `recon[t]` on the right, each enlarged `scale` times (nearest neighbour),
 /// playing at `fps` frames per second and looping.
-pub fn write_comparison_gif(path: &Path, env: Frames<'_>, recon: Frames<'_>, fps: u32, scale: u32) -> Result<()> {
+pub fn write_comparison_gif(
+    path: &Path,
+    env: Frames<'_>,
+    recon: Frames<'_>,
+    fps: u32,
+    scale: u32,
+) -> Result<()> {
     env.check("environment frames")?;
     recon.check("reconstructed frames")?;
     ensure!(
@@ -57,8 +63,14 @@ pub fn write_comparison_gif(path: &Path, env: Frames<'_>, recon: Frames<'_>, fps
         recon.height,
         recon.width
     );
-    ensure!((1..=100).contains(&fps), "video fps must be in 1..=100, got {fps}");
-    ensure!((1..=8).contains(&scale), "video scale must be in 1..=8, got {scale}");
+    ensure!(
+        (1..=100).contains(&fps),
+        "video fps must be in 1..=100, got {fps}"
+    );
+    ensure!(
+        (1..=8).contains(&scale),
+        "video scale must be in 1..=8, got {scale}"
+    );
     let s = scale as usize;
     let (h, w) = (env.height, env.width);
     let out_w = (2 * w + GAP) * s;
@@ -96,22 +108,54 @@ mod tests {
     fn gif_holds_both_panels_for_every_frame() {
         use image::AnimationDecoder;
         let (t, h, w) = (3, 4, 5);
-        let env: Vec<u8> = (0..t * h * w * 3).map(|i| if i % 3 == 0 { 250 } else { 0 }).collect(); // red
-        let recon: Vec<u8> = (0..t * h * w * 3).map(|i| if i % 3 == 2 { 250 } else { 0 }).collect(); // blue
+        let env: Vec<u8> = (0..t * h * w * 3)
+            .map(|i| if i % 3 == 0 { 250 } else { 0 })
+            .collect(); // red
+        let recon: Vec<u8> = (0..t * h * w * 3)
+            .map(|i| if i % 3 == 2 { 250 } else { 0 })
+            .collect(); // blue
         let path = std::env::temp_dir().join(format!("drive-video-{}.gif", std::process::id()));
-        let env_f = Frames { data: &env, count: t, height: h, width: w };
-        let recon_f = Frames { data: &recon, count: t, height: h, width: w };
+        let env_f = Frames {
+            data: &env,
+            count: t,
+            height: h,
+            width: w,
+        };
+        let recon_f = Frames {
+            data: &recon,
+            count: t,
+            height: h,
+            width: w,
+        };
         write_comparison_gif(&path, env_f, recon_f, 10, 2).unwrap();
         let file = std::io::BufReader::new(File::open(&path).unwrap());
-        let decoded = image::codecs::gif::GifDecoder::new(file).unwrap().into_frames().collect_frames().unwrap();
+        let decoded = image::codecs::gif::GifDecoder::new(file)
+            .unwrap()
+            .into_frames()
+            .collect_frames()
+            .unwrap();
         assert_eq!(decoded.len(), t);
         let img = decoded[0].buffer();
-        assert_eq!(img.dimensions(), (((2 * w + GAP) * 2) as u32, (h * 2) as u32));
+        assert_eq!(
+            img.dimensions(),
+            (((2 * w + GAP) * 2) as u32, (h * 2) as u32)
+        );
         let left = img.get_pixel(1, 1).0;
         let right = img.get_pixel(img.width() - 2, 1).0;
-        assert!(left[0] > 200 && left[2] < 50, "left panel should be red: {left:?}");
-        assert!(right[2] > 200 && right[0] < 50, "right panel should be blue: {right:?}");
-        let short = Frames { data: &env[..10], count: t, height: h, width: w };
+        assert!(
+            left[0] > 200 && left[2] < 50,
+            "left panel should be red: {left:?}"
+        );
+        assert!(
+            right[2] > 200 && right[0] < 50,
+            "right panel should be blue: {right:?}"
+        );
+        let short = Frames {
+            data: &env[..10],
+            count: t,
+            height: h,
+            width: w,
+        };
         assert!(write_comparison_gif(&path, short, recon_f, 10, 2).is_err());
         let _ = std::fs::remove_file(&path);
     }

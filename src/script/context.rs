@@ -180,7 +180,9 @@ impl RunContext {
         let mut slot = self.run_dir.borrow_mut();
         let dir = slot
             .get_or_insert_with(|| {
-                PathBuf::from("runs").join(&self.script_stem).join(utc_stamp())
+                PathBuf::from("runs")
+                    .join(&self.script_stem)
+                    .join(utc_stamp())
             })
             .clone();
         std::fs::create_dir_all(&dir).map_err(|e| -> Box<EvalAltResult> {
@@ -228,13 +230,18 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
     FuncRegistration::new("setting")
         .with_params_info(["key: &str", "Dynamic"])
-        .with_comments(["/// The `--set key=value` given for `key`; an error when it was not given."])
-        .register_into_engine(engine, move |key: &str| -> Result<Dynamic, Box<EvalAltResult>> {
-            c.read.borrow_mut().insert(key.to_string());
-            c.settings.get(key).cloned().ok_or_else(|| {
-                format!("setting `{key}` is required: pass --set {key}=VALUE").into()
-            })
-        });
+        .with_comments([
+            "/// The `--set key=value` given for `key`; an error when it was not given.",
+        ])
+        .register_into_engine(
+            engine,
+            move |key: &str| -> Result<Dynamic, Box<EvalAltResult>> {
+                c.read.borrow_mut().insert(key.to_string());
+                c.settings.get(key).cloned().ok_or_else(|| {
+                    format!("setting `{key}` is required: pass --set {key}=VALUE").into()
+                })
+            },
+        );
     let c = ctx.clone();
     FuncRegistration::new("has_setting")
         .with_params_info(["key: &str", "bool"])
@@ -261,12 +268,18 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let seed = ctx.seed;
     FuncRegistration::new("seed")
         .with_params_info(["INT"])
-        .with_comments(["/// The run's seed (`--seed`, default 0); libtorch and `random()` are seeded with it."])
+        .with_comments([
+            "/// The run's seed (`--seed`, default 0); libtorch and `random()` are seeded with it.",
+        ])
         .register_into_engine(engine, move || seed as INT);
     FuncRegistration::new("device")
         .with_params_info(["String"])
-        .with_comments(["/// The default device new tensors go to: `\"cpu\"` or `\"cuda:N\"` (`--device`)."])
-        .register_into_engine(engine, || crate::device::device_name(crate::device::default_device()));
+        .with_comments([
+            "/// The default device new tensors go to: `\"cpu\"` or `\"cuda:N\"` (`--device`).",
+        ])
+        .register_into_engine(engine, || {
+            crate::device::device_name(crate::device::default_device())
+        });
     let c = ctx.clone();
     FuncRegistration::new("run_dir")
         .with_params_info(["String"])
@@ -294,12 +307,15 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     FuncRegistration::new("random_int")
         .with_params_info(["low: INT", "high: INT", "INT"])
         .with_comments(["/// A uniform int in [low, high) from the run's seeded generator."])
-        .register_into_engine(engine, move |low: INT, high: INT| -> Result<INT, Box<EvalAltResult>> {
-            if high <= low {
-                return Err(format!("random_int: empty range [{low}, {high})").into());
-            }
-            Ok(c.rng.borrow_mut().random_range(low..high))
-        });
+        .register_into_engine(
+            engine,
+            move |low: INT, high: INT| -> Result<INT, Box<EvalAltResult>> {
+                if high <= low {
+                    return Err(format!("random_int: empty range [{low}, {high})").into());
+                }
+                Ok(c.rng.borrow_mut().random_range(low..high))
+            },
+        );
     let c = ctx;
     FuncRegistration::new("random_normal")
         .with_params_info(["FLOAT"])
@@ -310,11 +326,17 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     FuncRegistration::new("info")
         .with_params_info(["message: &str", "()"])
         .with_comments(["/// Logs `message` at info level (stderr; see `-v` and RUST_LOG)."])
-        .register_into_engine(engine, |message: &str| tracing::info!(target: "script", "{message}"));
+        .register_into_engine(
+            engine,
+            |message: &str| tracing::info!(target: "script", "{message}"),
+        );
     FuncRegistration::new("warn")
         .with_params_info(["message: &str", "()"])
         .with_comments(["/// Logs `message` at warning level."])
-        .register_into_engine(engine, |message: &str| tracing::warn!(target: "script", "{message}"));
+        .register_into_engine(
+            engine,
+            |message: &str| tracing::warn!(target: "script", "{message}"),
+        );
 }
 
 #[cfg(test)]
@@ -326,7 +348,10 @@ mod tests {
         assert_eq!(parse_value("3").as_int(), Ok(3));
         assert_eq!(parse_value("-2.5e-3").as_float(), Ok(-2.5e-3));
         assert_eq!(parse_value("true").as_bool(), Ok(true));
-        assert_eq!(parse_value("walker-walk").into_string().unwrap(), "walker-walk");
+        assert_eq!(
+            parse_value("walker-walk").into_string().unwrap(),
+            "walker-walk"
+        );
         assert_eq!(parse_value("'12'").into_string().unwrap(), "12");
     }
 
@@ -340,11 +365,32 @@ mod tests {
 
     #[test]
     fn settings_follow_the_default_type() {
-        let ctx = RunContext::new(Settings::parse(&["lr=1", "steps=x", "name=5"]).unwrap(), 0, None, "t");
-        assert_eq!(ctx.setting("lr", Dynamic::from_float(0.1)).unwrap().as_float(), Ok(1.0));
+        let ctx = RunContext::new(
+            Settings::parse(&["lr=1", "steps=x", "name=5"]).unwrap(),
+            0,
+            None,
+            "t",
+        );
+        assert_eq!(
+            ctx.setting("lr", Dynamic::from_float(0.1))
+                .unwrap()
+                .as_float(),
+            Ok(1.0)
+        );
         assert!(ctx.setting("steps", Dynamic::from_int(10)).is_err());
-        assert_eq!(ctx.setting("name", Dynamic::from("a".to_string())).unwrap().into_string().unwrap(), "5");
-        assert_eq!(ctx.setting("absent", Dynamic::from_int(7)).unwrap().as_int(), Ok(7));
+        assert_eq!(
+            ctx.setting("name", Dynamic::from("a".to_string()))
+                .unwrap()
+                .into_string()
+                .unwrap(),
+            "5"
+        );
+        assert_eq!(
+            ctx.setting("absent", Dynamic::from_int(7))
+                .unwrap()
+                .as_int(),
+            Ok(7)
+        );
         assert!(ctx.unread_settings().is_empty());
     }
 

@@ -149,14 +149,22 @@ fn split_top(text: &str) -> Vec<&str> {
 /// as `t.shape` and `t[i]`, the rest as written.
 fn display_signature(f: &FnDoc) -> String {
     if let Some(prop) = f.name.strip_prefix("get$") {
-        let ret = f.signature.rsplit_once("->").map(|(_, r)| script_type(r)).unwrap_or("?".into());
+        let ret = f
+            .signature
+            .rsplit_once("->")
+            .map(|(_, r)| script_type(r))
+            .unwrap_or("?".into());
         return format!(".{prop} -> {ret}  (property)");
     }
     if let Some(prop) = f.name.strip_prefix("set$") {
         return format!(".{prop} = value  (property)");
     }
     if f.name == "index$get$" {
-        let ret = f.signature.rsplit_once("->").map(|(_, r)| script_type(r)).unwrap_or("?".into());
+        let ret = f
+            .signature
+            .rsplit_once("->")
+            .map(|(_, r)| script_type(r))
+            .unwrap_or("?".into());
         return format!("[index] -> {ret}  (indexer)");
     }
     clean_signature(&f.signature)
@@ -287,11 +295,19 @@ mod tests {
             "sum(t: Tensor, dim: any, keepdim: bool) -> Tensor"
         );
         assert_eq!(
-            clean_signature("assert_err(f: FnPtr, expected: &str) -> Result<String, Box<EvalAltResult>>"),
+            clean_signature(
+                "assert_err(f: FnPtr, expected: &str) -> Result<String, Box<EvalAltResult>>"
+            ),
             "assert_err(f: Fn, expected: string) -> string"
         );
-        assert_eq!(clean_signature("finish(p: &mut Progress)"), "finish(p: Progress)");
+        assert_eq!(
+            clean_signature("finish(p: &mut Progress)"),
+            "finish(p: Progress)"
+        );
         assert_eq!(clean_signature("seed() -> INT"), "seed() -> int");
-        assert_eq!(clean_signature("backward(t: Tensor) -> TensorResult<()>"), "backward(t: Tensor)");
+        assert_eq!(
+            clean_signature("backward(t: Tensor) -> TensorResult<()>"),
+            "backward(t: Tensor)"
+        );
     }
 }

@@ -2,6 +2,8 @@
 //!
 //! Each layer's API lives in its own file and exposes `register(engine)`;
 //! [`register_all`] is the one list of them that the runtime calls.
+pub mod agent_api;
+pub mod bandit_api;
 pub mod context;
 pub mod docs;
 pub mod env_api;
@@ -12,8 +14,6 @@ pub mod tensor;
 pub mod testing;
 pub mod utility_api;
 pub mod world_model_api;
-pub mod agent_api;
-pub mod bandit_api;
 
 /// Registers every layer's script API. Add one line per layer here.
 pub fn register_all(engine: &mut rhai::Engine) {

@@ -48,7 +48,9 @@ impl CustomType for Progress {
 impl Progress {
     /// A progress counter towards `total` (0 means unknown).
     pub fn new(total: u64, label: &str) -> Self {
-        let display = if std::io::stderr().is_terminal() && std::env::var_os("DRIVE_PROGRESS_PLAIN").is_none() {
+        let display = if std::io::stderr().is_terminal()
+            && std::env::var_os("DRIVE_PROGRESS_PLAIN").is_none()
+        {
             let bar = if total > 0 {
                 indicatif::ProgressBar::new(total)
             } else {
@@ -124,11 +126,18 @@ impl State {
     /// `train 500/1000 (50%) 120.5/s 4s eta 4s | loss 0.3`
     fn line(&self) -> String {
         let secs = self.started.elapsed().as_secs_f64();
-        let rate = if secs > 0.0 { self.position as f64 / secs } else { 0.0 };
+        let rate = if secs > 0.0 {
+            self.position as f64 / secs
+        } else {
+            0.0
+        };
         let mut line = if self.total > 0 {
             let pct = 100.0 * self.position as f64 / self.total as f64;
             let eta = if rate > 0.0 {
-                format!(" eta {:.0}s", self.total.saturating_sub(self.position) as f64 / rate)
+                format!(
+                    " eta {:.0}s",
+                    self.total.saturating_sub(self.position) as f64 / rate
+                )
             } else {
                 String::new()
             };

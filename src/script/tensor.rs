@@ -104,7 +104,10 @@ fn dtype_arg(name: &str) -> TensorResult<Kind> {
 }
 
 fn is_float(kind: Kind) -> bool {
-    matches!(kind, Kind::Float | Kind::Double | Kind::Half | Kind::BFloat16)
+    matches!(
+        kind,
+        Kind::Float | Kind::Double | Kind::Half | Kind::BFloat16
+    )
 }
 
 fn options(kind: Kind) -> (Kind, tch::Device) {
@@ -125,9 +128,8 @@ pub fn shape_arg(shape: &Dynamic) -> TensorResult<Vec<i64>> {
     items
         .iter()
         .map(|d| {
-            d.as_int().map_err(|t| {
-                script_error(format!("a shape holds ints, but one entry is {t}"))
-            })
+            d.as_int()
+                .map_err(|t| script_error(format!("a shape holds ints, but one entry is {t}")))
         })
         .collect()
 }
@@ -157,10 +159,7 @@ fn tensors_arg(items: &Array, op: &str) -> TensorResult<Vec<tch::Tensor>> {
         .enumerate()
         .map(|(i, d)| {
             d.clone().try_cast::<Tensor>().map(|t| t.0).ok_or_else(|| {
-                script_error(format!(
-                    "{op}: item {i} is {}, not a Tensor",
-                    d.type_name()
-                ))
+                script_error(format!("{op}: item {i} is {}, not a Tensor", d.type_name()))
             })
         })
         .collect()
@@ -186,7 +185,9 @@ pub fn from_dynamic_as(value: &Dynamic, kind: Option<Kind>) -> TensorResult<tch:
     if let Some(items) = value.clone().try_cast::<Array>() {
         if !items.is_empty() && items.iter().all(|d| d.is::<Tensor>()) {
             let parts = tensors_arg(&items, "tensor")?;
-            return tch::Tensor::f_stack(&parts, 0).map_err(torch_error("tensor")).and_then(convert);
+            return tch::Tensor::f_stack(&parts, 0)
+                .map_err(torch_error("tensor"))
+                .and_then(convert);
         }
     }
     let mut shape = Vec::new();
@@ -367,7 +368,11 @@ fn render(values: &[f64], shape: &[i64], summarise: bool, fmt: &dyn Fn(f64) -> S
     let n = shape[0] as usize;
     let stride: usize = shape[1..].iter().product::<i64>() as usize;
     let shown: Vec<Option<usize>> = if summarise && n > 6 {
-        (0..3).map(Some).chain([None]).chain((n - 3..n).map(Some)).collect()
+        (0..3)
+            .map(Some)
+            .chain([None])
+            .chain((n - 3..n).map(Some))
+            .collect()
     } else {
         (0..n).map(Some).collect()
     };
@@ -376,7 +381,12 @@ fn render(values: &[f64], shape: &[i64], summarise: bool, fmt: &dyn Fn(f64) -> S
         .map(|i| match i {
             None => "...".to_string(),
             Some(i) if shape.len() == 1 => fmt(values[i]),
-            Some(i) => render(&values[i * stride..(i + 1) * stride], &shape[1..], summarise, fmt),
+            Some(i) => render(
+                &values[i * stride..(i + 1) * stride],
+                &shape[1..],
+                summarise,
+                fmt,
+            ),
         })
         .collect();
     format!("[{}]", parts.join(", "))
@@ -384,18 +394,26 @@ fn render(values: &[f64], shape: &[i64], summarise: bool, fmt: &dyn Fn(f64) -> S
 
 /// Applies a binary op where either side may be a tensor or a number.
 fn scalar_tensor(x: f64, like: &tch::Tensor) -> tch::Tensor {
-    tch::Tensor::from(x).to_kind(if is_float(like.kind()) { like.kind() } else { Kind::Float }).to_device(like.device())
+    tch::Tensor::from(x)
+        .to_kind(if is_float(like.kind()) {
+            like.kind()
+        } else {
+            Kind::Float
+        })
+        .to_device(like.device())
 }
 
 fn int_tensor(x: i64, like: &tch::Tensor) -> tch::Tensor {
-    tch::Tensor::from(x).to_kind(like.kind()).to_device(like.device())
+    tch::Tensor::from(x)
+        .to_kind(like.kind())
+        .to_device(like.device())
 }
 
 #[export_module]
 pub mod tensor_module {
     use super::{
-        dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, options, scalar_tensor,
-        shape_arg, tensors_arg, to_dynamic, torch_error, Tensor, TensorResult,
+        dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, options, scalar_tensor, shape_arg,
+        tensors_arg, to_dynamic, torch_error, Tensor, TensorResult,
     };
     use rhai::{Array, Dynamic, FnPtr, ImmutableString, NativeCallContext, FLOAT, INT};
     use tch::Kind;
@@ -514,17 +532,23 @@ pub mod tensor_module {
     /// Zeros with the shape, dtype and device of `t`.
     #[rhai_fn(return_raw)]
     pub fn zeros_like(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_zeros_like().map(Tensor).map_err(torch_error("zeros_like"))
+        t.0.f_zeros_like()
+            .map(Tensor)
+            .map_err(torch_error("zeros_like"))
     }
     /// Ones with the shape, dtype and device of `t`.
     #[rhai_fn(return_raw)]
     pub fn ones_like(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_ones_like().map(Tensor).map_err(torch_error("ones_like"))
+        t.0.f_ones_like()
+            .map(Tensor)
+            .map_err(torch_error("ones_like"))
     }
     /// Standard Normal samples with the shape, dtype and device of `t`.
     #[rhai_fn(return_raw)]
     pub fn randn_like(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_randn_like().map(Tensor).map_err(torch_error("randn_like"))
+        t.0.f_randn_like()
+            .map(Tensor)
+            .map_err(torch_error("randn_like"))
     }
 
     // ---- queries -------------------------------------------------------
@@ -577,7 +601,12 @@ pub mod tensor_module {
             .into());
         }
         let one = t.0.f_reshape([-1]).map_err(torch_error("item"))?;
-        to_dynamic(&one).map(|d| d.into_array().ok().and_then(|mut a| a.pop()).unwrap_or_default())
+        to_dynamic(&one).map(|d| {
+            d.into_array()
+                .ok()
+                .and_then(|mut a| a.pop())
+                .unwrap_or_default()
+        })
     }
     /// The elements as (nested) arrays of numbers; a 0-dim tensor gives a number.
     #[rhai_fn(return_raw, pure)]
@@ -600,22 +629,32 @@ pub mod tensor_module {
     /// Adds a number to every element.
     #[rhai_fn(name = "+", return_raw)]
     pub fn add_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
-        a.0.f_add(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("add"))
+        a.0.f_add(&scalar_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("add"))
     }
     /// Adds a number to every element.
     #[rhai_fn(name = "+", return_raw)]
     pub fn f_add(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
-        scalar_tensor(a, &b.0).f_add(&b.0).map(Tensor).map_err(torch_error("add"))
+        scalar_tensor(a, &b.0)
+            .f_add(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("add"))
     }
     /// Adds an int to every element.
     #[rhai_fn(name = "+", return_raw)]
     pub fn add_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
-        a.0.f_add(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("add"))
+        a.0.f_add(&int_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("add"))
     }
     /// Adds an int to every element.
     #[rhai_fn(name = "+", return_raw)]
     pub fn i_add(a: INT, b: Tensor) -> TensorResult<Tensor> {
-        int_tensor(a, &b.0).f_add(&b.0).map(Tensor).map_err(torch_error("add"))
+        int_tensor(a, &b.0)
+            .f_add(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("add"))
     }
     /// Elementwise difference, broadcasting.
     #[rhai_fn(name = "-", return_raw)]
@@ -625,22 +664,32 @@ pub mod tensor_module {
     /// Subtracts a number from every element.
     #[rhai_fn(name = "-", return_raw)]
     pub fn sub_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
-        a.0.f_sub(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("sub"))
+        a.0.f_sub(&scalar_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("sub"))
     }
     /// A number minus every element.
     #[rhai_fn(name = "-", return_raw)]
     pub fn f_sub(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
-        scalar_tensor(a, &b.0).f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
+        scalar_tensor(a, &b.0)
+            .f_sub(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("sub"))
     }
     /// Subtracts an int from every element.
     #[rhai_fn(name = "-", return_raw)]
     pub fn sub_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
-        a.0.f_sub(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("sub"))
+        a.0.f_sub(&int_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("sub"))
     }
     /// An int minus every element.
     #[rhai_fn(name = "-", return_raw)]
     pub fn i_sub(a: INT, b: Tensor) -> TensorResult<Tensor> {
-        int_tensor(a, &b.0).f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
+        int_tensor(a, &b.0)
+            .f_sub(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("sub"))
     }
     /// Elementwise product, broadcasting.
     #[rhai_fn(name = "*", return_raw)]
@@ -650,22 +699,32 @@ pub mod tensor_module {
     /// Multiplies every element by a number.
     #[rhai_fn(name = "*", return_raw)]
     pub fn mul_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
-        a.0.f_mul(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("mul"))
+        a.0.f_mul(&scalar_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("mul"))
     }
     /// Multiplies every element by a number.
     #[rhai_fn(name = "*", return_raw)]
     pub fn f_mul(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
-        scalar_tensor(a, &b.0).f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
+        scalar_tensor(a, &b.0)
+            .f_mul(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("mul"))
     }
     /// Multiplies every element by an int.
     #[rhai_fn(name = "*", return_raw)]
     pub fn mul_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
-        a.0.f_mul(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("mul"))
+        a.0.f_mul(&int_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("mul"))
     }
     /// Multiplies every element by an int.
     #[rhai_fn(name = "*", return_raw)]
     pub fn i_mul(a: INT, b: Tensor) -> TensorResult<Tensor> {
-        int_tensor(a, &b.0).f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
+        int_tensor(a, &b.0)
+            .f_mul(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("mul"))
     }
     /// Elementwise true division (always floating point), broadcasting.
     #[rhai_fn(name = "/", return_raw)]
@@ -675,22 +734,32 @@ pub mod tensor_module {
     /// Divides every element by a number.
     #[rhai_fn(name = "/", return_raw)]
     pub fn div_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
-        a.0.f_div(&scalar_tensor(b, &a.0)).map(Tensor).map_err(torch_error("div"))
+        a.0.f_div(&scalar_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("div"))
     }
     /// A number divided by every element.
     #[rhai_fn(name = "/", return_raw)]
     pub fn f_div(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
-        scalar_tensor(a, &b.0).f_div(&b.0).map(Tensor).map_err(torch_error("div"))
+        scalar_tensor(a, &b.0)
+            .f_div(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("div"))
     }
     /// Divides every element by an int (true division).
     #[rhai_fn(name = "/", return_raw)]
     pub fn div_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
-        a.0.f_div(&int_tensor(b, &a.0)).map(Tensor).map_err(torch_error("div"))
+        a.0.f_div(&int_tensor(b, &a.0))
+            .map(Tensor)
+            .map_err(torch_error("div"))
     }
     /// An int divided by every element (true division).
     #[rhai_fn(name = "/", return_raw)]
     pub fn i_div(a: INT, b: Tensor) -> TensorResult<Tensor> {
-        int_tensor(a, &b.0).f_div(&b.0).map(Tensor).map_err(torch_error("div"))
+        int_tensor(a, &b.0)
+            .f_div(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("div"))
     }
     /// Elementwise negation.
     #[rhai_fn(name = "-", return_raw)]
@@ -778,7 +847,9 @@ pub mod tensor_module {
     /// Picks `a` where `mask` is true, else `b` (broadcasting).
     #[rhai_fn(name = "where", return_raw)]
     pub fn where_(mask: Tensor, a: Tensor, b: Tensor) -> TensorResult<Tensor> {
-        a.0.f_where_self(&mask.0, &b.0).map(Tensor).map_err(torch_error("where"))
+        a.0.f_where_self(&mask.0, &b.0)
+            .map(Tensor)
+            .map_err(torch_error("where"))
     }
 
     // ---- elementwise math ----------------------------------------------
@@ -806,7 +877,9 @@ pub mod tensor_module {
     /// `log(1 + e^x)`, computed stably.
     #[rhai_fn(return_raw)]
     pub fn softplus(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_softplus().map(Tensor).map_err(torch_error("softplus"))
+        t.0.f_softplus()
+            .map(Tensor)
+            .map_err(torch_error("softplus"))
     }
     /// `max(x, 0)`.
     #[rhai_fn(return_raw)]
@@ -846,27 +919,37 @@ pub mod tensor_module {
     /// Limits every element to `[min, max]`.
     #[rhai_fn(return_raw)]
     pub fn clamp(t: Tensor, min: FLOAT, max: FLOAT) -> TensorResult<Tensor> {
-        t.0.f_clamp(min, max).map(Tensor).map_err(torch_error("clamp"))
+        t.0.f_clamp(min, max)
+            .map(Tensor)
+            .map_err(torch_error("clamp"))
     }
     /// Limits every element to `[min, max]` (int bounds).
     #[rhai_fn(name = "clamp", return_raw)]
     pub fn clamp_i(t: Tensor, min: INT, max: INT) -> TensorResult<Tensor> {
-        t.0.f_clamp(min, max).map(Tensor).map_err(torch_error("clamp"))
+        t.0.f_clamp(min, max)
+            .map(Tensor)
+            .map_err(torch_error("clamp"))
     }
     /// Limits every element to at least `min`.
     #[rhai_fn(return_raw)]
     pub fn clamp_min(t: Tensor, min: FLOAT) -> TensorResult<Tensor> {
-        t.0.f_clamp_min(min).map(Tensor).map_err(torch_error("clamp_min"))
+        t.0.f_clamp_min(min)
+            .map(Tensor)
+            .map_err(torch_error("clamp_min"))
     }
     /// Limits every element to at most `max`.
     #[rhai_fn(return_raw)]
     pub fn clamp_max(t: Tensor, max: FLOAT) -> TensorResult<Tensor> {
-        t.0.f_clamp_max(max).map(Tensor).map_err(torch_error("clamp_max"))
+        t.0.f_clamp_max(max)
+            .map(Tensor)
+            .map_err(torch_error("clamp_max"))
     }
     /// Every element raised to `exponent`.
     #[rhai_fn(return_raw)]
     pub fn pow(t: Tensor, exponent: FLOAT) -> TensorResult<Tensor> {
-        t.0.f_pow_tensor_scalar(exponent).map(Tensor).map_err(torch_error("pow"))
+        t.0.f_pow_tensor_scalar(exponent)
+            .map(Tensor)
+            .map_err(torch_error("pow"))
     }
     /// `t ** exponent`: every element raised to `exponent`.
     #[rhai_fn(name = "**", return_raw)]
@@ -881,24 +964,32 @@ pub mod tensor_module {
     /// Every element raised to an int `exponent`.
     #[rhai_fn(name = "pow", return_raw)]
     pub fn pow_i(t: Tensor, exponent: INT) -> TensorResult<Tensor> {
-        t.0.f_pow_tensor_scalar(exponent).map(Tensor).map_err(torch_error("pow"))
+        t.0.f_pow_tensor_scalar(exponent)
+            .map(Tensor)
+            .map_err(torch_error("pow"))
     }
     /// Elementwise power with a tensor of exponents (broadcasting).
     #[rhai_fn(name = "pow", return_raw)]
     pub fn pow_t(t: Tensor, exponent: Tensor) -> TensorResult<Tensor> {
-        t.0.f_pow(&exponent.0).map(Tensor).map_err(torch_error("pow"))
+        t.0.f_pow(&exponent.0)
+            .map(Tensor)
+            .map_err(torch_error("pow"))
     }
     /// Softmax along `dim`.
     #[rhai_fn(return_raw)]
     pub fn softmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "softmax")?;
-        t.0.f_softmax(d, None::<Kind>).map(Tensor).map_err(torch_error("softmax"))
+        t.0.f_softmax(d, None::<Kind>)
+            .map(Tensor)
+            .map_err(torch_error("softmax"))
     }
     /// Log-softmax along `dim`.
     #[rhai_fn(return_raw)]
     pub fn log_softmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "log_softmax")?;
-        t.0.f_log_softmax(d, None::<Kind>).map(Tensor).map_err(torch_error("log_softmax"))
+        t.0.f_log_softmax(d, None::<Kind>)
+            .map(Tensor)
+            .map_err(torch_error("log_softmax"))
     }
 
     // ---- reductions ----------------------------------------------------
@@ -906,7 +997,9 @@ pub mod tensor_module {
     /// Sum of all elements (a 0-dim tensor).
     #[rhai_fn(return_raw)]
     pub fn sum(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_sum(None::<Kind>).map(Tensor).map_err(torch_error("sum"))
+        t.0.f_sum(None::<Kind>)
+            .map(Tensor)
+            .map_err(torch_error("sum"))
     }
     /// Sum along a dim (or an array of dims), dropping it.
     #[rhai_fn(name = "sum", return_raw)]
@@ -923,7 +1016,9 @@ pub mod tensor_module {
     /// Mean of all elements.
     #[rhai_fn(return_raw)]
     pub fn mean(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_mean(None::<Kind>).map(Tensor).map_err(torch_error("mean"))
+        t.0.f_mean(None::<Kind>)
+            .map(Tensor)
+            .map_err(torch_error("mean"))
     }
     /// Mean along a dim (or an array of dims).
     #[rhai_fn(name = "mean", return_raw)]
@@ -968,12 +1063,16 @@ pub mod tensor_module {
     #[rhai_fn(name = "min", return_raw)]
     pub fn min_keepdim(t: Tensor, dim: INT, keepdim: bool) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "min")?;
-        t.0.f_amin(d, keepdim).map(Tensor).map_err(torch_error("min"))
+        t.0.f_amin(d, keepdim)
+            .map(Tensor)
+            .map_err(torch_error("min"))
     }
     /// Elementwise minimum of two tensors (broadcasting).
     #[rhai_fn(name = "minimum", return_raw)]
     pub fn minimum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
-        a.0.f_minimum(&b.0).map(Tensor).map_err(torch_error("minimum"))
+        a.0.f_minimum(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("minimum"))
     }
     /// Largest element.
     #[rhai_fn(return_raw)]
@@ -989,24 +1088,32 @@ pub mod tensor_module {
     #[rhai_fn(name = "max", return_raw)]
     pub fn max_keepdim(t: Tensor, dim: INT, keepdim: bool) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "max")?;
-        t.0.f_amax(d, keepdim).map(Tensor).map_err(torch_error("max"))
+        t.0.f_amax(d, keepdim)
+            .map(Tensor)
+            .map_err(torch_error("max"))
     }
     /// Elementwise maximum of two tensors (broadcasting).
     #[rhai_fn(name = "maximum", return_raw)]
     pub fn maximum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
-        a.0.f_maximum(&b.0).map(Tensor).map_err(torch_error("maximum"))
+        a.0.f_maximum(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("maximum"))
     }
     /// Index of the largest element along `dim` (int64).
     #[rhai_fn(return_raw)]
     pub fn argmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "argmax")?;
-        t.0.f_argmax(d, false).map(Tensor).map_err(torch_error("argmax"))
+        t.0.f_argmax(d, false)
+            .map(Tensor)
+            .map_err(torch_error("argmax"))
     }
     /// Index of the smallest element along `dim` (int64).
     #[rhai_fn(return_raw)]
     pub fn argmin(t: Tensor, dim: INT) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "argmin")?;
-        t.0.f_argmin(d, false).map(Tensor).map_err(torch_error("argmin"))
+        t.0.f_argmin(d, false)
+            .map(Tensor)
+            .map_err(torch_error("argmin"))
     }
     /// `log(sum(exp(x)))` over all elements, computed stably.
     #[rhai_fn(return_raw)]
@@ -1034,60 +1141,82 @@ pub mod tensor_module {
     /// Matrix product with PyTorch's `matmul` broadcasting rules.
     #[rhai_fn(return_raw)]
     pub fn matmul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
-        a.0.f_matmul(&b.0).map(Tensor).map_err(torch_error("matmul"))
+        a.0.f_matmul(&b.0)
+            .map(Tensor)
+            .map_err(torch_error("matmul"))
     }
     /// The same elements in a new shape (one entry may be -1); copies if needed.
     #[rhai_fn(return_raw)]
     pub fn reshape(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
-        t.0.f_reshape(shape_arg(&shape)?).map(Tensor).map_err(torch_error("reshape"))
+        t.0.f_reshape(shape_arg(&shape)?)
+            .map(Tensor)
+            .map_err(torch_error("reshape"))
     }
     /// A view with a new shape; fails if the memory layout does not allow it.
     #[rhai_fn(return_raw)]
     pub fn view(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
-        t.0.f_view(shape_arg(&shape)?.as_slice()).map(Tensor).map_err(torch_error("view"))
+        t.0.f_view(shape_arg(&shape)?.as_slice())
+            .map(Tensor)
+            .map_err(torch_error("view"))
     }
     /// Swaps two dims.
     #[rhai_fn(return_raw)]
     pub fn transpose(t: Tensor, dim0: INT, dim1: INT) -> TensorResult<Tensor> {
-        t.0.f_transpose(dim0, dim1).map(Tensor).map_err(torch_error("transpose"))
+        t.0.f_transpose(dim0, dim1)
+            .map(Tensor)
+            .map_err(torch_error("transpose"))
     }
     /// Reorders the dims, e.g. `t.permute([0, 2, 1])`.
     #[rhai_fn(return_raw)]
     pub fn permute(t: Tensor, dims: Array) -> TensorResult<Tensor> {
         let dims = shape_arg(&Dynamic::from_array(dims))?;
-        t.0.f_permute(dims.as_slice()).map(Tensor).map_err(torch_error("permute"))
+        t.0.f_permute(dims.as_slice())
+            .map(Tensor)
+            .map_err(torch_error("permute"))
     }
     /// Removes a size-1 dim.
     #[rhai_fn(return_raw)]
     pub fn squeeze(t: Tensor, dim: INT) -> TensorResult<Tensor> {
-        t.0.f_squeeze_dim(dim).map(Tensor).map_err(torch_error("squeeze"))
+        t.0.f_squeeze_dim(dim)
+            .map(Tensor)
+            .map_err(torch_error("squeeze"))
     }
     /// Inserts a size-1 dim at `dim`.
     #[rhai_fn(return_raw)]
     pub fn unsqueeze(t: Tensor, dim: INT) -> TensorResult<Tensor> {
-        t.0.f_unsqueeze(dim).map(Tensor).map_err(torch_error("unsqueeze"))
+        t.0.f_unsqueeze(dim)
+            .map(Tensor)
+            .map_err(torch_error("unsqueeze"))
     }
     /// Flattens to one dim.
     #[rhai_fn(return_raw)]
     pub fn flatten(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_reshape([-1]).map(Tensor).map_err(torch_error("flatten"))
+        t.0.f_reshape([-1])
+            .map(Tensor)
+            .map_err(torch_error("flatten"))
     }
     /// Broadcasts to a larger shape without copying (-1 keeps a dim).
     #[rhai_fn(return_raw)]
     pub fn expand(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
-        t.0.f_expand(shape_arg(&shape)?, false).map(Tensor).map_err(torch_error("expand"))
+        t.0.f_expand(shape_arg(&shape)?, false)
+            .map(Tensor)
+            .map_err(torch_error("expand"))
     }
     /// Joins tensors along an existing dim.
     #[rhai_fn(return_raw)]
     pub fn cat(tensors: Array, dim: INT) -> TensorResult<Tensor> {
         let parts = tensors_arg(&tensors, "cat")?;
-        tch::Tensor::f_cat(&parts, dim).map(Tensor).map_err(torch_error("cat"))
+        tch::Tensor::f_cat(&parts, dim)
+            .map(Tensor)
+            .map_err(torch_error("cat"))
     }
     /// Joins tensors along a new dim.
     #[rhai_fn(return_raw)]
     pub fn stack(tensors: Array, dim: INT) -> TensorResult<Tensor> {
         let parts = tensors_arg(&tensors, "stack")?;
-        tch::Tensor::f_stack(&parts, dim).map(Tensor).map_err(torch_error("stack"))
+        tch::Tensor::f_stack(&parts, dim)
+            .map(Tensor)
+            .map_err(torch_error("stack"))
     }
 
     // ---- indexing ------------------------------------------------------
@@ -1096,13 +1225,23 @@ pub mod tensor_module {
     #[rhai_fn(return_raw)]
     pub fn slice(t: Tensor, dim: INT, start: INT, end: INT) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "slice")?;
-        t.0.f_slice(d, start, end, 1).map(Tensor).map_err(torch_error("slice"))
+        t.0.f_slice(d, start, end, 1)
+            .map(Tensor)
+            .map_err(torch_error("slice"))
     }
     /// Every `step`-th element of `start..end` along `dim`.
     #[rhai_fn(name = "slice", return_raw)]
-    pub fn slice_step(t: Tensor, dim: INT, start: INT, end: INT, step: INT) -> TensorResult<Tensor> {
+    pub fn slice_step(
+        t: Tensor,
+        dim: INT,
+        start: INT,
+        end: INT,
+        step: INT,
+    ) -> TensorResult<Tensor> {
         let d = dim_arg(&t.0, dim, "slice")?;
-        t.0.f_slice(d, start, end, step).map(Tensor).map_err(torch_error("slice"))
+        t.0.f_slice(d, start, end, step)
+            .map(Tensor)
+            .map_err(torch_error("slice"))
     }
     /// Entry `i` of dim 0, dropping that dim (negative counts from the end).
     #[rhai_fn(return_raw)]
@@ -1118,7 +1257,9 @@ pub mod tensor_module {
         }
         let n = t.0.size()[d as usize];
         if i < -n || i >= n {
-            return Err(format!("Tensor.index: index {i} is out of range for dim {d} of size {n}").into());
+            return Err(
+                format!("Tensor.index: index {i} is out of range for dim {d} of size {n}").into(),
+            );
         }
         t.0.f_select(d, i).map(Tensor).map_err(torch_error("index"))
     }
@@ -1126,7 +1267,9 @@ pub mod tensor_module {
     #[rhai_fn(return_raw)]
     pub fn index_select(t: Tensor, dim: INT, indices: Dynamic) -> TensorResult<Tensor> {
         let idx = from_dynamic(&indices)?;
-        t.0.f_index_select(dim, &idx).map(Tensor).map_err(torch_error("index_select"))
+        t.0.f_index_select(dim, &idx)
+            .map(Tensor)
+            .map_err(torch_error("index_select"))
     }
     /// `t[i]`: entry `i` of dim 0, as `t.index(i)`.
     #[rhai_fn(index_get, return_raw)]
@@ -1159,7 +1302,10 @@ pub mod tensor_module {
             .into());
         }
         if !t.0.requires_grad() {
-            return Err("Tensor.backward: this tensor does not depend on anything that requires a gradient".into());
+            return Err(
+                "Tensor.backward: this tensor does not depend on anything that requires a gradient"
+                    .into(),
+            );
         }
         t.0.f_backward().map_err(torch_error("backward"))
     }
@@ -1202,25 +1348,34 @@ pub mod tensor_module {
         if let Some(kind) = super::parse_dtype(target) {
             return t.0.f_to_kind(kind).map(Tensor).map_err(torch_error("to"));
         }
-        let device = crate::device::parse_device(target).map_err(|e| -> Box<rhai::EvalAltResult> {
-            format!("Tensor.to: `{target}` is neither a dtype nor a usable device ({e})").into()
-        })?;
-        t.0.f_to_device(device).map(Tensor).map_err(torch_error("to"))
+        let device =
+            crate::device::parse_device(target).map_err(|e| -> Box<rhai::EvalAltResult> {
+                format!("Tensor.to: `{target}` is neither a dtype nor a usable device ({e})").into()
+            })?;
+        t.0.f_to_device(device)
+            .map(Tensor)
+            .map_err(torch_error("to"))
     }
     /// Converts to float32.
     #[rhai_fn(return_raw)]
     pub fn float(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_to_kind(Kind::Float).map(Tensor).map_err(torch_error("float"))
+        t.0.f_to_kind(Kind::Float)
+            .map(Tensor)
+            .map_err(torch_error("float"))
     }
     /// Converts to float64.
     #[rhai_fn(return_raw)]
     pub fn double(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_to_kind(Kind::Double).map(Tensor).map_err(torch_error("double"))
+        t.0.f_to_kind(Kind::Double)
+            .map(Tensor)
+            .map_err(torch_error("double"))
     }
     /// Converts to int64 (truncating).
     #[rhai_fn(return_raw)]
     pub fn long(t: Tensor) -> TensorResult<Tensor> {
-        t.0.f_to_kind(Kind::Int64).map(Tensor).map_err(torch_error("long"))
+        t.0.f_to_kind(Kind::Int64)
+            .map(Tensor)
+            .map_err(torch_error("long"))
     }
     /// A copy with its own storage (still in the autograd graph).
     #[rhai_fn(name = "clone", return_raw)]

@@ -56,8 +56,14 @@ fn max_abs_diff(a: &Dynamic, b: &Dynamic) -> Result<(f64, String, String), Box<E
         )
         .into());
     }
-    let da = ta.detach().to_device(tch::Device::Cpu).to_kind(tch::Kind::Double);
-    let db = tb.detach().to_device(tch::Device::Cpu).to_kind(tch::Kind::Double);
+    let da = ta
+        .detach()
+        .to_device(tch::Device::Cpu)
+        .to_kind(tch::Kind::Double);
+    let db = tb
+        .detach()
+        .to_device(tch::Device::Cpu)
+        .to_kind(tch::Kind::Double);
     let diff = (&da - &db).abs();
     // NaN anywhere must fail, and max() would hide it behind larger values.
     let worst = if diff.isnan().any().int64_value(&[]) != 0 {

@@ -45,7 +45,6 @@ pub fn run_script(
         output: Output::Capture(out.clone()),
         // The stdlib sources themselves (the binary embeds the same files).
         stdlib_dir: Some(repo().join("stdlib")),
-        ..Default::default()
     });
     let result = rt
         .run_file(script)

@@ -20,10 +20,22 @@ const ANGLE_COSINE_RANGE: (f64, f64) = (0.995, 1.0);
 /// cartpole-balance and cartpole-swingup (smooth rewards).
 pub fn tasks() -> Vec<TaskDef> {
     vec![
-        TaskDef { name: "cartpole-balance", build: |dir| build(dir, false, false) },
-        TaskDef { name: "cartpole-balance_sparse", build: |dir| build(dir, false, true) },
-        TaskDef { name: "cartpole-swingup", build: |dir| build(dir, true, false) },
-        TaskDef { name: "cartpole-swingup_sparse", build: |dir| build(dir, true, true) },
+        TaskDef {
+            name: "cartpole-balance",
+            build: |dir| build(dir, false, false),
+        },
+        TaskDef {
+            name: "cartpole-balance_sparse",
+            build: |dir| build(dir, false, true),
+        },
+        TaskDef {
+            name: "cartpole-swingup",
+            build: |dir| build(dir, true, false),
+        },
+        TaskDef {
+            name: "cartpole-swingup_sparse",
+            build: |dir| build(dir, true, true),
+        },
     ]
 }
 
@@ -106,7 +118,8 @@ impl DmcTask for Balance {
     fn get_reward(&self, physics: &Physics) -> f64 {
         let cosines = Self::pole_angle_cosine(physics);
         if self.sparse {
-            let cart = Tolerance::bounds(CART_RANGE.0, CART_RANGE.1).eval(self.cart_position(physics));
+            let cart =
+                Tolerance::bounds(CART_RANGE.0, CART_RANGE.1).eval(self.cart_position(physics));
             let angle: f64 = cosines
                 .iter()
                 .map(|&c| Tolerance::bounds(ANGLE_COSINE_RANGE.0, ANGLE_COSINE_RANGE.1).eval(c))
@@ -114,7 +127,9 @@ impl DmcTask for Balance {
             return cart * angle;
         }
         let upright = cosines.iter().map(|c| (c + 1.0) / 2.0).sum::<f64>() / cosines.len() as f64;
-        let centered = Tolerance::default().margin(2.0).eval(self.cart_position(physics));
+        let centered = Tolerance::default()
+            .margin(2.0)
+            .eval(self.cart_position(physics));
         let centered = (1.0 + centered) / 2.0;
         // dm_control reads data.ctrl, i.e. the action as given (unclipped).
         let small_control = Tolerance::default()

@@ -18,7 +18,10 @@ const SETTLE_STEPS: usize = 200;
 
 /// The cheetah task: run.
 pub fn tasks() -> Vec<TaskDef> {
-    vec![TaskDef { name: "cheetah-run", build }]
+    vec![TaskDef {
+        name: "cheetah-run",
+        build,
+    }]
 }
 
 fn build(dir: &Path) -> Result<TaskParts> {

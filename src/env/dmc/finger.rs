@@ -36,7 +36,9 @@ const MAX_POSE_ATTEMPTS: usize = 1000;
 pub enum FingerTask {
     Spin,
     /// Turn the body until its tip lies inside a target of this radius.
-    Turn { target_radius: f64 },
+    Turn {
+        target_radius: f64,
+    },
 }
 
 /// Ids of the named model elements the tasks read, looked up once.
@@ -249,7 +251,11 @@ impl DmcTask for Finger {
             obs("touch", &[2], view.touch().to_vec()),
         ];
         if let FingerTask::Turn { .. } = self.task {
-            fields.push(obs("target_position", &[2], view.target_position().to_vec()));
+            fields.push(obs(
+                "target_position",
+                &[2],
+                view.target_position().to_vec(),
+            ));
             fields.push(obs_scalar("dist_to_target", view.dist_to_target()));
         }
         fields

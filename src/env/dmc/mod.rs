@@ -11,9 +11,9 @@
 //! - [`make`] builds a task by name; [`tasks`] lists the names.
 
 pub mod ball_in_cup;
-pub mod finger;
 pub mod cartpole;
 pub mod cheetah;
+pub mod finger;
 pub mod pendulum;
 pub mod physics;
 pub mod quadruped;
@@ -155,7 +155,11 @@ pub fn build_task(name: &str) -> Result<TaskParts> {
     let Some(def) = registry.iter().find(|t| t.name == name) else {
         bail!(
             "unknown task {name:?}; available tasks: {}",
-            registry.iter().map(|t| t.name).collect::<Vec<_>>().join(", ")
+            registry
+                .iter()
+                .map(|t| t.name)
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     };
     let dir = suite_dir()?;
@@ -309,13 +313,18 @@ impl DmcEnv {
         // A renderer made on another thread cannot be used here (its GL
         // context is bound there); drop those and make new ones.
         self.renderers.retain(|r| r.usable_here());
-        let index = match self.renderers.iter().position(|r| r.size() == (width, height)) {
+        let index = match self
+            .renderers
+            .iter()
+            .position(|r| r.size() == (width, height))
+        {
             Some(i) => i,
             None => {
                 if self.renderers.len() >= MAX_RENDERERS {
                     self.renderers.remove(0);
                 }
-                self.renderers.push(Renderer::new(&mut self.physics, width, height)?);
+                self.renderers
+                    .push(Renderer::new(&mut self.physics, width, height)?);
                 self.renderers.len() - 1
             }
         };
@@ -448,7 +457,10 @@ impl DmcEnv {
 /// dm_control's `flatten_observation`: every field raveled and
 /// concatenated in dict order.
 pub fn flatten(dict: &[(String, ObsArray)]) -> ObsArray {
-    let data: Vec<f64> = dict.iter().flat_map(|(_, a)| a.data.iter().copied()).collect();
+    let data: Vec<f64> = dict
+        .iter()
+        .flat_map(|(_, a)| a.data.iter().copied())
+        .collect();
     ObsArray {
         shape: vec![data.len()],
         data,

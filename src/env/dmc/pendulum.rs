@@ -16,7 +16,10 @@ const ANGLE_BOUND_DEG: f64 = 8.0;
 
 /// pendulum-swingup.
 pub fn tasks() -> Vec<TaskDef> {
-    vec![TaskDef { name: "pendulum-swingup", build }]
+    vec![TaskDef {
+        name: "pendulum-swingup",
+        build,
+    }]
 }
 
 fn build(dir: &Path) -> Result<TaskParts> {

@@ -107,7 +107,10 @@ impl Physics {
         for entry in entries {
             let path = entry?.path();
             if path.is_file() {
-                let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+                let name = path
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .unwrap_or_default();
                 let bytes = std::fs::read(&path)
                     .with_context(|| format!("reading asset {}", path.display()))?;
                 vfs.add_from_buffer(format!("common/{name}"), &bytes)
@@ -244,7 +247,10 @@ impl Physics {
     pub fn set_control(&mut self, control: &[f64]) -> Result<()> {
         let nu = self.nu();
         if control.len() != nu {
-            bail!("control has {} values, the model has {nu} actuators", control.len());
+            bail!(
+                "control has {} values, the model has {nu} actuators",
+                control.len()
+            );
         }
         self.data.ctrl_mut().copy_from_slice(control);
         Ok(())
@@ -536,7 +542,11 @@ impl Physics {
             ("qpos", state.qpos.len(), self.qpos().len()),
             ("qvel", state.qvel.len(), self.qvel().len()),
             ("act", state.act.len(), self.act().len()),
-            ("qacc_warmstart", state.qacc_warmstart.len(), self.qvel().len()),
+            (
+                "qacc_warmstart",
+                state.qacc_warmstart.len(),
+                self.qvel().len(),
+            ),
         ];
         for (what, got, want) in sizes {
             if got != want {
@@ -560,7 +570,14 @@ fn widen<const N: usize>(row: &[f32; N]) -> Vec<f64> {
 
 /// MuJoCo's `mjtWarning` names, in order, for error messages.
 const WARNING_NAMES: &[&str] = &[
-    "inertia", "contactfull", "cnstrfull", "vgeomfull", "badqpos", "badqvel", "badqacc", "badctrl",
+    "inertia",
+    "contactfull",
+    "cnstrfull",
+    "vgeomfull",
+    "badqpos",
+    "badqvel",
+    "badqacc",
+    "badctrl",
 ];
 
 #[cfg(test)]
@@ -602,8 +619,12 @@ mod tests {
     #[test]
     fn model_edit_round_trip() {
         let mut p = walker();
-        p.set_model_field("geom_size", "torso", &[0.1, 0.2, 0.0]).unwrap();
-        assert_eq!(p.model_field("geom_size", "torso").unwrap(), vec![0.1, 0.2, 0.0]);
+        p.set_model_field("geom_size", "torso", &[0.1, 0.2, 0.0])
+            .unwrap();
+        assert_eq!(
+            p.model_field("geom_size", "torso").unwrap(),
+            vec![0.1, 0.2, 0.0]
+        );
         assert!(p.set_model_field("geom_size", "torso", &[1.0]).is_err());
         assert!(p.model_field("nonsense", "torso").is_err());
     }

@@ -181,8 +181,14 @@ impl QuadrupedIds {
         Ok(QuadrupedIds {
             torso: physics.id(ObjKind::Body, "torso")?,
             root_qpos: model.jnt_qposadr()[root] as usize,
-            hinge_qpos: hinges.iter().map(|&j| model.jnt_qposadr()[j] as usize).collect(),
-            hinge_qvel: hinges.iter().map(|&j| model.jnt_dofadr()[j] as usize).collect(),
+            hinge_qpos: hinges
+                .iter()
+                .map(|&j| model.jnt_qposadr()[j] as usize)
+                .collect(),
+            hinge_qvel: hinges
+                .iter()
+                .map(|&j| model.jnt_dofadr()[j] as usize)
+                .collect(),
             velocimeter: physics.id(ObjKind::Sensor, "velocimeter")?,
             imu: sensors_of(&[MjtSensor::mjSENS_GYRO, MjtSensor::mjSENS_ACCELEROMETER]),
             force_torque: sensors_of(&[MjtSensor::mjSENS_FORCE, MjtSensor::mjSENS_TORQUE]),

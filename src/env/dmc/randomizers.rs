@@ -23,7 +23,10 @@ use super::physics::Physics;
 ///   the position is left as it is.
 ///
 /// Joints are visited in id order and each draws in dm_control's order.
-pub fn randomize_limited_and_rotational_joints<R: Rng + ?Sized>(physics: &mut Physics, rng: &mut R) {
+pub fn randomize_limited_and_rotational_joints<R: Rng + ?Sized>(
+    physics: &mut Physics,
+    rng: &mut R,
+) {
     let njnt = physics.model().ffi().njnt as usize;
     for joint in 0..njnt {
         let model = physics.model();
@@ -65,7 +68,12 @@ pub fn random_limited_quaternion<R: Rng + ?Sized>(rng: &mut R, limit: f64) -> [f
     let angle = rng.random::<f64>() * limit;
     // mju_axisAngle2Quat of the normalised axis.
     let (s, c) = (angle / 2.0).sin_cos();
-    [c, s * axis[0] / norm, s * axis[1] / norm, s * axis[2] / norm]
+    [
+        c,
+        s * axis[0] / norm,
+        s * axis[1] / norm,
+        s * axis[2] / norm,
+    ]
 }
 
 /// numpy's `RandomState.uniform(low, high)`: `low + (high - low) * U[0, 1)`.

@@ -20,8 +20,14 @@ const SMALL_TARGET: f64 = 0.015;
 /// reacher-easy and reacher-hard.
 pub fn tasks() -> Vec<TaskDef> {
     vec![
-        TaskDef { name: "reacher-easy", build: |dir| build(dir, BIG_TARGET) },
-        TaskDef { name: "reacher-hard", build: |dir| build(dir, SMALL_TARGET) },
+        TaskDef {
+            name: "reacher-easy",
+            build: |dir| build(dir, BIG_TARGET),
+        },
+        TaskDef {
+            name: "reacher-hard",
+            build: |dir| build(dir, SMALL_TARGET),
+        },
     ]
 }
 

@@ -85,9 +85,9 @@ impl Renderer {
             let global = unsafe { &mut physics.model_mut().vis_mut().global };
             (global.offwidth, global.offheight) = saved;
         }
-        let inner = built
-            .map_err(|e| anyhow!("{e:?}"))
-            .context("creating a headless EGL renderer (needs libEGL + Mesa; see tools/setup.sh)")?;
+        let inner = built.map_err(|e| anyhow!("{e:?}")).context(
+            "creating a headless EGL renderer (needs libEGL + Mesa; see tools/setup.sh)",
+        )?;
         Ok(Renderer {
             inner: std::mem::ManuallyDrop::new(inner),
             owner: std::thread::current().id(),

@@ -151,7 +151,13 @@ impl Tolerance {
 
     /// Evaluates at `x`; errors on the argument checks dm_control makes.
     pub fn try_eval(&self, x: f64) -> Result<f64> {
-        tolerance(x, (self.lower, self.upper), self.margin, self.sigmoid, self.value_at_margin)
+        tolerance(
+            x,
+            (self.lower, self.upper),
+            self.margin,
+            self.sigmoid,
+            self.value_at_margin,
+        )
     }
 
     /// Evaluates at `x` for parameters fixed in a task's definition.

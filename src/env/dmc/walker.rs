@@ -20,9 +20,18 @@ const RUN_SPEED: f64 = 8.0;
 /// The walker tasks: stand (speed 0), walk (1 m/s), run (8 m/s).
 pub fn tasks() -> Vec<TaskDef> {
     vec![
-        TaskDef { name: "walker-stand", build: |dir| build(dir, 0.0) },
-        TaskDef { name: "walker-walk", build: |dir| build(dir, WALK_SPEED) },
-        TaskDef { name: "walker-run", build: |dir| build(dir, RUN_SPEED) },
+        TaskDef {
+            name: "walker-stand",
+            build: |dir| build(dir, 0.0),
+        },
+        TaskDef {
+            name: "walker-walk",
+            build: |dir| build(dir, WALK_SPEED),
+        },
+        TaskDef {
+            name: "walker-run",
+            build: |dir| build(dir, RUN_SPEED),
+        },
     ]
 }
 
