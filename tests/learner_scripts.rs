@@ -1,95 +1,14 @@
-//! Runs the learner's script fixtures (`tests/scripts/learner/*.rhai`), one
-//! test each, in a fresh runtime on the CPU with seed 0 (the runtime's
-//! shared harness, `tests/script_fixtures.rs`, runs them too once it lands).
+//! `scripts/bandit.rhai` end to end, and the learner's registrations are
+//! documented. The learner's script fixtures (`tests/scripts/learner/*.rhai`)
+//! run in the shared harness, `tests/script_fixtures.rs`.
 //!
-//! The fixtures reseed libtorch's global generator, so they hold one lock.
+//! The runs reseed libtorch's global generator, so they hold one lock.
 
 use drive::runtime::{Runtime, RuntimeOptions};
 use std::path::PathBuf;
 use std::sync::Mutex;
 
 static RNG: Mutex<()> = Mutex::new(());
-
-fn run(name: &str) {
-    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
-    drive::device::set_default_device(tch::Device::Cpu);
-    drive::device::set_seed(0);
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let path = root
-        .join("tests/scripts/learner")
-        .join(format!("{name}.rhai"));
-    let run_dir = std::env::temp_dir().join(format!("drive-learner-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&run_dir);
-    let rt = Runtime::new(RuntimeOptions {
-        run_dir: Some(run_dir.clone()),
-        script_stem: Some(name.to_string()),
-        ..Default::default()
-    });
-    let result = rt.run_file(&path);
-    let _ = std::fs::remove_dir_all(&run_dir);
-    if let Err(e) = result {
-        panic!("{name}.rhai failed:\n{e}");
-    }
-}
-
-#[test]
-fn world_model_api() {
-    run("world_model_api");
-}
-
-#[test]
-fn pixels_world_model() {
-    run("pixels_world_model");
-}
-
-#[test]
-fn agent_api() {
-    run("agent_api");
-}
-
-#[test]
-fn script_utility() {
-    run("script_utility");
-}
-
-#[test]
-fn criterion() {
-    run("criterion");
-}
-
-#[test]
-fn determinism() {
-    run("determinism");
-}
-
-#[test]
-fn bandit_small() {
-    run("bandit_small");
-}
-
-/// Every fixture in the folder has a test above.
-#[test]
-fn every_fixture_is_listed() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/learner");
-    let listed = [
-        "world_model_api",
-        "pixels_world_model",
-        "agent_api",
-        "script_utility",
-        "criterion",
-        "determinism",
-        "bandit_small",
-    ];
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let name = entry.unwrap().file_name().to_string_lossy().to_string();
-        if let Some(stem) = name.strip_suffix(".rhai") {
-            assert!(
-                stem.starts_with('_') || listed.contains(&stem),
-                "{name} has no test in learner_scripts.rs"
-            );
-        }
-    }
-}
 
 fn run_script(rel: &str, settings: &[&str], run_dir: &std::path::Path) -> rhai::Dynamic {
     drive::device::set_default_device(tch::Device::Cpu);

@@ -211,6 +211,57 @@ pub mod agent_module {
             .map_err(anyhow_err)?;
         Ok(stats_map(&stats))
     }
+    /// A prior rollout ("dreaming") of `horizon` steps from latent states `starts` under the
+    /// agent's policy pi_theta, without gradients (the world model's `imagine`, for inspection):
+    /// `#{states, actions, reward_mean, reward_std}` with `states` a Latent of H*n rows (step-major),
+    /// `actions` [H, n, A] and the reward head's mean and std [H, n]. `#{mode: "mean"}` (default)
+    /// takes the policy mean, `"sample"` draws.
+    #[rhai_fn(return_raw)]
+    pub fn imagine(
+        ag: &mut AgentHandle,
+        wm: WorldModelHandle,
+        starts: LatentHandle,
+        horizon: INT,
+        opts: Map,
+    ) -> Result<Map, Box<EvalAltResult>> {
+        let o = Options::new(&opts, "agent.imagine", &["mode"])?;
+        let mode = ActMode::parse(&o.string("mode", "mean")?).map_err(anyhow_err)?;
+        let model = wm.borrow()?;
+        model.check_latent(&starts.0).map_err(anyhow_err)?;
+        let mut agent = ag.borrow_mut()?;
+        let (states, actions) = tch::no_grad(|| {
+            model.imagine(&starts.0, horizon, |features| agent.act(features, mode))
+        })
+        .map_err(anyhow_err)?;
+        let (h, n) = (states.belief.size()[0], states.belief.size()[1]);
+        let flat = crate::behavior::Latent {
+            belief: states.belief.reshape([h * n, -1]),
+            stoch: states.stoch.reshape([h * n, -1]),
+        };
+        let (mean, std) = tch::no_grad(|| model.reward_dist(&flat.features()));
+        let mut out = Map::new();
+        out.insert(
+            "reward_mean".into(),
+            Dynamic::from(Tensor(mean.reshape([h, n]))),
+        );
+        out.insert(
+            "reward_std".into(),
+            Dynamic::from(Tensor(std.reshape([h, n]))),
+        );
+        out.insert("actions".into(), Dynamic::from(Tensor(actions)));
+        out.insert("states".into(), Dynamic::from(LatentHandle(flat)));
+        Ok(out)
+    }
+    /// `imagine(wm, starts, horizon, #{mode: "mean"})`.
+    #[rhai_fn(name = "imagine", return_raw)]
+    pub fn imagine_mean(
+        ag: &mut AgentHandle,
+        wm: WorldModelHandle,
+        starts: LatentHandle,
+        horizon: INT,
+    ) -> Result<Map, Box<EvalAltResult>> {
+        imagine(ag, wm, starts, horizon, Map::new())
+    }
     /// An action per latent state, [n, A] in [-1, 1], from pi_theta without gradients:
     /// `#{mode: "sample"}` draws (collection: the paper adds no other noise), `"mean"` takes the
     /// mean (evaluation).
