@@ -209,45 +209,35 @@ impl VecEnv {
         for w in &self.workers {
             send(w, Command::Render(width, height, camera))?;
         }
-        let mut out: Vec<Option<super::Frame>> = (0..self.n).map(|_| None).collect();
-        let mut first_err = None;
-        for w in &self.workers {
-            match recv(w) {
-                Ok(Reply::Frames(frames)) => {
-                    for (&i, f) in w.envs.iter().zip(frames) {
-                        out[i] = Some(f);
-                    }
-                }
-                Ok(Reply::Steps(_)) => {
-                    first_err = first_err.or(Some(anyhow!("worker replied out of turn")))
-                }
-                Err(e) => first_err = first_err.or(Some(e)),
-            }
-        }
-        if let Some(e) = first_err {
-            return Err(e);
-        }
-        Ok(out
-            .into_iter()
-            .map(|f| f.expect("every environment rendered"))
-            .collect())
+        self.gather(|reply| match reply {
+            Reply::Frames(frames) => Some(frames),
+            Reply::Steps(_) => None,
+        })
     }
 
     /// Collects one reply from every worker (all of them, even after an
     /// error, so no reply is left queued for the next call).
     fn gather_steps(&mut self) -> Result<Vec<TimeStep>> {
-        let mut out: Vec<Option<TimeStep>> = (0..self.n).map(|_| None).collect();
+        self.gather(|reply| match reply {
+            Reply::Steps(steps) => Some(steps),
+            Reply::Frames(_) => None,
+        })
+    }
+
+    /// Collects one reply from every worker, even after an error, and puts
+    /// each environment's item in its slot; `expected` picks the reply kind
+    /// asked for (`None`: a worker replied out of turn).
+    fn gather<T>(&mut self, expected: impl Fn(Reply) -> Option<Vec<T>>) -> Result<Vec<T>> {
+        let mut out: Vec<Option<T>> = (0..self.n).map(|_| None).collect();
         let mut first_err = None;
         for w in &self.workers {
-            match recv(w) {
-                Ok(Reply::Steps(steps)) => {
-                    for (&i, ts) in w.envs.iter().zip(steps) {
-                        out[i] = Some(ts);
+            match recv(w).map(&expected) {
+                Ok(Some(items)) => {
+                    for (&i, item) in w.envs.iter().zip(items) {
+                        out[i] = Some(item);
                     }
                 }
-                Ok(Reply::Frames(_)) => {
-                    first_err = first_err.or(Some(anyhow!("worker replied out of turn")))
-                }
+                Ok(None) => first_err = first_err.or(Some(anyhow!("worker replied out of turn"))),
                 Err(e) => first_err = first_err.or(Some(e)),
             }
         }
@@ -256,7 +246,7 @@ impl VecEnv {
         }
         Ok(out
             .into_iter()
-            .map(|t| t.expect("every environment replied"))
+            .map(|item| item.expect("every environment replied"))
             .collect())
     }
 }

@@ -70,11 +70,9 @@ pub fn histogram_text(values: &[f64], bins: usize, width: usize) -> Result<Strin
     ))
 }
 
-/// The density of the equal mixture of `N(mu_i, sigma_i^2)` (one Normal per
-/// state: the return distribution p(U|x,a)), sampled at `bins` bin centres
-/// over mean +- 3.5 sigma; each row shows the density there.
-pub fn normal_text(mu: &[f64], sigma: &[f64], bins: usize, width: usize) -> Result<String> {
-    check(bins, width)?;
+/// Checks a mixture of Normals `N(mu_i, sigma_i^2)` and returns the range
+/// it is shown over: every component's mean +- 3.5 sigma.
+pub fn mixture_span(mu: &[f64], sigma: &[f64]) -> Result<(f64, f64)> {
     ensure!(!mu.is_empty(), "return distribution of no states");
     ensure!(
         mu.len() == sigma.len(),
@@ -96,6 +94,15 @@ pub fn normal_text(mu: &[f64], sigma: &[f64], bins: usize, width: usize) -> Resu
         .zip(sigma)
         .map(|(m, s)| m + SPAN_SIGMAS * s)
         .fold(f64::NEG_INFINITY, f64::max);
+    Ok((lo, hi))
+}
+
+/// The density of the equal mixture of `N(mu_i, sigma_i^2)` (one Normal per
+/// state: the return distribution p(U|x,a)), sampled at `bins` bin centres
+/// over mean +- 3.5 sigma; each row shows the density there.
+pub fn normal_text(mu: &[f64], sigma: &[f64], bins: usize, width: usize) -> Result<String> {
+    check(bins, width)?;
+    let (lo, hi) = mixture_span(mu, sigma)?;
     let step = (hi - lo) / bins as f64;
     let density: Vec<f64> = (0..bins)
         .map(|i| mixture_density(mu, sigma, lo + step * (i as f64 + 0.5)))

@@ -11,7 +11,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::{Map, Value};
 
-use super::hist::mixture_density;
+use super::hist::{mixture_density, mixture_span};
 use super::read_metrics;
 
 const SIZE: (u32, u32) = (900, 600);
@@ -180,27 +180,7 @@ pub fn plot_terms(metrics: &Path, out: &Path, x_key: &str, keys: &[String]) -> R
 /// `N(mu_i, sigma_i^2)` (thin) and of their mixture (thick), to `out`.
 pub fn plot_return_dist(out: &Path, mu: &[f64], sigma: &[f64], title: &str) -> Result<()> {
     check_out(out)?;
-    ensure!(!mu.is_empty(), "return distribution of no states");
-    ensure!(
-        mu.len() == sigma.len(),
-        "{} means but {} standard deviations",
-        mu.len(),
-        sigma.len()
-    );
-    ensure!(
-        mu.iter().chain(sigma).all(|v| v.is_finite()) && sigma.iter().all(|&s| s > 0.0),
-        "means must be finite and standard deviations positive"
-    );
-    let lo = mu
-        .iter()
-        .zip(sigma)
-        .map(|(m, s)| m - 3.5 * s)
-        .fold(f64::INFINITY, f64::min);
-    let hi = mu
-        .iter()
-        .zip(sigma)
-        .map(|(m, s)| m + 3.5 * s)
-        .fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = mixture_span(mu, sigma)?;
     let xs: Vec<f64> = (0..=400)
         .map(|i| lo + (hi - lo) * i as f64 / 400.0)
         .collect();
