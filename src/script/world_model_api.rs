@@ -317,6 +317,22 @@ fn rows(t: tch::Tensor, rank: usize) -> tch::Tensor {
     }
 }
 
+/// The world-model loss terms of one batch as a script map (eq. 16's
+/// reconstruction, reward and KL parts, and their total).
+fn loss_terms(s: &crate::world_model::TrainStats) -> Map {
+    let mut map = Map::new();
+    for (k, v) in [
+        ("loss", s.loss),
+        ("recon_log_lik", s.recon_log_lik),
+        ("reward_log_lik", s.reward_log_lik),
+        ("kl", s.kl),
+        ("kl_clamped", s.kl_clamped),
+    ] {
+        map.insert(k.into(), Dynamic::from_float(v));
+    }
+    map
+}
+
 #[export_module]
 pub mod world_model_module {
     use super::*;
@@ -355,18 +371,8 @@ pub mod world_model_module {
             let out = model.train_step(&batch).map_err(anyhow_err)?;
             (out, model.updates())
         };
-        let s = out.stats;
-        let mut map = Map::new();
-        for (k, v) in [
-            ("loss", s.loss),
-            ("recon_log_lik", s.recon_log_lik),
-            ("reward_log_lik", s.reward_log_lik),
-            ("kl", s.kl),
-            ("kl_clamped", s.kl_clamped),
-            ("grad_norm", s.grad_norm),
-        ] {
-            map.insert(k.into(), Dynamic::from_float(v));
-        }
+        let mut map = loss_terms(&out.stats);
+        map.insert("grad_norm".into(), Dynamic::from_float(out.stats.grad_norm));
         map.insert("updates".into(), Dynamic::from_int(updates));
         map.insert(
             "starts".into(),
@@ -380,17 +386,7 @@ pub mod world_model_module {
     pub fn evaluate(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
         let batch = batch_from_map(&batch)?;
         let s = wm.borrow()?.evaluate(&batch).map_err(anyhow_err)?;
-        let mut map = Map::new();
-        for (k, v) in [
-            ("loss", s.loss),
-            ("recon_log_lik", s.recon_log_lik),
-            ("reward_log_lik", s.reward_log_lik),
-            ("kl", s.kl),
-            ("kl_clamped", s.kl_clamped),
-        ] {
-            map.insert(k.into(), Dynamic::from_float(v));
-        }
-        Ok(map)
+        Ok(loss_terms(&s))
     }
     /// The posterior states (a Latent) of the latest `train_step`, or `()` before the first.
     #[rhai_fn(pure)]
