@@ -3,6 +3,8 @@
 //
 //   drive run scripts/bandit.rhai                       # 50 seeds x 1000 steps
 //   drive run scripts/bandit.rhai --set seeds=5 --set steps=200
+//   drive run scripts/bandit.rhai --set critic=adam --set critic_lr=0.2
+//   drive run scripts/bandit.rhai --set regularizer=false   # J_KL2 off (Fig. 4a's ablation)
 //
 // Writes bandit.png (average adjusted regret per step, eq. 28; proportion of
 // the optimal arm a_4; visitation of every arm) into the run directory and
@@ -12,18 +14,17 @@ let seeds = setting("seeds", 50);
 let steps = setting("steps", 1000);
 let epsilon = setting("epsilon", 0.1);
 let first_seed = setting("first_seed", 0);
-// DRIVE's learner settings (defaults of `bandit_experiment`).
-let actor_lr = setting("actor_lr", 0.05);
-let critic_lr = setting("critic_lr", 0.05);
-let updates = setting("updates_per_step", 1);
-let init_mean = setting("value_init_mean", 0.0);
-let init_std = setting("value_init_std", 1.0);
-let all_arms = setting("critic_all_arms", false);
 
-let drive = bandit_experiment(#{method: "drive", seeds: seeds, steps: steps, first_seed: first_seed,
-                               utility: utility("exp"), actor_lr: actor_lr, critic_lr: critic_lr,
-                               updates_per_step: updates, value_init_mean: init_mean,
-                               value_init_std: init_std, critic_all_arms: all_arms});
+// DRIVE's learner settings: only those given with --set are passed, the rest
+// keep the defaults of `bandit_experiment` (see `drive doc`).
+let cfg = #{method: "drive", seeds: seeds, steps: steps, first_seed: first_seed,
+            utility: utility("exp")};
+for key in ["actor_lr", "critic", "critic_lr", "updates_per_step", "value_init_mean",
+            "value_init_std", "min_std", "quadrature_nodes", "regularizer", "critic_all_arms"] {
+    let v = setting(key, ());
+    if v != () { cfg[key] = v; }
+}
+let drive = bandit_experiment(cfg);
 let greedy = bandit_experiment(#{method: "greedy", seeds: seeds, steps: steps, first_seed: first_seed,
                                 epsilon: epsilon});
 

@@ -11,7 +11,7 @@ use super::utility_api::UtilityHandle;
 use super::world_model_api::{anyhow_err, err, Options};
 use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
 use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
-use crate::behavior::bandit::DriveBanditConfig;
+use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};
 use crate::behavior::utility::Utility;
 use rhai::plugin::*;
 use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, NativeCallContext, TypeBuilder};
@@ -29,8 +29,10 @@ impl CustomType for BanditResult {
     }
 }
 
-const KEYS: [&str; 14] = [
+const KEYS: [&str; 16] = [
+    "critic",
     "critic_all_arms",
+    "regularizer",
     "method",
     "seeds",
     "first_seed",
@@ -61,11 +63,15 @@ pub mod bandit_module {
 
     /// Runs the 6-armed truncated-Normal bandit of App. C.3 for many seeds at once.
     /// Keys: `method` "drive" (DRIVE's bound with categorical posterior and policy, a Normal
-    /// p_psi(U|a) per arm, q(U|a) from the observed rewards) or "greedy" (epsilon-greedy over
-    /// sample means); `seeds` 50, `first_seed` 0, `steps` 1000, `epsilon` 0.1 (greedy),
-    /// `utility` (the likelihood model of J_U, default exp), and DRIVE's `actor_lr` 0.05,
-    /// `critic_lr` 0.05, `updates_per_step` 1, `value_init_mean` 0, `value_init_std` 1,
-    /// `min_std` 0.01, `quadrature_nodes` 32, `critic_all_arms` false (true: fit p_psi on every
+    /// p_psi(U|a) per arm, q(U|a) the Normal fitted to the arm's observed rewards) or "greedy"
+    /// (epsilon-greedy over sample means); `seeds` 50, `first_seed` 0, `steps` 1000, `epsilon`
+    /// 0.1 (greedy), `utility` (the likelihood model of J_U, default exp), and DRIVE's
+    /// `actor_lr` 0.05 (Adam on the logits, eq. 14), `critic` "exact" (p_psi set to the
+    /// minimiser of eq. 13, q(U|a), after each update) or "adam" (one Adam step on eq. 13 at
+    /// `critic_lr` 0.05), `updates_per_step` 1, `value_init_mean` 5.5 and `value_init_std`
+    /// 2.598 (the uniform law on the reward range [1, 10]), `min_std` 0.01,
+    /// `quadrature_nodes` 32, `regularizer` true (false: drop J_KL2 from eq. 14, the ablation
+    /// of Fig. 4a), `critic_all_arms` false (adam critic only; true: fit p_psi on every
     /// pulled arm equally instead of weighting by q_phi as the bound does).
     #[rhai_fn(return_raw)]
     pub fn bandit_experiment(
@@ -92,6 +98,8 @@ pub mod bandit_module {
             epsilon: o.float("epsilon", d.epsilon)?,
             drive: DriveBanditConfig {
                 actor_lr: o.float("actor_lr", dd.actor_lr)?,
+                critic: CriticUpdate::parse(&o.string("critic", dd.critic.name())?)
+                    .map_err(anyhow_err)?,
                 critic_lr: o.float("critic_lr", dd.critic_lr)?,
                 updates_per_step: count("updates_per_step", dd.updates_per_step)?,
                 value_init_mean: o.float("value_init_mean", dd.value_init_mean)?,
@@ -100,6 +108,7 @@ pub mod bandit_module {
                 quadrature_nodes: o.int("quadrature_nodes", dd.quadrature_nodes)?,
                 adam_eps: dd.adam_eps,
                 critic_all_arms: o.bool("critic_all_arms", dd.critic_all_arms)?,
+                regularizer: o.bool("regularizer", dd.regularizer)?,
             },
         };
         let utility = match o.get("utility") {
