@@ -37,7 +37,7 @@ fn bandit_script_small() {
 }
 
 /// The full Fig. 3 run (50 seeds x 1000 steps); not a test, run on demand:
-/// `DRIVE_BANDIT_DIR=runs/bandit DRIVE_BANDIT_SET="critic_lr=0.5" cargo test --test learner_scripts -- --ignored bandit_script_full --nocapture`.
+/// `DRIVE_BANDIT_DIR=runs/bandit DRIVE_BANDIT_SET="critic=adam critic_lr=0.2" cargo test --test learner_scripts -- --ignored bandit_script_full --nocapture`.
 #[test]
 #[ignore]
 fn bandit_script_full() {
@@ -48,6 +48,63 @@ fn bandit_script_full() {
     let sets = std::env::var("DRIVE_BANDIT_SET").unwrap_or_default();
     let sets: Vec<&str> = sets.split_whitespace().collect();
     let _ = run_script("scripts/bandit.rhai", &sets, &dir);
+}
+
+/// Eq. 28 end to end: the experiment's average adjusted regret is, for both
+/// methods, the mean over seeds of the environment's own `rho(T) / T` for the
+/// arms each seed pulled, at every step.
+#[test]
+fn bandit_average_regret_is_eq_28() {
+    use drive::behavior::bandit::experiment::{run, ExperimentConfig, Method};
+    use drive::env::bandit::Bandit;
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    for method in [Method::Drive, Method::Greedy] {
+        let cfg = ExperimentConfig {
+            method,
+            seeds: 3,
+            first_seed: 5,
+            steps: 40,
+            ..Default::default()
+        };
+        let r = run(&cfg, &drive::behavior::utility::Utility::Exp).unwrap();
+        for t in [0, 9, 39] {
+            let want: f64 = r
+                .arms
+                .iter()
+                .map(|pulls| {
+                    Bandit::paper(0).cumulative_regret(&pulls[..=t]).unwrap() / (t + 1) as f64
+                })
+                .sum::<f64>()
+                / 3.0;
+            let got = r.average_regret[t];
+            assert!((got - want).abs() < 1e-9, "{method:?} step {t}: {got} vs {want}");
+        }
+        let visits: f64 = r.visitation.iter().map(|v| v[39]).sum();
+        assert!((visits - 1.0).abs() < 1e-9);
+    }
+}
+
+/// A short DRIVE run concentrates on the optimal arm a_4: over 10 seeds x 300
+/// steps, a_4 takes the majority of the last 100 pulls (uniform play gives
+/// 1/6; the earlier learner, whose p_psi started at 0, gave 0). Ten disjoint
+/// seed sets (first_seed 0, 10, .., 90) gave 0.66 to 0.96, so the bound 0.5
+/// is not tuned to this seed set.
+#[test]
+fn bandit_drive_short_run_prefers_the_optimal_arm() {
+    use drive::behavior::bandit::experiment::{run, ExperimentConfig, ExperimentResult, Method};
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = ExperimentConfig {
+        method: Method::Drive,
+        seeds: 10,
+        steps: 300,
+        ..Default::default()
+    };
+    let r = run(&cfg, &drive::behavior::utility::Utility::Exp).unwrap();
+    let share = ExperimentResult::tail_mean(&r.optimal_action, 100);
+    assert!(share > 0.5, "a_4 share of the last 100 pulls: {share}");
+    // The same seeds give the same run.
+    let again = run(&cfg, &drive::behavior::utility::Utility::Exp).unwrap();
+    assert_eq!(r.arms, again.arms);
 }
 
 /// `drive doc` documents every learner function, and says for each utility

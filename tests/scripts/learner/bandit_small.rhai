@@ -20,6 +20,13 @@ let u = bandit_experiment(#{method: "drive", seeds: 2, steps: 10, utility: utili
 assert_eq(u.average_regret.len(), 10);
 assert_err(|| bandit_experiment(#{method: "ucb"}), "unknown method");
 assert_err(|| bandit_experiment(#{seeds: 0}), "seeds");
-// the critic variant that fits every pulled arm runs the same curves
-let all = bandit_experiment(#{method: "drive", seeds: 2, steps: 10, critic_all_arms: true});
+// the Adam critic (also fitting every pulled arm) and the no-regularizer
+// ablation run the same curves
+let all = bandit_experiment(#{method: "drive", seeds: 2, steps: 10, critic: "adam", critic_lr: 0.1,
+                              critic_all_arms: true});
 assert_eq(all.visitation.len(), 6);
+let plain = bandit_experiment(#{method: "drive", seeds: 2, steps: 10, regularizer: false});
+assert_eq(plain.average_regret.len(), 10);
+assert_err(|| bandit_experiment(#{critic: "sgd"}), "unknown critic");
+assert_err(|| bandit_experiment(#{critic: "exact", value_init_std: 0.0}), "value_init_std");
+assert_err(|| bandit_experiment(#{regularizer: 1}), "bool");
