@@ -77,7 +77,10 @@ fn bandit_average_regret_is_eq_28() {
                 .sum::<f64>()
                 / 3.0;
             let got = r.average_regret[t];
-            assert!((got - want).abs() < 1e-9, "{method:?} step {t}: {got} vs {want}");
+            assert!(
+                (got - want).abs() < 1e-9,
+                "{method:?} step {t}: {got} vs {want}"
+            );
         }
         let visits: f64 = r.visitation.iter().map(|v| v[39]).sum();
         assert!((visits - 1.0).abs() < 1e-9);

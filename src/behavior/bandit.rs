@@ -450,7 +450,8 @@ impl DriveBandit {
     pub fn terms(&self, utility: &dyn LogUtility) -> Result<BanditTerms> {
         let (q_mean, q_std, seen) = self.target_moments();
         let q = self.posterior_logits.softmax(-1, Kind::Float);
-        let kl1 = categorical_kl(&self.posterior_logits, &self.policy_logits); // J_KL1, eq. 9
+        // J_KL1, eq. 9.
+        let kl1 = categorical_kl(&self.posterior_logits, &self.policy_logits);
         // E_{q(U|a)}[log u(U)] on the nodes: U = mean + std * node, [runs, arms, nodes].
         let returns = q_mean.unsqueeze(-1) + q_std.unsqueeze(-1) * self.nodes.view([1, 1, -1]);
         let log_u = utility
@@ -714,16 +715,23 @@ mod tests {
         let (qm, qs) = ([2.0, 5.0, m0], [1.0, s0, s0]);
         let kl1: f64 = (0..3).map(|a| q[a] * (q[a] / p[a]).ln()).sum();
         let j_u: f64 = (0..3).map(|a| q[a] * qm[a]).sum(); // u = exp: E_q[U]
-        let kl2: f64 = (0..3).map(|a| q[a] * normal_kl_f64(qm[a], qs[a], m0, s0)).sum();
+        let kl2: f64 = (0..3)
+            .map(|a| q[a] * normal_kl_f64(qm[a], qs[a], m0, s0))
+            .sum();
         // eq. 13 over the pulled arms 0 and 1.
         let ce: f64 = (0..2)
             .map(|a| {
-                q[a] * (s0.ln() + HALF_LN_2PI + (qs[a].powi(2) + (qm[a] - m0).powi(2)) / (2.0 * s0 * s0))
+                q[a] * (s0.ln()
+                    + HALF_LN_2PI
+                    + (qs[a].powi(2) + (qm[a] - m0).powi(2)) / (2.0 * s0 * s0))
             })
             .sum();
         let close = |got: &Tensor, want: f64, what: &str| {
             let g = values(got)[0];
-            assert!((g - want).abs() < 1e-4 * (1.0 + want.abs()), "{what}: {g} vs {want}");
+            assert!(
+                (g - want).abs() < 1e-4 * (1.0 + want.abs()),
+                "{what}: {g} vs {want}"
+            );
         };
         close(&t.kl1, kl1, "kl1");
         close(&t.j_u, j_u, "j_u");
@@ -754,7 +762,11 @@ mod tests {
         let (g_phi, g_theta) = (values(&phi.grad()), values(&theta.grad()));
         for a in 0..3 {
             let want = q[a] * (h[a] - mean_h);
-            assert!((g_phi[a] - want).abs() < 1e-4, "phi[{a}]: {} vs {want}", g_phi[a]);
+            assert!(
+                (g_phi[a] - want).abs() < 1e-4,
+                "phi[{a}]: {} vs {want}",
+                g_phi[a]
+            );
             assert!((g_theta[a] - (p[a] - q[a])).abs() < 1e-5, "theta[{a}]");
         }
         // p_psi is held fixed in eq. 14: only eq. 13 moves it.
@@ -772,7 +784,10 @@ mod tests {
         let (mean, std) = d.value_dist();
         let (mean, std) = (values(&mean), values(&std));
         for (a, (m, s)) in [(2.0, 1.0), (5.0, s0), (m0, s0)].iter().enumerate() {
-            assert!((mean[a] - m).abs() < 1e-5 && (std[a] - s).abs() < 1e-5, "arm {a}");
+            assert!(
+                (mean[a] - m).abs() < 1e-5 && (std[a] - s).abs() < 1e-5,
+                "arm {a}"
+            );
         }
         // At the minimiser the value loss has no gradient and KL2 vanishes.
         let t = d.terms(&Utility::Exp).unwrap();
@@ -780,7 +795,11 @@ mod tests {
         t.value_loss.sum(Kind::Float).backward();
         let [_, _, mean, log_std] = d.parameters();
         for g in [mean.grad(), log_std.grad()] {
-            assert!(values(&g).iter().all(|v| v.abs() < 1e-5), "{:?}", values(&g));
+            assert!(
+                values(&g).iter().all(|v| v.abs() < 1e-5),
+                "{:?}",
+                values(&g)
+            );
         }
     }
 
@@ -818,7 +837,10 @@ mod tests {
         let mut on = learner(DriveBanditConfig::default());
         off.set_logits(&logits(&PHI), &logits(&THETA)).unwrap();
         on.set_logits(&logits(&PHI), &logits(&THETA)).unwrap();
-        let (a, b) = (off.terms(&Utility::Exp).unwrap(), on.terms(&Utility::Exp).unwrap());
+        let (a, b) = (
+            off.terms(&Utility::Exp).unwrap(),
+            on.terms(&Utility::Exp).unwrap(),
+        );
         assert_eq!(values(&a.kl2), vec![0.0]);
         assert!(values(&b.kl2)[0] > 0.0);
         assert_eq!(values(&a.j_u), values(&b.j_u));
@@ -849,7 +871,11 @@ mod tests {
         assert!(d.observe(&[3], &[1.0]).is_err());
         assert!(d.observe(&[0], &[f64::NAN]).is_err());
         assert!(d.observe(&[0, 1], &[1.0, 2.0]).is_err());
-        assert_eq!(d.stats().counts(), &[0.0; 3], "a rejected batch records nothing");
+        assert_eq!(
+            d.stats().counts(),
+            &[0.0; 3],
+            "a rejected batch records nothing"
+        );
         assert!(DriveBandit::new(1, &[0], DriveBanditConfig::default()).is_err());
         let bad = DriveBanditConfig {
             value_init_std: 0.001,
