@@ -17,7 +17,8 @@
 //!   "model" of the one-state world, the Normal fitted by maximum likelihood
 //!   to the rewards observed on arm `a` (what the world model's Normal reward
 //!   head is in the full algorithm): eq. 12 with the sample mean and the
-//!   sample variance. Where the data cannot give a moment (no pull yet: both;
+//!   maximum-likelihood variance (the population variance, as eq. 12's
+//!   variance over trajectories in `objective.rs`). Where the data cannot give a moment (no pull yet: both;
 //!   one pull: the spread) it comes from `p_psi` itself, the zero-step
 //!   bootstrap of eq. 11.
 //! - `J_U = E_{q_phi} E_{q(U|a)}[log u(U)]` (eqs. 9-10), on fixed Normal
@@ -63,6 +64,13 @@ pub enum CriticUpdate {
     /// eq. 13 over a table, for any positive weight `q_phi(a)`, i.e. the
     /// value optimiser run to convergence. `J_KL2` is then the divergence
     /// of the new target from the fit made before the last reward came in.
+    ///
+    /// The default because a slow critic turns `J_KL2` against the optimal
+    /// arm: `KL(q || p)` grows like `ln(std_p / std_q)` while `p_psi` is
+    /// wider than the target, and a_4's target std is 0.06 against the
+    /// prior's 2.6, so the posterior leaves a_4 before an Adam critic has
+    /// shrunk its std (measured, 50 seeds x 1000 steps: Adam at 0.05 puts
+    /// 0.0 of the last 100 pulls on a_4, at 0.2 about half).
     Exact,
     /// One Adam step on eq. 13 per update (learning rate `critic_lr`), the
     /// log-stds projected back onto `std >= min_std` after each step.
@@ -110,8 +118,8 @@ pub struct DriveBanditConfig {
     /// Adam learning rate of the value table `psi` (eq. 13), for
     /// [`CriticUpdate::Adam`] only.
     pub critic_lr: f64,
-    /// Gradient updates after each pull: one, as Algorithm 1 runs one
-    /// behavior update per batch of fresh data.
+    /// Updates (eq. 14, then eq. 13) after each pull; one by default, the
+    /// pull being the only new data (there is no replay to resample).
     pub updates_per_step: usize,
     /// Initial mean of every `p_psi(U|a)`; by default the middle of the
     /// paper's reward range (see [`reward_range_prior`]).
