@@ -89,9 +89,10 @@ fn bandit_average_regret_is_eq_28() {
 
 /// A short DRIVE run concentrates on the optimal arm a_4: over 10 seeds x 300
 /// steps, a_4 takes the majority of the last 100 pulls (uniform play gives
-/// 1/6; the earlier learner, whose p_psi started at 0, gave 0). Ten disjoint
-/// seed sets (first_seed 0, 10, .., 90) gave 0.66 to 0.96, so the bound 0.5
-/// is not tuned to this seed set.
+/// 1/6; the earlier learner, whose p_psi started at N(0, 1) and followed
+/// eq. 13 by Adam, put 0.0002 of the last 100 of 1000 pulls there). Ten
+/// disjoint seed sets (first_seed 0, 10, .., 90) gave 0.66 to 0.96, so the
+/// bound 0.5 is not tuned to this seed set.
 #[test]
 fn bandit_drive_short_run_prefers_the_optimal_arm() {
     use drive::behavior::bandit::experiment::{run, ExperimentConfig, ExperimentResult, Method};
