@@ -431,6 +431,59 @@ pub mod world_model_module {
         map.insert("prior_std".into(), Dynamic::from(batch_major(&o.prior.std)));
         Ok(map)
     }
+    /// Open-loop prediction on a replay batch (what imagination sees): the posterior over the
+    /// first `context` steps, then prior steps under the batch's own actions. Returns Tensors
+    /// `reward_pred` and `reward` [B, L-context], `obs_pred` and `obs` [B, L-context, ..]
+    /// (pixels in the normalised space `x / 255 - 0.5`), and floats `reward_mse` (mean squared
+    /// reward error) and `obs_mse` (squared error summed over the observation, mean over steps),
+    /// also per open-loop step `k` as the arrays `reward_mse_by_step` and `obs_mse_by_step`.
+    #[rhai_fn(return_raw)]
+    pub fn open_loop(
+        wm: &mut WorldModelHandle,
+        batch: Map,
+        context: INT,
+    ) -> Result<Map, Box<EvalAltResult>> {
+        let batch = batch_from_map(&batch)?;
+        let o = wm
+            .borrow_mut()?
+            .open_loop(&batch, context)
+            .map_err(anyhow_err)?;
+        let reward_err = (&o.reward_pred - &o.reward).square(); // [K, B]
+        let obs_err = (&o.obs_pred - &o.obs)
+            .square()
+            .flatten(2, -1)
+            .sum_dim_intlist(-1, false, None); // [K, B]
+        let by_step = |t: &tch::Tensor| -> rhai::Array {
+            Vec::<f64>::try_from(t.mean_dim(1, false, tch::Kind::Double))
+                .unwrap_or_default()
+                .into_iter()
+                .map(Dynamic::from_float)
+                .collect()
+        };
+        let scalar = |t: &tch::Tensor| t.mean(tch::Kind::Double).double_value(&[]);
+        let mut map = Map::new();
+        map.insert(
+            "reward_mse".into(),
+            Dynamic::from_float(scalar(&reward_err)),
+        );
+        map.insert("obs_mse".into(), Dynamic::from_float(scalar(&obs_err)));
+        map.insert(
+            "reward_mse_by_step".into(),
+            Dynamic::from_array(by_step(&reward_err)),
+        );
+        map.insert(
+            "obs_mse_by_step".into(),
+            Dynamic::from_array(by_step(&obs_err)),
+        );
+        map.insert(
+            "reward_pred".into(),
+            Dynamic::from(batch_major(&o.reward_pred)),
+        );
+        map.insert("reward".into(), Dynamic::from(batch_major(&o.reward)));
+        map.insert("obs_pred".into(), Dynamic::from(batch_major(&o.obs_pred)));
+        map.insert("obs".into(), Dynamic::from(batch_major(&o.obs)));
+        Ok(map)
+    }
     /// The zero latent state of `n` environments (before their first observation).
     #[rhai_fn(return_raw)]
     pub fn init_state(

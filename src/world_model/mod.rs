@@ -9,5 +9,5 @@ pub mod model;
 pub mod rssm;
 
 pub use config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
-pub use model::{Batch, TrainOutput, TrainStats, WorldModel};
+pub use model::{Batch, OpenLoop, TrainOutput, TrainStats, WorldModel};
 pub use rssm::{NormalStats, Observed, Rssm};

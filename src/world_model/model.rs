@@ -49,6 +49,19 @@ pub struct TrainStats {
     pub grad_norm: f64,
 }
 
+/// The result of [`WorldModel::open_loop`], time-major `[L - context, B, ..]`.
+#[derive(Debug)]
+pub struct OpenLoop {
+    /// Reward means predicted by prior steps under the batch's actions.
+    pub reward_pred: Tensor,
+    /// The batch's rewards for the same steps.
+    pub reward: Tensor,
+    /// Decoded observations of the prior states.
+    pub obs_pred: Tensor,
+    /// The batch's (preprocessed) observations for the same steps.
+    pub obs: Tensor,
+}
+
 /// The result of [`WorldModel::train_step`].
 #[derive(Debug)]
 pub struct TrainOutput {
@@ -456,6 +469,48 @@ impl WorldModel {
             },
             Tensor::stack(&acts, 0),
         ))
+    }
+
+    /// Open-loop prediction, the usual check of what imagination sees: the
+    /// posterior over the first `context` steps of `batch`, then prior steps
+    /// under the batch's own actions for the rest. Returns the predicted
+    /// reward means `[L - context, B]` and decoded observations `[L - context,
+    /// B, ..]` (normalised space for pixels), beside the batch's rewards and
+    /// preprocessed observations for those steps. No gradients; reseeds
+    /// libtorch from its own counter.
+    pub fn open_loop(&mut self, batch: &Batch, context: i64) -> Result<OpenLoop> {
+        let (steps, size) = self.check_sequence(&batch.obs, &batch.actions)?;
+        ensure!(
+            context >= 1 && context < steps,
+            "world model open_loop: context must be in 1..{steps} (the sequence length), got {context}"
+        );
+        let x = self.preprocess(&batch.obs)?;
+        let actions = batch.actions.to_device(self.device).to_kind(Kind::Float);
+        self.counters.seed_next("wm_observe");
+        Ok(tch::no_grad(|| {
+            let obs = self.observe_preprocessed(
+                &x.narrow(0, 0, context),
+                &actions.narrow(0, 0, context),
+                size,
+            );
+            let (mut h, mut s) = (obs.beliefs.get(context - 1), obs.stochs.get(context - 1));
+            let mut features = Vec::new();
+            for t in context..steps {
+                (h, s, _) = self.rssm.img_step(&h, &s, &actions.get(t));
+                features.push(Tensor::cat(&[&h, &s], -1));
+            }
+            let features = Tensor::stack(&features, 0);
+            OpenLoop {
+                reward_pred: self.reward_mean(&features),
+                reward: batch
+                    .rewards
+                    .to_device(self.device)
+                    .to_kind(Kind::Float)
+                    .narrow(0, context, steps - context),
+                obs_pred: self.decode_sequence(&features),
+                obs: x.narrow(0, context, steps - context),
+            }
+        }))
     }
 
     fn losses(&self, batch: &Batch) -> Result<(Losses, Observed)> {
