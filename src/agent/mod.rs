@@ -338,22 +338,27 @@ impl Agent {
 
         let mut state = starts.repeat(n);
         let mut action = first_action.repeat([n, 1]);
-        let mut rewards = Vec::with_capacity(horizon as usize);
+        // Rewards r_{t+k} come from x_{t+k}, k < H (Algorithm 1). Their
+        // features are kept and the reward head runs once on all of them:
+        // one large product instead of H small ones.
+        let mut reward_features = Vec::with_capacity(horizon as usize);
+        let mut features = state.features();
         let mut policy_entropy = Vec::with_capacity(horizon as usize);
         for _ in 0..horizon {
-            let (reward_mean, reward_std) = world.reward(&state.features());
-            rewards.push(if cfg.sample_rewards {
-                &reward_mean + &reward_std * reward_std.randn_like()
-            } else {
-                reward_mean
-            });
+            reward_features.push(features);
             state = world.img_step(&state, &action);
-            let policy = self.policy_dist(&state.features());
+            features = state.features();
+            let policy = self.policy_dist(&features);
             policy_entropy.push(policy.entropy().sum_dim_intlist(-1, false, None));
             action = policy.rsample();
         }
-        let reward_sum = objective::discounted_reward_sum(&Tensor::stack(&rewards, 0), cfg.gamma)
-            .reshape([n, batch]);
+        let (reward_mean, reward_std) = world.reward(&Tensor::stack(&reward_features, 0));
+        let rewards = if cfg.sample_rewards {
+            &reward_mean + &reward_std * reward_std.randn_like()
+        } else {
+            reward_mean
+        };
+        let reward_sum = objective::discounted_reward_sum(&rewards, cfg.gamma).reshape([n, batch]);
         Ok(Imagination {
             start_features,
             first_action,
@@ -361,7 +366,7 @@ impl Agent {
             first_entropy,
             policy_entropy: Tensor::stack(&policy_entropy, 0),
             reward_sum,
-            last_features: state.features(),
+            last_features: features,
             last_action: action,
         })
     }
