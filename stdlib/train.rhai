@@ -59,6 +59,7 @@ fn defaults() {
         steps: 1000000,           // env steps to train for
         episode_steps: 1000,      // env steps per episode (DMC's time limit)
         prefill: 5000,            // random env steps before the first update
+        pretrain: 0,              // world-model-only updates after the prefill, before behavior learning starts
         train_every: 1000,        // env steps between training phases ...
         train_steps: 100,         // ... of this many updates
         batch: 50,                // B sequences ...
@@ -200,6 +201,7 @@ private fn fresh_counters(cfg) {
         episodes: 0,
         updates: 0,
         pending_updates: 0,
+        pretrain_left: cfg.pretrain,
         next_train: cfg.prefill,
         next_eval: cfg.eval_every,
         next_checkpoint: cfg.checkpoint_every,
@@ -242,6 +244,7 @@ fn restore(ck) {
     this.ag.load(ck.file("agent.ckpt"));
     this.rb = if this.cfg.replay_disk { ck.replay(this.run.path + "/replay") } else { ck.replay() };
     this.c = ck.json("state.json");
+    if !("pretrain_left" in this.c) { this.c.pretrain_left = 0; }   // checkpoints from before `pretrain`
     this.rng.set_state(this.c.rng_state);
     this.wall_before = this.c.wall_s;
     info(`resuming ${this.run.path} from ${ck.path}: ${this.c.env_steps} env steps, ${this.c.updates} updates`);
@@ -292,6 +295,57 @@ fn collect_episode() {
     this.show();
 }
 
+/// `cfg.pretrain` world-model-only updates once the prefill is in the
+/// replay: behavior gradients pass through the model's predictions, which
+/// are noise until it predicts rewards open loop (see `wm_openl_reward_mse`
+/// in the records). Logged as one "pretrain" record; interruptible like a
+/// training phase.
+fn pretrain_phase() {
+    let cfg = this.cfg;
+    if this.c.pretrain_left == 0 || this.c.env_steps < cfg.prefill { return; }
+    if this.c.phase == () { this.c.phase = #{ sums: #{}, done: 0, secs: 0.0 }; }
+    let t0 = timestamp();
+    let batch = ();
+    while this.c.pretrain_left > 0 {
+        if interrupted() { break; }
+        batch = this.rb.sample(cfg.batch, cfg.length);
+        let w = this.wm.train_step(batch);
+        w.remove("starts");
+        w.remove("updates");
+        this.run.check_finite(w, "world model");
+        let sums = this.c.phase.sums;
+        for k in w.keys() { let key = "wm_" + k; sums[key] = if key in sums { sums[key] + w[k] } else { 0.0 + w[k] }; }
+        this.c.phase.sums = sums;
+        this.c.phase.done += 1;
+        this.c.pretrain_left -= 1;
+    }
+    this.c.phase.secs += t0.elapsed;
+    if this.c.pretrain_left > 0 { return; }
+    this.log_phase("pretrain", batch);
+}
+
+/// Logs the running sums of a finished phase as one record of `kind`, with
+/// the open-loop reward error of the model on the phase's last `batch`.
+private fn log_phase(kind, batch) {
+    let done = this.c.phase.done;
+    let rec = #{ kind: kind, env_steps: this.c.env_steps, updates: this.c.updates };
+    let sums = this.c.phase.sums;
+    for k in sums.keys() { rec[k] = sums[k] / done; }
+    if batch != () && this.cfg.length > 1 {
+        // Posterior over the first steps, then prior steps under the replay's actions.
+        let context = if this.cfg.length > 5 { 5 } else { 1 };
+        rec.wm_openl_reward_mse = this.wm.open_loop(batch, context).reward_mse;
+    }
+    rec.spi = this.c.phase.secs / done;
+    rec.wall_s = this.wall_before + this.started.elapsed;
+    let mem = process_memory();
+    rec.rss_mib = mem.rss_mib;
+    rec.peak_mib = mem.peak_mib;
+    this.spi = rec.spi;
+    this.c.phase = ();
+    this.run.log(rec);
+}
+
 /// The pending updates of the training phases due so far. When interrupted
 /// it stops between updates; the remaining count and the running sums of the
 /// terms are counters, so the resumed run logs the same record.
@@ -304,9 +358,10 @@ fn train_phase() {
     if this.c.pending_updates == 0 { return; }
     if this.c.phase == () { this.c.phase = #{ sums: #{}, done: 0, secs: 0.0 }; }
     let t0 = timestamp();
+    let batch = ();
     while this.c.pending_updates > 0 {
         if interrupted() { break; }
-        let batch = this.rb.sample(cfg.batch, cfg.length);
+        batch = this.rb.sample(cfg.batch, cfg.length);
         let w = this.wm.train_step(batch);
         let starts = w.starts;
         w.remove("starts");
@@ -329,18 +384,7 @@ fn train_phase() {
     }
     this.c.phase.secs += t0.elapsed;
     if this.c.pending_updates > 0 { return; }
-    let done = this.c.phase.done;
-    let rec = #{ kind: "train", env_steps: this.c.env_steps, updates: this.c.updates };
-    let sums = this.c.phase.sums;
-    for k in sums.keys() { rec[k] = sums[k] / done; }
-    rec.spi = this.c.phase.secs / done;
-    rec.wall_s = this.wall_before + this.started.elapsed;
-    let mem = process_memory();
-    rec.rss_mib = mem.rss_mib;
-    rec.peak_mib = mem.peak_mib;
-    this.spi = rec.spi;
-    this.c.phase = ();
-    this.run.log(rec);
+    this.log_phase("train", batch);
 }
 
 /// `n` episodes of `m.ag` acting with its policy mean on `e` (episode seeds
@@ -479,7 +523,7 @@ fn plots() {
     }
     if has_train {
         plot_terms(m, this.run.plot_path("terms.png"), "env_steps",
-            ["wm_loss", "wm_kl", "j_u", "kl1", "kl2", "value_loss", "policy_loss", "policy_entropy", "u_mean", "u_std"]);
+            ["wm_loss", "wm_kl", "wm_openl_reward_mse", "j_u", "kl1", "kl2", "value_loss", "policy_loss", "policy_entropy", "u_mean", "u_std"]);
     }
 }
 
@@ -508,6 +552,8 @@ fn run(cfg) {
     s.show();
     let stopped = false;
     while true {
+        s.pretrain_phase();
+        if interrupted() { stopped = true; break; }
         s.train_phase();
         if interrupted() { stopped = true; break; }
         if s.c.env_steps >= s.c.next_eval {

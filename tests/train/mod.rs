@@ -85,6 +85,7 @@ pub const TINY: &[&str] = &[
     "steps=400",
     "episode_steps=100",
     "prefill=100",
+    "pretrain=5",
     "train_every=100",
     "train_steps=3",
     "batch=4",
