@@ -197,60 +197,57 @@ pub fn main() -> i32 {
     }
 }
 
+/// Builds the script runtime for `script` from `opts` on a large stack and
+/// hands it to `body`, whose value is the exit status; bad options exit 2.
+fn with_runtime(
+    opts: ScriptOpts,
+    script: std::path::PathBuf,
+    body: impl FnOnce(Runtime, &std::path::Path) -> i32 + Send + 'static,
+) -> anyhow::Result<i32> {
+    opts.prepare()?;
+    Ok(crate::runtime::with_large_stack(move || {
+        match opts.runtime_options(Some(&script)) {
+            Ok(options) => body(Runtime::new(options), &script),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                2
+            }
+        }
+    }))
+}
+
 /// Runs one command; `Err` is a usage problem (exit 2), script errors come
 /// back as their exit status.
 fn dispatch(command: Command) -> anyhow::Result<i32> {
     match command {
-        Command::Run { script, opts } => {
-            opts.prepare()?;
-            Ok(crate::runtime::with_large_stack(move || {
-                let options = match opts.runtime_options(Some(&script)) {
-                    Ok(options) => options,
-                    Err(e) => {
-                        eprintln!("error: {e:#}");
-                        return 2;
-                    }
-                };
-                let started = std::time::Instant::now();
-                let rt = Runtime::new(options);
-                let result = rt.run_file(&script);
-                tracing::debug!("{} finished in {:.1?}", script.display(), started.elapsed());
-                match result {
-                    Ok(_) => 0,
-                    Err(e) => {
-                        eprintln!("{e}");
-                        e.exit_code()
-                    }
+        Command::Run { script, opts } => with_runtime(opts, script, |rt, script| {
+            let started = std::time::Instant::now();
+            let result = rt.run_file(script);
+            tracing::debug!("{} finished in {:.1?}", script.display(), started.elapsed());
+            match result {
+                Ok(_) => 0,
+                Err(e) => {
+                    eprintln!("{e}");
+                    e.exit_code()
                 }
-            }))
-        }
+            }
+        }),
         Command::Check { script, opts } => {
-            opts.prepare()?;
-            Ok(crate::runtime::with_large_stack(move || {
-                let options = match opts.runtime_options(Some(&script)) {
-                    Ok(options) => options,
-                    Err(e) => {
-                        eprintln!("error: {e:#}");
-                        return 2;
-                    }
-                };
-                let rt = Runtime::new(options);
-                match rt.check_file(&script) {
-                    Ok(files) => {
-                        println!(
-                            "ok: {} ({} file{} compiled)",
-                            script.display(),
-                            files.len(),
-                            if files.len() == 1 { "" } else { "s" }
-                        );
-                        0
-                    }
-                    Err(e) => {
-                        eprintln!("{e}");
-                        e.exit_code()
-                    }
+            with_runtime(opts, script, |rt, script| match rt.check_file(script) {
+                Ok(files) => {
+                    println!(
+                        "ok: {} ({} file{} compiled)",
+                        script.display(),
+                        files.len(),
+                        if files.len() == 1 { "" } else { "s" }
+                    );
+                    0
                 }
-            }))
+                Err(e) => {
+                    eprintln!("{e}");
+                    e.exit_code()
+                }
+            })
         }
         Command::Repl { script, opts } => {
             opts.prepare()?;
