@@ -80,24 +80,28 @@ pub fn parse_args(args: &[String]) -> Result<BenchOptions> {
     Ok(o)
 }
 
-/// CPU seconds used so far by this process's live threads (llvmpipe's
-/// rasteriser threads included), from `/proc/self/task/*/schedstat`
-/// (nanoseconds, unlike the 10 ms ticks of `/proc/self/stat`). Threads live
-/// through a timed run, so differences over one are exact.
+/// CPU seconds (user + system) used so far by the whole process, every
+/// thread included (llvmpipe's rasteriser threads too), also those that
+/// have exited: `getrusage(RUSAGE_SELF)`, microsecond resolution.
 pub fn process_cpu_seconds() -> f64 {
-    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+    rusage_seconds(libc::RUSAGE_SELF)
+}
+
+/// CPU seconds used so far by the calling thread alone
+/// (`getrusage(RUSAGE_THREAD)`): for figures that other threads of the
+/// process (test harness, renderer) must not disturb.
+pub fn thread_cpu_seconds() -> f64 {
+    rusage_seconds(libc::RUSAGE_THREAD)
+}
+
+fn rusage_seconds(who: libc::c_int) -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(who, &mut usage) } != 0 {
         return f64::NAN;
-    };
-    let mut ns = 0u64;
-    for task in tasks.flatten() {
-        let text = std::fs::read_to_string(task.path().join("schedstat")).unwrap_or_default();
-        ns += text
-            .split_whitespace()
-            .next()
-            .and_then(|v| v.parse::<u64>().ok())
-            .unwrap_or(0);
     }
-    ns as f64 * 1e-9
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(usage.ru_utime) + secs(usage.ru_stime)
 }
 
 /// A measured rate: steps per wall-clock second and per CPU second.
@@ -107,13 +111,27 @@ pub struct Rate {
     pub cpu: f64,
 }
 
-/// Control steps per second of `steps` random actions, rendering a
-/// `size` x `size` pixel observation each step when `pixels`.
-pub fn rust_rate(task: &str, steps: usize, pixels: bool, size: usize) -> Result<Rate> {
+/// What a timed run steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Workload {
+    /// `env.step` with the observation dict, as dm_control's `env.step`.
+    Env,
+    /// `env.step` plus a `size` x `size` pixel observation.
+    Pixels,
+    /// MuJoCo alone: write the control, then dm_control's stepping rule
+    /// (`mj_step2`, `mj_step` x (n - 1), `mj_step1`), no task code. An
+    /// episode restarts where `env.step` would (every `step_limit + 1`
+    /// calls), so both loops see the same states. The floor under any
+    /// binding's control step.
+    Physics,
+}
+
+/// Control steps per second of `steps` random actions.
+pub fn rust_rate(task: &str, steps: usize, workload: Workload, size: usize) -> Result<Rate> {
     let mut env = dmc::make(
         task,
         DmcOptions {
-            obs: if pixels {
+            obs: if workload == Workload::Pixels {
                 ObsMode::Pixels
             } else {
                 ObsMode::Dict
@@ -141,13 +159,27 @@ pub fn rust_rate(task: &str, steps: usize, pixels: bool, size: usize) -> Result<
         env.step(a)?;
     }
     env.reset()?;
+    let n_sub_steps = env.n_sub_steps();
+    // `env.step` starts a new episode on the call after the last step.
+    let cycle = env.step_limit().ceil() as usize + 1;
     let (start, cpu) = (Instant::now(), process_cpu_seconds());
-    for a in &actions {
-        std::hint::black_box(env.step(a)?);
+    if workload == Workload::Physics {
+        for (i, a) in actions.iter().enumerate() {
+            if i % cycle == cycle - 1 {
+                env.reset()?;
+            } else {
+                let physics = env.physics_mut();
+                physics.set_control(a)?;
+                physics.step(n_sub_steps)?;
+            }
+        }
+    } else {
+        for a in &actions {
+            std::hint::black_box(env.step(a)?);
+        }
     }
     let wall = steps as f64 / start.elapsed().as_secs_f64();
     let cpu_used = process_cpu_seconds() - cpu;
-    // Tick resolution is 10 ms: a run too short to tick reports no CPU rate.
     let cpu = if cpu_used > 0.0 {
         steps as f64 / cpu_used
     } else {
@@ -172,8 +204,16 @@ fn python() -> Result<PathBuf> {
     Ok(p)
 }
 
-/// One run of `tools/bench_env_dmc.py`: rates without and with rendering.
-fn python_rates(o: &BenchOptions) -> Result<(Rate, Rate, String)> {
+/// The rates of one side: env steps without and with rendering, MuJoCo alone.
+#[derive(Debug, Clone, Copy)]
+struct Rates {
+    plain: Rate,
+    pixels: Rate,
+    physics: Rate,
+}
+
+/// One run of `tools/bench_env_dmc.py` and the dm_control version.
+fn python_rates(o: &BenchOptions) -> Result<(Rates, String)> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench_env_dmc.py");
     let out = Command::new(python()?)
         .arg(&script)
@@ -218,7 +258,18 @@ fn python_rates(o: &BenchOptions) -> Result<(Rate, Rate, String)> {
         wall: first("render")?,
         cpu: first("render_cpu")?,
     };
-    Ok((plain, pixels, version))
+    let physics = Rate {
+        wall: first("physics")?,
+        cpu: first("physics_cpu")?,
+    };
+    Ok((
+        Rates {
+            plain,
+            pixels,
+            physics,
+        },
+        version,
+    ))
 }
 
 /// The median of some numbers (mean of the middle two for an even count).
@@ -242,16 +293,17 @@ pub fn run(args: &[String]) -> Result<()> {
     if !dmc::tasks().contains(&o.task.as_str()) {
         dmc::build_task(&o.task)?;
     }
-    let (mut rust_plain, mut rust_pixels) = (Vec::new(), Vec::new());
-    let (mut py_plain, mut py_pixels) = (Vec::new(), Vec::new());
+    let (mut rust, mut py) = (Vec::new(), Vec::new());
     let mut version = String::from("-");
     for r in 0..o.repeats {
-        rust_plain.push(rust_rate(&o.task, o.steps, false, o.size)?);
-        rust_pixels.push(rust_rate(&o.task, o.render_steps, true, o.size)?);
+        rust.push(Rates {
+            plain: rust_rate(&o.task, o.steps, Workload::Env, o.size)?,
+            pixels: rust_rate(&o.task, o.render_steps, Workload::Pixels, o.size)?,
+            physics: rust_rate(&o.task, o.steps, Workload::Physics, o.size)?,
+        });
         if o.python {
-            let (p, q, v) = python_rates(&o)?;
-            py_plain.push(p);
-            py_pixels.push(q);
+            let (p, v) = python_rates(&o)?;
+            py.push(p);
             version = v;
         }
         eprintln!("bench env: repeat {}/{} done", r + 1, o.repeats);
@@ -262,43 +314,50 @@ pub fn run(args: &[String]) -> Result<()> {
         o.task, o.repeats, o.steps, o.render_steps
     );
     println!(
-        "{:<34} {:>12} {:>12} {:>8}",
+        "{:<38} {:>12} {:>12} {:>8}",
         "", "drive (Rust)", "dm_control", "ratio"
     );
-    let wall = |v: &[Rate]| median(&v.iter().map(|r| r.wall).collect::<Vec<_>>());
-    let cpu = |v: &[Rate]| median(&v.iter().map(|r| r.cpu).collect::<Vec<_>>());
-    let rows = [
-        (
-            "no rendering, per wall second",
-            wall(&rust_plain),
-            wall(&py_plain),
-        ),
-        (
-            "no rendering, per CPU second",
-            cpu(&rust_plain),
-            cpu(&py_plain),
-        ),
-        (
-            &*format!("{frame}, per wall s"),
-            wall(&rust_pixels),
-            wall(&py_pixels),
-        ),
-        (
-            &*format!("{frame}, per CPU s"),
-            cpu(&rust_pixels),
-            cpu(&py_pixels),
-        ),
+    let med = |v: &[Rates], f: fn(&Rates) -> f64| median(&v.iter().map(f).collect::<Vec<_>>());
+    type Pick = fn(&Rates) -> f64;
+    let rows: [(String, Pick); 6] = [
+        ("no rendering, per wall second".into(), |r| r.plain.wall),
+        ("no rendering, per CPU second".into(), |r| r.plain.cpu),
+        (format!("{frame}, per wall s"), |r| r.pixels.wall),
+        (format!("{frame}, per CPU s"), |r| r.pixels.cpu),
+        ("MuJoCo alone, per wall second".into(), |r| r.physics.wall),
+        ("MuJoCo alone, per CPU second".into(), |r| r.physics.cpu),
     ];
-    for (label, rust, py) in rows {
+    for (label, pick) in rows {
+        let ours = med(&rust, pick);
         if o.python {
-            println!("{label:<34} {rust:>12.1} {py:>12.1} {:>7.2}x", rust / py);
+            let theirs = med(&py, pick);
+            println!(
+                "{label:<38} {ours:>12.1} {theirs:>12.1} {:>7.2}x",
+                ours / theirs
+            );
         } else {
-            println!("{label:<34} {rust:>12.1} {:>12} {:>8}", "-", "-");
+            println!("{label:<38} {ours:>12.1} {:>12} {:>8}", "-", "-");
         }
     }
+    let rust_env = med(&rust, |r| r.plain.cpu);
+    let rust_physics = med(&rust, |r| r.physics.cpu);
     println!(
-        "(CPU seconds count every thread of the process, llvmpipe's included; they are the \
-         fairer figure when other work shares the machine)"
+        "Rust: MuJoCo alone is {:.0}% of a control step's CPU time ({:.1} of {:.1} us)",
+        100.0 * rust_env / rust_physics,
+        1e6 / rust_physics,
+        1e6 / rust_env
+    );
+    if o.python {
+        let py_env = med(&py, |r| r.plain.cpu);
+        println!(
+            "ceiling of the no-rendering CPU ratio (dm_control env.step / Rust MuJoCo alone): {:.2}x",
+            rust_physics / py_env
+        );
+    }
+    println!(
+        "(CPU seconds: getrusage of the whole process, every thread included, llvmpipe's too; \
+         the fairer figure when other work shares the machine. \"MuJoCo alone\": the control \
+         write and dm_control's mj_step2 / mj_step / mj_step1 calls, no task code)"
     );
     Ok(())
 }
@@ -327,25 +386,37 @@ mod tests {
 
     #[test]
     fn rust_rates_are_positive() {
-        assert!(rust_rate("cartpole-balance", 20, false, 64).unwrap().wall > 0.0);
-        assert!(rust_rate("cartpole-balance", 5, true, 16).unwrap().wall > 0.0);
-        // The process sum drops when other test threads exit, so check the
-        // same schedstat reading on this thread alone.
-        let this_thread = || {
-            std::fs::read_to_string("/proc/thread-self/schedstat")
-                .ok()
-                .and_then(|t| t.split_whitespace().next()?.parse::<u64>().ok())
-                .unwrap_or(0)
-        };
-        assert!(process_cpu_seconds() > 0.0, "process CPU time is read");
-        let before = this_thread();
+        for workload in [Workload::Env, Workload::Physics] {
+            let r = rust_rate("cartpole-balance", 20, workload, 64).unwrap();
+            assert!(r.wall > 0.0 && r.cpu > 0.0, "{workload:?}: {r:?}");
+        }
+        let r = rust_rate("cartpole-balance", 5, Workload::Pixels, 16).unwrap();
+        assert!(r.wall > 0.0, "{r:?}");
+    }
+
+    /// Burns at least `seconds` of this thread's CPU time.
+    fn burn(seconds: f64) {
+        let start = thread_cpu_seconds();
         let mut x = 0u64;
-        let t = Instant::now();
-        while this_thread() <= before && t.elapsed().as_secs() < 5 {
-            for _ in 0..100_000 {
+        while thread_cpu_seconds() - start < seconds {
+            for _ in 0..10_000 {
                 x = x.wrapping_add(std::hint::black_box(1));
             }
         }
-        assert!(x > 0 && this_thread() > before, "CPU time advances");
+        assert!(x > 0);
+    }
+
+    #[test]
+    fn cpu_clocks_keep_exited_threads() {
+        let before = process_cpu_seconds();
+        let mine = thread_cpu_seconds();
+        assert!(before > 0.0 && mine > 0.0 && mine <= before);
+        // A thread's time stays in the process figure after it exits (the
+        // old per-task schedstat sum lost it).
+        std::thread::spawn(|| burn(0.05)).join().unwrap();
+        let after = process_cpu_seconds();
+        assert!(after - before >= 0.049, "{before} -> {after}");
+        // The other thread's time is not this thread's.
+        assert!(thread_cpu_seconds() - mine < 0.049);
     }
 }

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
-use mujoco_rs::mujoco_c::{mjtDisableBit, mjtIntegrator};
+use mujoco_rs::mujoco_c::{mjtDisableBit, mjtIntegrator, mjtWarning};
 use mujoco_rs::prelude::*;
 use mujoco_rs::wrappers::MjVfs;
 
@@ -509,14 +509,18 @@ impl Physics {
     /// `check_invalid_state`, when MuJoCo raised a new warning (e.g. an
     /// unstable simulation).
     fn checked(&mut self, f: impl FnOnce(&mut MjData<Box<MjModel>>)) -> Result<()> {
-        let before: Vec<i32> = self.data.warning().iter().map(|w| w.number).collect();
+        // A fixed array: this runs every control step, so no allocation.
+        let mut before = [0i32; WARNING_NAMES.len()];
+        for (b, w) in before.iter_mut().zip(self.data.warning()) {
+            *b = w.number;
+        }
         f(&mut self.data);
         for (i, (w, b)) in self.data.warning().iter().zip(&before).enumerate() {
             if w.number > *b {
                 bail!(
                     "physics became invalid: MuJoCo warning {} ({}) at time {:.4}",
                     i,
-                    WARNING_NAMES.get(i).copied().unwrap_or("unknown"),
+                    WARNING_NAMES[i],
                     self.data.time()
                 );
             }
@@ -568,12 +572,11 @@ fn widen<const N: usize>(row: &[f32; N]) -> Vec<f64> {
     row.iter().map(|&x| x as f64).collect()
 }
 
-/// MuJoCo's `mjtWarning` names, in order, for error messages.
-const WARNING_NAMES: &[&str] = &[
+/// MuJoCo 3.17's `mjtWarning` names, in order, for error messages.
+const WARNING_NAMES: [&str; mjtWarning::mjNWARNING as usize] = [
     "inertia",
     "contactfull",
     "cnstrfull",
-    "vgeomfull",
     "badqpos",
     "badqvel",
     "badqacc",
@@ -587,6 +590,33 @@ mod tests {
     fn walker() -> Physics {
         let dir = super::super::suite_dir().unwrap();
         Physics::from_xml_file(&dir.join("walker.xml")).unwrap()
+    }
+
+    #[test]
+    fn every_warning_kind_is_checked_and_named() {
+        // `checked` compares one counter per name in WARNING_NAMES.
+        assert_eq!(walker().data().warning().len(), WARNING_NAMES.len());
+        assert_eq!(
+            WARNING_NAMES[mjtWarning::mjWARN_BADQACC as usize],
+            "badqacc"
+        );
+        assert_eq!(
+            WARNING_NAMES[mjtWarning::mjWARN_BADCTRL as usize],
+            "badctrl"
+        );
+    }
+
+    #[test]
+    fn an_unstable_simulation_is_an_error_naming_its_warning() {
+        let mut p = walker();
+        p.reset().unwrap();
+        let mut state = p.state();
+        state.qpos[0] = f64::NAN;
+        p.set_state(&state).unwrap();
+        // mj_step1 at the end of the step finds the bad position (index 3;
+        // the names once carried a stale "vgeomfull" there).
+        let err = p.step(1).unwrap_err().to_string();
+        assert!(err.contains("warning 3 (badqpos)"), "{err}");
     }
 
     #[test]
