@@ -275,3 +275,42 @@ parity! {
     quadruped_walk => "quadruped-walk",
     quadruped_run => "quadruped-run",
 }
+
+/// The fixtures hold Python's shortest round-trip floats (17 digits); the
+/// replay starts from them, so they must parse to the same bits. serde_json's
+/// default parser is one ulp off on some of them (its `float_roundtrip`
+/// feature is on for this): that ulp in the start state, amplified over 240
+/// steps, was the quadruped's whole ~1e-11 parity gap.
+#[test]
+fn fixture_floats_parse_exactly() {
+    let mut checked = 0;
+    for task in [
+        "walker-walk",
+        "quadruped-walk",
+        "cheetah-run",
+        "cartpole-balance",
+    ] {
+        let path = fixture_dir().join(format!("{task}.json"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let fx: Value = serde_json::from_str(&text).unwrap();
+        for key in ["qpos", "qvel", "qacc_warmstart"] {
+            // The array's source text: the first `"key":[...]` (in "state").
+            let open = format!("\"{key}\":[");
+            let start = text.find(&open).unwrap() + open.len();
+            let raw = &text[start..start + text[start..].find(']').unwrap()];
+            let parsed = floats(&fx["state"][key]).unwrap();
+            let tokens: Vec<&str> = raw.split(',').filter(|t| !t.is_empty()).collect();
+            assert_eq!(tokens.len(), parsed.len(), "{task} {key}");
+            for (tok, got) in tokens.iter().zip(parsed) {
+                let exact: f64 = tok.parse().unwrap();
+                assert_eq!(
+                    got.to_bits(),
+                    exact.to_bits(),
+                    "{task} {key}: {tok} read as {got:?}"
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100);
+}

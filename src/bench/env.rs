@@ -1,6 +1,8 @@
 //! `drive bench env`: control steps per second of a suite task (default
 //! walker-walk), natively against dm_control in Python, side by side on
-//! this machine: without rendering, and with a 64x64 frame each step.
+//! this machine: without rendering, with a 64x64 frame each step, and
+//! MuJoCo alone (the same stepping calls without any task code), whose Rust
+//! figure over dm_control's `env.step` bounds the no-rendering ratio.
 //!
 //! Rust and Python repeats are interleaved (Rust, Python, Rust, ...), so
 //! that load from other processes hits both columns alike; the table shows
