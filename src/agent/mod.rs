@@ -74,9 +74,9 @@ pub struct Imagination {
     pub first_action: Tensor,
     /// J_KL1 per start `[B]` (zeros under the posterior=policy ablation).
     pub kl1: Tensor,
-    /// Entropy of the first action's distribution per start `[B]`.
+    /// Entropy of the first action's distribution per start `[B]` (no graph).
     pub first_entropy: Tensor,
-    /// Entropy of pi_theta at each imagined state `[H, N * B]`.
+    /// Entropy of pi_theta at each imagined state `[H, N * B]` (no graph).
     pub policy_entropy: Tensor,
     /// R_<H per trajectory `[N, B]` (eq. 10).
     pub reward_sum: Tensor,
@@ -104,6 +104,17 @@ impl ActMode {
             other => bail!("unknown act mode '{other}' (expected sample or mean)"),
         }
     }
+}
+
+/// The entropy of an action distribution summed over action dimensions,
+/// for reporting only: computed on detached concentrations without
+/// autograd, so it adds no graph to the behavior step.
+fn summed_entropy(dist: &Beta) -> Tensor {
+    tch::no_grad(|| {
+        Beta::new(dist.alpha.detach(), dist.beta.detach())
+            .entropy()
+            .sum_dim_intlist(-1, false, None)
+    })
 }
 
 /// The checkpoint tag of agent files.
@@ -327,44 +338,63 @@ impl Agent {
 
         let first_policy = self.policy_dist(&start_features);
         let (first_action, kl1, first_entropy) = if cfg.posterior_is_policy {
-            let entropy = first_policy.entropy().sum_dim_intlist(-1, false, None);
+            let entropy = summed_entropy(&first_policy);
             (first_policy.rsample(), entropy.zeros_like(), entropy)
         } else {
             let posterior = self.posterior_dist(&start_features);
             let kl1 = objective::complexity_kl(&posterior, &first_policy); // eq. 9, J_KL1
-            let entropy = posterior.entropy().sum_dim_intlist(-1, false, None);
+            let entropy = summed_entropy(&posterior);
             (posterior.rsample(), kl1, entropy)
         };
 
         let mut state = starts.repeat(n);
         let mut action = first_action.repeat([n, 1]);
-        // Rewards r_{t+k} come from x_{t+k}, k < H (Algorithm 1). Their
-        // features are kept and the reward head runs once on all of them:
-        // one large product instead of H small ones.
-        let mut reward_features = Vec::with_capacity(horizon as usize);
+        // Rewards r_{t+k} come from x_{t+k}, k < H (Algorithm 1). The reward
+        // head runs on each step's [N * B, F] features: measured faster than
+        // one pass over all H steps stacked, whose [H * N * B, 300]
+        // activations fall out of cache (and the stack is a copy).
+        let mut reward_means = Vec::with_capacity(horizon as usize);
+        let mut reward_stds = Vec::with_capacity(horizon as usize);
         let mut features = state.features();
-        let mut policy_entropy = Vec::with_capacity(horizon as usize);
+        // The policy's concentrations at each imagined state, detached: the
+        // entropy is only reported, so it is computed once after the loop,
+        // without autograd, on all steps at once.
+        let (mut alphas, mut betas) = (
+            Vec::with_capacity(horizon as usize),
+            Vec::with_capacity(horizon as usize),
+        );
         for _ in 0..horizon {
-            reward_features.push(features);
+            let (reward_mean, reward_std) = world.reward(&features);
+            reward_means.push(reward_mean);
+            if cfg.sample_rewards {
+                reward_stds.push(reward_std);
+            }
             state = world.img_step(&state, &action);
             features = state.features();
             let policy = self.policy_dist(&features);
-            policy_entropy.push(policy.entropy().sum_dim_intlist(-1, false, None));
+            alphas.push(policy.alpha.detach());
+            betas.push(policy.beta.detach());
             action = policy.rsample();
         }
-        let (reward_mean, reward_std) = world.reward(&Tensor::stack(&reward_features, 0));
+        let reward_mean = Tensor::stack(&reward_means, 0);
+        // The reward noise is drawn after the rollout, for all steps at once.
         let rewards = if cfg.sample_rewards {
+            let reward_std = Tensor::stack(&reward_stds, 0);
             &reward_mean + &reward_std * reward_std.randn_like()
         } else {
             reward_mean
         };
         let reward_sum = objective::discounted_reward_sum(&rewards, cfg.gamma).reshape([n, batch]);
+        let policy_entropy = summed_entropy(&Beta::new(
+            Tensor::stack(&alphas, 0),
+            Tensor::stack(&betas, 0),
+        ));
         Ok(Imagination {
             start_features,
             first_action,
             kl1,
             first_entropy,
-            policy_entropy: Tensor::stack(&policy_entropy, 0),
+            policy_entropy,
             reward_sum,
             last_features: features,
             last_action: action,
