@@ -209,13 +209,7 @@ fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResult<Vec<f64>
                 t.0.numel()
             )));
         }
-        let flat =
-            t.0.f_detach()
-                .and_then(|x| x.f_to_device(tch::Device::Cpu))
-                .and_then(|x| x.f_to_kind(Kind::Double))
-                .and_then(|x| x.f_reshape([-1]))
-                .map_err(torch_error(what))?;
-        Vec::<f64>::try_from(&flat).map_err(torch_error(what))?
+        tensor_values(&t.0, what)?
     } else if let Some(items) = action.clone().try_cast::<Array>() {
         items
             .iter()
@@ -245,6 +239,17 @@ fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResult<Vec<f64>
     Ok(values)
 }
 
+/// Every value of a tensor, row-major, as f64 on the CPU.
+fn tensor_values(t: &tch::Tensor, what: &str) -> ApiResult<Vec<f64>> {
+    let flat = t
+        .f_detach()
+        .and_then(|x| x.f_to_device(tch::Device::Cpu))
+        .and_then(|x| x.f_to_kind(Kind::Double))
+        .and_then(|x| x.f_reshape([-1]))
+        .map_err(torch_error(what))?;
+    Vec::<f64>::try_from(&flat).map_err(torch_error(what))
+}
+
 /// `n` actions of `dim` values: a Tensor `[n, A]` or an array of `n` actions.
 fn action_rows(actions: &Dynamic, n: usize, dim: usize, what: &str) -> ApiResult<Vec<Vec<f64>>> {
     if let Some(t) = actions.clone().try_cast::<Tensor>() {
@@ -254,13 +259,7 @@ fn action_rows(actions: &Dynamic, n: usize, dim: usize, what: &str) -> ApiResult
                 "{what}: actions have shape {size:?}, expected [{n}, {dim}] (n, action_dim)"
             )));
         }
-        let flat =
-            t.0.f_detach()
-                .and_then(|x| x.f_to_device(tch::Device::Cpu))
-                .and_then(|x| x.f_to_kind(Kind::Double))
-                .and_then(|x| x.f_reshape([-1]))
-                .map_err(torch_error(what))?;
-        let flat = Vec::<f64>::try_from(&flat).map_err(torch_error(what))?;
+        let flat = tensor_values(&t.0, what)?;
         return Ok(flat.chunks(dim).map(<[f64]>::to_vec).collect());
     }
     if let Some(items) = actions.clone().try_cast::<Array>() {
