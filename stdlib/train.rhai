@@ -308,20 +308,37 @@ fn pretrain_phase() {
     let batch = ();
     while this.c.pretrain_left > 0 {
         if interrupted() { break; }
-        batch = this.rb.sample(cfg.batch, cfg.length);
-        let w = this.wm.train_step(batch);
-        w.remove("starts");
-        w.remove("updates");
-        this.run.check_finite(w, "world model");
-        let sums = this.c.phase.sums;
-        for k in w.keys() { let key = "wm_" + k; sums[key] = if key in sums { sums[key] + w[k] } else { 0.0 + w[k] }; }
-        this.c.phase.sums = sums;
+        let u = this.world_model_update();
+        batch = u.batch;
+        this.add_to_phase("wm_", u.terms);
         this.c.phase.done += 1;
         this.c.pretrain_left -= 1;
     }
     this.c.phase.secs += t0.elapsed;
     if this.c.pretrain_left > 0 { return; }
     this.log_phase("pretrain", batch);
+}
+
+/// One world-model update on a fresh replay batch: `#{batch, terms, starts}`,
+/// the terms checked finite and without the `starts` and `updates` entries.
+private fn world_model_update() {
+    let batch = this.rb.sample(this.cfg.batch, this.cfg.length);
+    let w = this.wm.train_step(batch);
+    let starts = w.starts;
+    w.remove("starts");
+    w.remove("updates");
+    this.run.check_finite(w, "world model");
+    #{ batch: batch, terms: w, starts: starts }
+}
+
+/// Adds `terms` to the running sums of the phase under way, keys prefixed by `prefix`.
+private fn add_to_phase(prefix, terms) {
+    let sums = this.c.phase.sums;
+    for k in terms.keys() {
+        let key = prefix + k;
+        sums[key] = if key in sums { sums[key] + terms[k] } else { 0.0 + terms[k] };
+    }
+    this.c.phase.sums = sums;
 }
 
 /// Logs the running sums of a finished phase as one record of `kind`, with
@@ -361,23 +378,17 @@ fn train_phase() {
     let batch = ();
     while this.c.pending_updates > 0 {
         if interrupted() { break; }
-        batch = this.rb.sample(cfg.batch, cfg.length);
-        let w = this.wm.train_step(batch);
-        let starts = w.starts;
-        w.remove("starts");
-        w.remove("updates");
-        this.run.check_finite(w, "world model");
+        let u = this.world_model_update();
+        batch = u.batch;
         let b = if cfg.behavior == () {
-            this.ag.behavior_step(this.wm, starts)
+            this.ag.behavior_step(this.wm, u.starts)
         } else {
             let f = cfg.behavior;
-            f.call(this.wm, this.ag, starts)
+            f.call(this.wm, this.ag, u.starts)
         };
         this.run.check_finite(b, "behavior");
-        let sums = this.c.phase.sums;
-        for k in w.keys() { let key = "wm_" + k; sums[key] = if key in sums { sums[key] + w[k] } else { 0.0 + w[k] }; }
-        for k in b.keys() { sums[k] = if k in sums { sums[k] + b[k] } else { 0.0 + b[k] }; }
-        this.c.phase.sums = sums;
+        this.add_to_phase("wm_", u.terms);
+        this.add_to_phase("", b);
         this.c.phase.done += 1;
         this.c.updates += 1;
         this.c.pending_updates -= 1;
