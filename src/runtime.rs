@@ -119,6 +119,9 @@ pub struct Limits {
     pub max_array_size: usize,
     /// Entries in one object map.
     pub max_map_size: usize,
+    /// Elements of one tensor a script makes (0 = no limit); see
+    /// [`crate::script::sizes`].
+    pub max_tensor_elements: u64,
 }
 
 impl Default for Limits {
@@ -130,6 +133,7 @@ impl Default for Limits {
             max_string_size: 64 << 20,
             max_array_size: 10_000_000,
             max_map_size: 1_000_000,
+            max_tensor_elements: crate::script::sizes::DEFAULT_MAX_TENSOR_ELEMENTS,
         }
     }
 }
@@ -369,6 +373,10 @@ impl Runtime {
             .set_max_string_size(limits.max_string_size)
             .set_max_array_size(limits.max_array_size)
             .set_max_map_size(limits.max_map_size);
+        crate::script::sizes::set_limits(crate::script::sizes::SizeLimits {
+            max_tensor_elements: limits.max_tensor_elements,
+            max_array_size: limits.max_array_size as u64,
+        });
         engine.on_progress(|_| stop_requested().then(|| Dynamic::from("interrupted")));
         match options.output {
             Output::Std => {
@@ -738,12 +746,37 @@ fn literal_imports(ast: &AST) -> Vec<(String, Position)> {
     found
 }
 
+/// The stack of the thread scripts run on ([`with_large_stack`]).
+pub const SCRIPT_STACK_BYTES: usize = 512 << 20;
+
+/// The deepest `--max-call-depth` the script stack holds with room to
+/// spare. Measured (debug build): a recursion whose every level sits inside
+/// the deepest expression a function allows (27 nested `(.. + 1)`) overflowed
+/// the 512 MiB stack at about 11,000 levels, through a closure called by a
+/// native function (`no_grad`) at about 12,000, plain recursion at 113,000.
+/// The cap keeps a margin of 4 over the worst case.
+pub const MAX_CALL_DEPTH: usize = 2_500;
+
+/// The exit status of a panic caught at the top (EX_SOFTWARE): a bug in
+/// drive, never a script's fault.
+pub const EXIT_INTERNAL_ERROR: i32 = 70;
+
+/// The message for a panic caught at the top of a script run.
+pub fn internal_error(panic: &(dyn std::any::Any + Send)) -> String {
+    let what = panic
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| panic.downcast_ref::<&str>().copied())
+        .unwrap_or("a panic");
+    format!("internal error in drive (a bug; please report it with the script): {what}")
+}
+
 /// Runs `f` on a thread with a large stack, so deep script recursion hits
 /// the call-depth limit (a clear error) before the native stack.
 pub fn with_large_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
     std::thread::Builder::new()
         .name("drive-script".into())
-        .stack_size(512 << 20)
+        .stack_size(SCRIPT_STACK_BYTES)
         .spawn(f)
         .expect("spawn the script thread")
         .join()

@@ -500,3 +500,83 @@ fn logging_follows_verbosity_and_rust_log() {
         "{stderr}"
     );
 }
+
+/// A recursion whose every level sits in the deepest expression a function
+/// allows, at the deepest `--max-call-depth` accepted: the call-depth limit
+/// stops it with a clear error before the native stack overflows (exit 134);
+/// a deeper limit than the stack holds is refused up front.
+#[test]
+fn call_depth_is_capped_below_the_native_stack() {
+    let dir = scratch("call-depth");
+    let nest =
+        |levels: usize| (0..levels).fold("r(n + 1)".to_string(), |e, _| format!("({e} + 1)"));
+    let nested = write(
+        &dir,
+        "nested.rhai",
+        &format!("fn r(n) {{ {} }}\nr(0);\n", nest(27)),
+    );
+    // Through a closure a native function calls, nested as deep as a closure allows.
+    let closure = write(
+        &dir,
+        "closure.rhai",
+        &format!("fn r(n) {{ no_grad(|| {}) }}\nr(0);\n", nest(20)),
+    );
+    let max = drive::runtime::MAX_CALL_DEPTH.to_string();
+    for script in [&nested, &closure] {
+        let out = drive(&["run", script, "--device", "cpu", "--max-call-depth", &max]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{script}: {stderr}");
+        assert!(stderr.contains(&format!("deeper than {max}")), "{stderr}");
+    }
+    let out = drive(&["run", &nested, "--max-call-depth", "100000000"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr
+            .contains("--max-call-depth 100000000 is deeper than the script thread's stack holds"),
+        "{stderr}"
+    );
+}
+
+/// The tensor-size limit: on by default (a 20000 x 100000 result is
+/// refused with the function and the shape), configurable, 0 lifts it.
+#[test]
+fn max_tensor_elements_refuses_huge_tensors() {
+    let dir = scratch("tensor-limit");
+    let big = write(
+        &dir,
+        "big.rhai",
+        "let a = zeros([20000, 1]);\nlet b = zeros([1, 100000]);\na.matmul(b);\n",
+    );
+    let out = drive(&["run", &big, "--device", "cpu"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("matmul: the product of [20000, 1] and [1, 100000], [20000, 100000], has 2000000000 elements, more than the limit of 1073741824"),
+        "{stderr}"
+    );
+    let small = write(&dir, "small.rhai", "print(zeros([300, 300]).shape);\n");
+    let out = drive(&[
+        "run",
+        &small,
+        "--device",
+        "cpu",
+        "--max-tensor-elements",
+        "1000",
+    ]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("zeros: shape [300, 300] has 90000 elements, more than the limit of 1000"),
+        "{stderr}"
+    );
+    let out = drive(&[
+        "run",
+        &small,
+        "--device",
+        "cpu",
+        "--max-tensor-elements",
+        "0",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+}

@@ -26,6 +26,9 @@ use std::rc::Rc;
 use std::time::Instant;
 
 const DEFAULT_MAX_OPERATIONS: u64 = 200_000_000;
+/// The size limit of one tensor in fixtures (2^26, 256 MiB as float32), so
+/// cases can probe it cheaply.
+const FIXTURE_MAX_TENSOR_ELEMENTS: u64 = 1 << 26;
 
 /// The set-up a fixture asks for in its leading comments.
 #[derive(Default)]
@@ -101,6 +104,7 @@ fn run_case(path: PathBuf, run_dir: PathBuf) -> Result<(), String> {
             max_string_size: 1 << 20,
             max_array_size: 1_000_000,
             max_map_size: 100_000,
+            max_tensor_elements: FIXTURE_MAX_TENSOR_ELEMENTS,
         },
         stdlib_dir: None,
         settings,

@@ -11,7 +11,8 @@
 //!
 //! Exit status: 0 on success, 1 for a script error (reported with
 //! file:line:col and the source line), 2 for bad command-line input, 130
-//! when stopped by Ctrl-C.
+//! when stopped by Ctrl-C, 70 for an internal error (a panic: a bug in
+//! drive, reported as such instead of a crash).
 
 use crate::runtime::{Limits, Runtime, RuntimeOptions};
 use crate::script::context::Settings;
@@ -102,15 +103,21 @@ pub struct ScriptOpts {
     /// Stop the script after this many operations (0 = no limit).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub max_operations: u64,
-    /// Deepest nesting of function calls.
+    /// Deepest nesting of function calls (at most what the script thread's
+    /// stack holds, see `runtime::MAX_CALL_DEPTH`).
     #[arg(long, default_value_t = Limits::default().max_call_depth, value_name = "N")]
     pub max_call_depth: usize,
+    /// Most elements one tensor made by a script may have (0 = no limit);
+    /// a bigger one is an error naming the function and the shape.
+    #[arg(long, default_value_t = Limits::default().max_tensor_elements, value_name = "N")]
+    pub max_tensor_elements: u64,
 }
 
 impl ScriptOpts {
     /// Checks the options and applies the device and seed (process-wide).
     pub fn prepare(&self) -> anyhow::Result<()> {
         Settings::parse(&self.set)?;
+        check_call_depth(self.max_call_depth)?;
         let device = crate::device::parse_device(&self.device).context("--device")?;
         crate::device::set_default_device(device);
         crate::device::set_seed(self.seed);
@@ -129,6 +136,7 @@ impl ScriptOpts {
             limits: Limits {
                 max_operations: self.max_operations,
                 max_call_depth: self.max_call_depth,
+                max_tensor_elements: self.max_tensor_elements,
                 ..Limits::default()
             },
             stdlib_dir: self.stdlib.clone(),
@@ -141,6 +149,17 @@ impl ScriptOpts {
             output: Default::default(),
         })
     }
+}
+
+/// Refuses a call depth the script thread's stack cannot hold: deeper
+/// recursion would overflow the native stack (an abort) before Rhai's limit.
+fn check_call_depth(depth: usize) -> anyhow::Result<()> {
+    let max = crate::runtime::MAX_CALL_DEPTH;
+    anyhow::ensure!(
+        depth <= max,
+        "--max-call-depth {depth} is deeper than the script thread's stack holds (at most {max})"
+    );
+    Ok(())
 }
 
 /// Sets up logging to stderr: RUST_LOG if set, else info (-v debug, -vv trace).
@@ -207,7 +226,13 @@ fn with_runtime(
     opts.prepare()?;
     Ok(crate::runtime::with_large_stack(move || {
         match opts.runtime_options(Some(&script)) {
-            Ok(options) => body(Runtime::new(options), &script),
+            Ok(options) => {
+                let run = std::panic::AssertUnwindSafe(|| body(Runtime::new(options), &script));
+                std::panic::catch_unwind(run).unwrap_or_else(|panic| {
+                    eprintln!("error: {}", crate::runtime::internal_error(&panic));
+                    crate::runtime::EXIT_INTERNAL_ERROR
+                })
+            }
             Err(e) => {
                 eprintln!("error: {e:#}");
                 2
@@ -343,5 +368,20 @@ mod tests {
         };
         assert!(opts.prepare().is_err());
         assert!(opts.runtime_options(None).is_err());
+    }
+
+    #[test]
+    fn call_depth_is_capped_by_the_stack() {
+        let cli = Cli::try_parse_from(["drive", "run", "a.rhai", "--max-call-depth", "100000000"])
+            .unwrap();
+        let Some(Command::Run { opts, .. }) = cli.command else {
+            panic!("not run")
+        };
+        let err = format!("{:#}", opts.prepare().unwrap_err());
+        assert!(
+            err.contains("--max-call-depth 100000000 is deeper"),
+            "{err}"
+        );
+        assert!(check_call_depth(crate::runtime::MAX_CALL_DEPTH).is_ok());
     }
 }

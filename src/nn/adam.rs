@@ -196,7 +196,7 @@ impl Adam {
                 step.size()
             );
         }
-        let step = step.int64_value(&[]);
+        let step = step.f_int64_value(&[])?;
         let mut loaded = Vec::with_capacity(2 * self.params.len());
         for (name, p) in &self.params {
             for which in ["exp_avg", "exp_avg_sq"] {

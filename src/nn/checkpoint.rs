@@ -125,9 +125,12 @@ pub fn load_tensors(path: &Path, what: &str, device: Device) -> Result<HashMap<S
         );
         let rest = &bytes[MAGIC.len()..];
         ensure!(rest.len() >= 8, "file is truncated");
-        let hlen = u64::from_le_bytes(rest[..8].try_into().expect("8 bytes")) as usize;
+        let mut len_bytes = [0u8; 8];
+        len_bytes.copy_from_slice(&rest[..8]);
+        let hlen = u64::from_le_bytes(len_bytes);
         let rest = &rest[8..];
-        ensure!(rest.len() >= hlen, "file is truncated (header)");
+        ensure!(rest.len() as u64 >= hlen, "file is truncated (header)");
+        let hlen = hlen as usize;
         let header: Header =
             serde_json::from_slice(&rest[..hlen]).context("the header is corrupted")?;
         ensure!(
@@ -150,17 +153,27 @@ pub fn load_tensors(path: &Path, what: &str, device: Device) -> Result<HashMap<S
         for e in header.entries {
             let kind = kind_from_name(&e.kind)
                 .with_context(|| format!("tensor '{}' has unknown kind '{}'", e.name, e.kind))?;
-            let numel: i64 = e.shape.iter().product();
-            let (start, end) = (e.offset as usize, (e.offset + e.len) as usize);
+            // Every size is checked arithmetic: the header may be crafted.
+            let bytes = e
+                .shape
+                .iter()
+                .try_fold(kind.elt_size_in_bytes() as u64, |acc, &d| {
+                    acc.checked_mul(u64::try_from(d).ok()?)
+                });
+            let end = e.offset.checked_add(e.len);
             ensure!(
-                e.shape.iter().all(|&d| d >= 0)
-                    && end <= payload.len()
-                    && e.len as usize == numel as usize * kind.elt_size_in_bytes(),
-                "tensor '{}' has an inconsistent size in the header",
-                e.name
+                e.shape.len() <= 64
+                    && bytes == Some(e.len)
+                    && end.is_some_and(|end| end <= payload.len() as u64),
+                "tensor '{}' has an inconsistent size in the header (shape {:?}, {} bytes at offset {})",
+                e.name,
+                e.shape,
+                e.len,
+                e.offset
             );
-            let t =
-                Tensor::f_from_data_size(&payload[start..end], &e.shape, kind)?.to_device(device);
+            let (start, end) = (e.offset as usize, (e.offset + e.len) as usize);
+            let t = Tensor::f_from_data_size(&payload[start..end], &e.shape, kind)
+                .and_then(|t| t.f_to_device(device))?;
             ensure!(
                 out.insert(e.name.clone(), t).is_none(),
                 "tensor '{}' appears twice",
@@ -246,6 +259,62 @@ mod tests {
             load_tensors(&path, "other", Device::Cpu).unwrap_err()
         );
         assert!(err.contains("expected 'other'"), "{err}");
+        std::fs::remove_file(path).ok();
+    }
+
+    /// A file with a hand-made header over `payload` (its checksum right),
+    /// as a hostile user could craft one.
+    fn crafted(path: &Path, entries: serde_json::Value, payload: &[u8]) {
+        let header = serde_json::json!({
+            "what": "test",
+            "entries": entries,
+            "payload_len": payload.len(),
+            "checksum": fnv1a64(payload),
+        });
+        let header = serde_json::to_vec(&header).unwrap();
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend((header.len() as u64).to_le_bytes());
+        bytes.extend(header);
+        bytes.extend(payload);
+        std::fs::write(path, bytes).unwrap();
+    }
+
+    #[test]
+    fn crafted_sizes_are_errors_not_panics() {
+        let path = tmp("crafted");
+        let entry = |shape: serde_json::Value, offset: u64, len: u64| serde_json::json!([{ "name": "a", "kind": "f32", "shape": shape, "offset": offset, "len": len }]);
+        let cases = [
+            // The shape's element count overflows.
+            entry(serde_json::json!([1i64 << 40, 1i64 << 40]), 0, 16),
+            entry(serde_json::json!([i64::MAX, 2]), 0, 16),
+            entry(serde_json::json!([-1, -4]), 0, 16),
+            // offset + len overflows.
+            entry(serde_json::json!([4]), u64::MAX - 3, 16),
+            entry(serde_json::json!([4]), 8, 16),
+        ];
+        for entries in cases {
+            crafted(&path, entries.clone(), &[0u8; 16]);
+            let err = format!(
+                "{:#}",
+                load_tensors(&path, "test", Device::Cpu).unwrap_err()
+            );
+            assert!(err.contains("inconsistent size"), "{entries}: {err}");
+        }
+        // A header length past the end of the file.
+        let mut bytes = MAGIC.to_vec();
+        bytes.extend(u64::MAX.to_le_bytes());
+        std::fs::write(&path, bytes).unwrap();
+        let err = format!(
+            "{:#}",
+            load_tensors(&path, "test", Device::Cpu).unwrap_err()
+        );
+        assert!(err.contains("truncated"), "{err}");
+        // The consistent case loads.
+        crafted(&path, entry(serde_json::json!([2, 2]), 0, 16), &[0u8; 16]);
+        assert_eq!(
+            load_tensors(&path, "test", Device::Cpu).unwrap()["a"].size(),
+            [2, 2]
+        );
         std::fs::remove_file(path).ok();
     }
 

@@ -86,7 +86,13 @@ impl StepCounters {
             let t = tensors
                 .get(&name)
                 .with_context(|| format!("step counter '{name}' is missing"))?;
-            Ok(t.int64_value(&[]) as u64)
+            anyhow::ensure!(
+                t.kind() == tch::Kind::Int64 && t.numel() == 1,
+                "step counter '{name}' must be one int64, got {:?} of shape {:?}",
+                t.kind(),
+                t.size()
+            );
+            Ok(t.f_int64_value(&[])? as u64)
         };
         let seed = read(format!("{prefix}.seed"))?;
         let mut counts = self.counts.clone();
@@ -130,5 +136,26 @@ mod tests {
         assert!(x.equal(&y));
         let missing: HashMap<String, Tensor> = HashMap::new();
         assert!(d.load_state(&missing, "counter").is_err());
+    }
+
+    #[test]
+    fn a_counter_of_the_wrong_shape_or_kind_is_an_error() {
+        let c = StepCounters::new(3, &["train"]);
+        for bad in [
+            Tensor::from_slice(&[1i64, 2]),
+            Tensor::from_slice(&[1.5f32]),
+            Tensor::zeros([0], (tch::Kind::Int64, tch::Device::Cpu)),
+        ] {
+            let mut saved: HashMap<String, Tensor> =
+                c.state_tensors("counter").into_iter().collect();
+            saved.insert("counter.train".into(), bad);
+            let mut d = StepCounters::new(0, &["train"]);
+            let err = format!("{:#}", d.load_state(&saved, "counter").unwrap_err());
+            assert!(
+                err.contains("step counter 'counter.train' must be one int64"),
+                "{err}"
+            );
+            assert_eq!(d, StepCounters::new(0, &["train"]), "left unchanged");
+        }
     }
 }

@@ -52,23 +52,29 @@ where
                 return 2;
             }
         };
-        let mut session = Session::new(Runtime::new(options));
-        if let Some(path) = script {
-            match session.load(&path) {
-                Ok(()) => {}
-                Err(e) => eprintln!("{e}"),
+        let session = std::panic::AssertUnwindSafe(move || {
+            let mut session = Session::new(Runtime::new(options));
+            if let Some(path) = script {
+                match session.load(&path) {
+                    Ok(()) => {}
+                    Err(e) => eprintln!("{e}"),
+                }
             }
-        }
-        let result = if std::io::stdin().is_terminal() {
-            interactive(&mut session)
-        } else {
-            piped(&mut session, std::io::stdin().lock())
-        };
-        match result {
-            Ok(()) => 0,
-            Err(e) => {
+            if std::io::stdin().is_terminal() {
+                interactive(&mut session)
+            } else {
+                piped(&mut session, std::io::stdin().lock())
+            }
+        });
+        match std::panic::catch_unwind(session) {
+            Ok(Ok(())) => 0,
+            Ok(Err(e)) => {
                 eprintln!("drive repl: {e:#}");
                 1
+            }
+            Err(panic) => {
+                eprintln!("error: {}", crate::runtime::internal_error(&panic));
+                crate::runtime::EXIT_INTERNAL_ERROR
             }
         }
     }))

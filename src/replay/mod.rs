@@ -321,6 +321,26 @@ impl ReplayBuffer {
         }
     }
 
+    /// The elements of the largest tensor of a `batch x length` batch (the
+    /// pixels, or the widest vector), with checked arithmetic: an error when
+    /// that count overflows.
+    pub fn batch_elements(&self, batch: usize, length: usize) -> Result<u64> {
+        let widest = self.spec.as_ref().map_or(1, |s| {
+            s.frame_bytes()
+                .max(s.action_dim)
+                .max(s.proprio_dim.unwrap_or(0))
+                .max(1)
+        });
+        [batch, length, widest]
+            .into_iter()
+            .try_fold(1u64, |acc, n| acc.checked_mul(n as u64))
+            .with_context(|| {
+                format!(
+                    "a batch of B={batch} by L={length} steps has more elements than 64 bits count"
+                )
+            })
+    }
+
     /// Draws `batch` windows of `length` steps, uniformly over every window
     /// that lies inside one episode.
     pub fn sample_windows(&mut self, batch: usize, length: usize) -> Result<Vec<Window>> {
@@ -328,6 +348,7 @@ impl ReplayBuffer {
             batch > 0 && length > 0,
             "sample needs B > 0 and L > 0, got B={batch}, L={length}"
         );
+        self.batch_elements(batch, length)?;
         // Cumulative count of valid window starts per episode.
         let mut cumulative = Vec::with_capacity(self.episodes.len());
         let mut total = 0u64;
@@ -380,6 +401,7 @@ impl ReplayBuffer {
             b > 0 && windows.iter().all(|w| w.len == l),
             "gather needs windows of one length"
         );
+        self.batch_elements(b, l)?;
         let a = spec.action_dim;
         let frame = spec.frame_bytes();
         let d = spec.proprio_dim.unwrap_or(0);

@@ -96,6 +96,30 @@ fn stats_map(stats: &crate::agent::BehaviorStats) -> Map {
         .collect()
 }
 
+/// Checks the activations of imagining `horizon` (default the agent's H)
+/// steps from `starts`, N trajectories each: `[H, N * rows, widest]`.
+fn check_imagination(
+    ag: &AgentHandle,
+    op: &str,
+    starts: &crate::behavior::Latent,
+    horizon: Option<i64>,
+) -> Result<(), Box<EvalAltResult>> {
+    let agent = ag.borrow()?;
+    let cfg = &agent.cfg;
+    let (h, n) = match horizon {
+        Some(h) => (h, 1),
+        None => (cfg.horizon, cfg.trajectories),
+    };
+    let rows = starts.belief.size().first().copied().unwrap_or(1);
+    let widest = cfg.units.max(cfg.feature_size);
+    crate::script::sizes::check_elements(
+        op,
+        crate::script::sizes::numel(&[h.max(0), n.max(0), rows, widest]),
+        &format!("imagining H={h} steps of N={n} trajectories from {rows} states ({widest} wide)"),
+    )
+    .map(|_| ())
+}
+
 fn features_of(x: &Dynamic, what: &str) -> Result<tch::Tensor, Box<EvalAltResult>> {
     if let Some(l) = x.clone().try_cast::<LatentHandle>() {
         return Ok(l.0.features());
@@ -180,6 +204,15 @@ pub mod agent_module {
                 .map_err(anyhow_err)?;
         }
         let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+        crate::script::sizes::check_network(
+            "agent",
+            &[
+                ("feature_size", cfg.feature_size),
+                ("action_size", cfg.action_size),
+                ("units", cfg.units),
+            ],
+            cfg.layers as i64,
+        )?;
         let agent = Agent::new_seeded(cfg, seed).map_err(anyhow_err)?;
         Ok(AgentHandle {
             agent: Rc::new(RefCell::new(agent)),
@@ -204,6 +237,7 @@ pub mod agent_module {
         let utility = ag.utility.borrow().clone();
         let model = wm.borrow()?;
         model.check_latent(&starts.0).map_err(anyhow_err)?;
+        check_imagination(ag, "agent.behavior_step", &starts.0, None)?;
         let bound = utility.bind(&context);
         let stats = ag
             .borrow_mut()?
@@ -228,6 +262,7 @@ pub mod agent_module {
         let mode = ActMode::parse(&o.string("mode", "mean")?).map_err(anyhow_err)?;
         let model = wm.borrow()?;
         model.check_latent(&starts.0).map_err(anyhow_err)?;
+        check_imagination(ag, "agent.imagine", &starts.0, Some(horizon))?;
         let mut agent = ag.borrow_mut()?;
         let (states, actions) = tch::no_grad(|| {
             model.imagine(&starts.0, horizon, |features| agent.act(features, mode))

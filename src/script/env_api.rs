@@ -56,6 +56,10 @@ struct Opts {
     threads: usize,
 }
 
+/// The most environments one `envs` call steps (each holds its own MuJoCo
+/// model, data and renderer).
+const MAX_ENVS: i64 = 4096;
+
 fn opt_int(opts: &Map, key: &str, what: &str) -> ApiResult<Option<i64>> {
     match opts.get(key) {
         None => Ok(None),
@@ -85,6 +89,7 @@ fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
             "{what}: option `size` must be at least 1, got {size}"
         )));
     }
+    crate::script::sizes::check_shape(what, &[3, size, size])?;
     let repeat = opt_int(opts, "action_repeat", what)?.unwrap_or(2);
     if repeat < 1 {
         return Err(err(format!(
@@ -324,6 +329,7 @@ fn check_render_args(width: INT, height: INT, camera: INT) -> ApiResult<(usize, 
             "render: width and height must be at least 1, got {width}x{height}"
         )));
     }
+    crate::script::sizes::check_shape("render", &[height, width, 3])?;
     Ok((width as usize, height as usize, camera))
 }
 
@@ -657,7 +663,14 @@ pub mod env_module {
         if n < 1 {
             return Err(err(format!("envs: n must be at least 1, got {n}")));
         }
+        if n > MAX_ENVS {
+            return Err(err(format!(
+                "envs: n must be at most {MAX_ENVS} (each holds its own simulator), got {n}"
+            )));
+        }
         let o = parse_opts(&opts, "envs", ENVS_KEYS)?;
+        let size = o.dmc.size as i64;
+        crate::script::sizes::check_shape("envs", &[n, 3, size, size])?;
         let v = VecEnv::dmc(name, n as usize, o.dmc.clone(), o.threads).map_err(native)?;
         Ok(ScriptVecEnv(Rc::new(RefCell::new(VecState {
             envs: v,

@@ -10,6 +10,7 @@ pub mod env_api;
 pub mod progress;
 pub mod replay_api;
 pub mod run_api;
+pub mod sizes;
 pub mod tensor;
 pub mod testing;
 pub mod utility_api;

@@ -183,6 +183,13 @@ fn add_step(rb: &Replay, step: &Map, action: &Dynamic) -> ApiResult<()> {
         .map_err(|e| err(format!("rb.add: {e:#}")))
 }
 
+/// Checks that a `B x L` batch fits the size limit of one tensor.
+fn check_batch(rb: &Replay, op: &str, b: INT, l: INT) -> ApiResult<()> {
+    let count = rb.0.borrow().batch_elements(b as usize, l as usize).ok();
+    crate::script::sizes::check_elements(op, count, &format!("a batch of B={b} by L={l} steps"))
+        .map(|_| ())
+}
+
 /// Samples a `[B, L]` batch on the default device, pixels as floats.
 fn sample_batch(rb: &Replay, b: INT, l: INT) -> ApiResult<Map> {
     if b <= 0 || l <= 0 {
@@ -190,6 +197,7 @@ fn sample_batch(rb: &Replay, b: INT, l: INT) -> ApiResult<Map> {
             "rb.sample: B and L must be positive, got B={b}, L={l}"
         )));
     }
+    check_batch(rb, "rb.sample", b, l)?;
     let batch =
         rb.0.borrow_mut()
             .sample(b as usize, l as usize)
@@ -295,6 +303,8 @@ pub mod replay_module {
                 "rb.sample_windows: B and L must be positive, got B={b}, L={l}"
             )));
         }
+        check_batch(rb, "rb.sample_windows", b, l)?;
+        crate::script::sizes::check_array("rb.sample_windows", b as u64)?;
         let windows =
             rb.0.borrow_mut()
                 .sample_windows(b as usize, l as usize)

@@ -744,11 +744,8 @@ pub mod run_module {
         low: FLOAT,
         high: FLOAT,
     ) -> ApiResult<Tensor> {
-        let shape = crate::script::tensor::shape_arg(&shape)?;
-        if shape.iter().any(|&d| d < 0) {
-            return Err(err(format!("rng.uniform: negative shape {shape:?}")));
-        }
-        let n: i64 = shape.iter().product();
+        let shape = crate::script::tensor::new_shape(&shape, "rng.uniform")?;
+        let n = crate::script::sizes::numel(&shape).unwrap_or(0);
         let values: Vec<f32> = (0..n)
             .map(|_| (low + (high - low) * r.next_f64()) as f32)
             .collect();

@@ -110,6 +110,51 @@ fn is_float(kind: Kind) -> bool {
     )
 }
 
+/// Checks that `value` converts to `kind` the way libtorch converts the
+/// number arguments of an op: a finite float must fit the range of a float
+/// kind, and an int kind takes only finite values in its range.
+///
+/// Why not let libtorch say so: tch drops an op's number argument before it
+/// reads libtorch's error, and that drop panics on the pending error. So
+/// every op taking a number is checked here first and cannot fail after.
+fn check_number(op: &str, value: f64, kind: Kind) -> TensorResult<()> {
+    let (lowest, highest) = match kind {
+        Kind::Double | Kind::Bool => return Ok(()),
+        Kind::Float => (f32::MIN as f64, f32::MAX as f64),
+        Kind::Half => (-65504.0, 65504.0),
+        Kind::BFloat16 => (-3.389_531_389_251_535e38, 3.389_531_389_251_535e38),
+        Kind::Int64 => (i64::MIN as f64, i64::MAX as f64),
+        Kind::Int => (i32::MIN as f64, i32::MAX as f64),
+        Kind::Int16 => (i16::MIN as f64, i16::MAX as f64),
+        Kind::Int8 => (i8::MIN as f64, i8::MAX as f64),
+        Kind::Uint8 => (0.0, 255.0),
+        _ => return Ok(()),
+    };
+    let fits = if is_float(kind) {
+        !value.is_finite() || (lowest..=highest).contains(&value)
+    } else {
+        value.is_finite() && (lowest..=highest).contains(&value)
+    };
+    if fits {
+        Ok(())
+    } else {
+        Err(script_error(format!(
+            "Tensor.{op}: {value:e} does not fit the {} the op computes in",
+            dtype_name(kind)
+        )))
+    }
+}
+
+/// The kind a float argument of an op on `t` is converted to (PyTorch's
+/// promotion: a float number makes an integer tensor's op float32).
+fn float_arg_kind(t: &tch::Tensor) -> Kind {
+    if is_float(t.kind()) {
+        t.kind()
+    } else {
+        Kind::Float
+    }
+}
+
 fn options(kind: Kind) -> (Kind, tch::Device) {
     (kind, crate::device::default_device())
 }
@@ -132,6 +177,62 @@ pub fn shape_arg(shape: &Dynamic) -> TensorResult<Vec<i64>> {
                 .map_err(|t| script_error(format!("a shape holds ints, but one entry is {t}")))
         })
         .collect()
+}
+
+/// The shape of a new tensor `op` makes: [`shape_arg`], then checked
+/// against the size limit (see [`crate::script::sizes`]).
+pub fn new_shape(shape: &Dynamic, op: &str) -> TensorResult<Vec<i64>> {
+    let shape = shape_arg(shape)?;
+    crate::script::sizes::check_shape(op, &shape)?;
+    Ok(shape)
+}
+
+/// Checks the length of `arange(start, end, step)` over ints.
+fn check_arange_int(start: INT, end: INT, step: INT) -> TensorResult<()> {
+    if step == 0 {
+        return Err(script_error("arange: step must not be 0"));
+    }
+    // i128 holds every difference of two i64s.
+    let span = end as i128 - start as i128;
+    if span != 0 && (span > 0) != (step > 0) {
+        return Err(script_error(format!(
+            "arange: step {step} leads away from end {end} (start {start})"
+        )));
+    }
+    let step = step as i128;
+    let count = (span.abs() + step.abs() - 1) / step.abs();
+    crate::script::sizes::check_elements(
+        "arange",
+        u64::try_from(count).ok(),
+        &format!("arange({start}, {end}, {step})"),
+    )
+    .map(|_| ())
+}
+
+/// Checks the length of `arange(start, end, step)` over floats.
+fn check_arange_float(start: f64, end: f64, step: f64) -> TensorResult<()> {
+    if !(start.is_finite() && end.is_finite() && step.is_finite()) || step == 0.0 {
+        return Err(script_error(format!(
+            "arange: start, end and step must be finite and step not 0, got {start}, {end}, {step}"
+        )));
+    }
+    if end != start && (end > start) != (step > 0.0) {
+        return Err(script_error(format!(
+            "arange: step {step} leads away from end {end} (start {start})"
+        )));
+    }
+    for v in [start, end, step] {
+        check_number("arange", v, Kind::Float)?;
+    }
+    let count = ((end - start) / step).ceil().max(0.0);
+    // f64 counts past 2^63 do not convert; the limit refuses them anyway.
+    let count = (count < 9.2e18).then_some(count as u64);
+    crate::script::sizes::check_elements(
+        "arange",
+        count,
+        &format!("arange({start}, {end}, {step})"),
+    )
+    .map(|_| ())
 }
 
 /// Normalises a possibly negative dim against `ndim` dims.
@@ -165,6 +266,15 @@ fn tensors_arg(items: &Array, op: &str) -> TensorResult<Vec<tch::Tensor>> {
         .collect()
 }
 
+/// Checks the total element count of tensors joined by `op` (cat, stack).
+fn check_total(op: &str, parts: &[tch::Tensor]) -> TensorResult<()> {
+    let total = parts
+        .iter()
+        .try_fold(0u64, |acc, t| acc.checked_add(t.numel() as u64));
+    crate::script::sizes::check_elements(op, total, &format!("the join of {} tensors", parts.len()))
+        .map(|_| ())
+}
+
 /// Builds a tensor from a number, a bool or (nested) arrays of them. As in
 /// PyTorch, ints give int64, any float gives float32, bools give bool; an
 /// array of tensors is stacked.
@@ -185,6 +295,7 @@ pub fn from_dynamic_as(value: &Dynamic, kind: Option<Kind>) -> TensorResult<tch:
     if let Some(items) = value.clone().try_cast::<Array>() {
         if !items.is_empty() && items.iter().all(|d| d.is::<Tensor>()) {
             let parts = tensors_arg(&items, "tensor")?;
+            check_total("tensor", &parts)?;
             return tch::Tensor::f_stack(&parts, 0)
                 .map_err(torch_error("tensor"))
                 .and_then(convert);
@@ -270,6 +381,7 @@ fn flatten(
 
 /// The tensor's elements as (nested) Rhai arrays of FLOAT, INT or bool.
 pub fn to_dynamic(t: &tch::Tensor) -> TensorResult<Dynamic> {
+    crate::script::sizes::check_array("to_array", t.numel() as u64)?;
     let kind = t.kind();
     let shape = t.size();
     let flat = t
@@ -412,9 +524,10 @@ fn int_tensor(x: i64, like: &tch::Tensor) -> tch::Tensor {
 #[export_module]
 pub mod tensor_module {
     use super::{
-        dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, options, scalar_tensor, shape_arg,
-        tensors_arg, to_dynamic, torch_error, Tensor, TensorResult,
+        dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, new_shape, options, scalar_tensor,
+        shape_arg, tensors_arg, to_dynamic, torch_error, Tensor, TensorResult,
     };
+    use crate::script::sizes;
     use rhai::{Array, Dynamic, FnPtr, ImmutableString, NativeCallContext, FLOAT, INT};
     use tch::Kind;
 
@@ -423,56 +536,57 @@ pub mod tensor_module {
     /// A float32 tensor of zeros with the given shape (an int or an array of ints).
     #[rhai_fn(return_raw)]
     pub fn zeros(shape: Dynamic) -> TensorResult<Tensor> {
-        tch::Tensor::f_zeros(shape_arg(&shape)?, options(Kind::Float))
+        tch::Tensor::f_zeros(new_shape(&shape, "zeros")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("zeros"))
     }
     /// A tensor of zeros with the given shape and dtype (`"float64"`, `"int64"`, ...).
     #[rhai_fn(name = "zeros", return_raw)]
     pub fn zeros_dtype(shape: Dynamic, dtype: &str) -> TensorResult<Tensor> {
-        tch::Tensor::f_zeros(shape_arg(&shape)?, options(dtype_arg(dtype)?))
+        tch::Tensor::f_zeros(new_shape(&shape, "zeros")?, options(dtype_arg(dtype)?))
             .map(Tensor)
             .map_err(torch_error("zeros"))
     }
     /// A float32 tensor of ones with the given shape.
     #[rhai_fn(return_raw)]
     pub fn ones(shape: Dynamic) -> TensorResult<Tensor> {
-        tch::Tensor::f_ones(shape_arg(&shape)?, options(Kind::Float))
+        tch::Tensor::f_ones(new_shape(&shape, "ones")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("ones"))
     }
     /// A tensor of ones with the given shape and dtype.
     #[rhai_fn(name = "ones", return_raw)]
     pub fn ones_dtype(shape: Dynamic, dtype: &str) -> TensorResult<Tensor> {
-        tch::Tensor::f_ones(shape_arg(&shape)?, options(dtype_arg(dtype)?))
+        tch::Tensor::f_ones(new_shape(&shape, "ones")?, options(dtype_arg(dtype)?))
             .map(Tensor)
             .map_err(torch_error("ones"))
     }
     /// A float32 tensor filled with `value`.
     #[rhai_fn(return_raw)]
     pub fn full(shape: Dynamic, value: FLOAT) -> TensorResult<Tensor> {
-        tch::Tensor::f_full(shape_arg(&shape)?, value, options(Kind::Float))
+        super::check_number("full", value, Kind::Float)?;
+        tch::Tensor::f_full(new_shape(&shape, "full")?, value, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("full"))
     }
     /// An int64 tensor filled with `value`.
     #[rhai_fn(name = "full", return_raw)]
     pub fn full_int(shape: Dynamic, value: INT) -> TensorResult<Tensor> {
-        tch::Tensor::f_full(shape_arg(&shape)?, value, options(Kind::Int64))
+        tch::Tensor::f_full(new_shape(&shape, "full")?, value, options(Kind::Int64))
             .map(Tensor)
             .map_err(torch_error("full"))
     }
     /// Standard Normal samples, float32, drawn from the run's seeded generator.
     #[rhai_fn(return_raw)]
     pub fn randn(shape: Dynamic) -> TensorResult<Tensor> {
-        tch::Tensor::f_randn(shape_arg(&shape)?, options(Kind::Float))
+        tch::Tensor::f_randn(new_shape(&shape, "randn")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("randn"))
     }
     /// Uniform samples on [0, 1), float32.
     #[rhai_fn(return_raw)]
     pub fn rand(shape: Dynamic) -> TensorResult<Tensor> {
-        tch::Tensor::f_rand(shape_arg(&shape)?, options(Kind::Float))
+        tch::Tensor::f_rand(new_shape(&shape, "rand")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("rand"))
     }
@@ -490,6 +604,7 @@ pub mod tensor_module {
     /// `0, 1, ..., end-1` as int64.
     #[rhai_fn(return_raw)]
     pub fn arange(end: INT) -> TensorResult<Tensor> {
+        super::check_arange_int(0, end, 1)?;
         tch::Tensor::f_arange(end, options(Kind::Int64))
             .map(Tensor)
             .map_err(torch_error("arange"))
@@ -497,6 +612,7 @@ pub mod tensor_module {
     /// `start, start+1, ..., end-1` as int64.
     #[rhai_fn(name = "arange", return_raw)]
     pub fn arange_start(start: INT, end: INT) -> TensorResult<Tensor> {
+        super::check_arange_int(start, end, 1)?;
         tch::Tensor::f_arange_start(start, end, options(Kind::Int64))
             .map(Tensor)
             .map_err(torch_error("arange"))
@@ -504,6 +620,7 @@ pub mod tensor_module {
     /// `start, start+step, ...` below `end`, as int64.
     #[rhai_fn(name = "arange", return_raw)]
     pub fn arange_step(start: INT, end: INT, step: INT) -> TensorResult<Tensor> {
+        super::check_arange_int(start, end, step)?;
         tch::Tensor::f_arange_start_step(start, end, step, options(Kind::Int64))
             .map(Tensor)
             .map_err(torch_error("arange"))
@@ -511,6 +628,7 @@ pub mod tensor_module {
     /// `start, start+step, ...` below `end`, as float32.
     #[rhai_fn(name = "arange", return_raw)]
     pub fn arange_float(start: FLOAT, end: FLOAT, step: FLOAT) -> TensorResult<Tensor> {
+        super::check_arange_float(start, end, step)?;
         tch::Tensor::f_arange_start_step(start, end, step, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("arange"))
@@ -518,6 +636,14 @@ pub mod tensor_module {
     /// `steps` evenly spaced float32 values from `start` to `end` inclusive.
     #[rhai_fn(return_raw)]
     pub fn linspace(start: FLOAT, end: FLOAT, steps: INT) -> TensorResult<Tensor> {
+        if !start.is_finite() || !end.is_finite() {
+            return Err(
+                format!("linspace: start and end must be finite, got {start} and {end}").into(),
+            );
+        }
+        sizes::check_shape("linspace", &[steps])?;
+        super::check_number("linspace", start, Kind::Float)?;
+        super::check_number("linspace", end, Kind::Float)?;
         tch::Tensor::f_linspace(start, end, steps, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("linspace"))
@@ -525,6 +651,7 @@ pub mod tensor_module {
     /// The `n` x `n` float32 identity matrix.
     #[rhai_fn(return_raw)]
     pub fn eye(n: INT) -> TensorResult<Tensor> {
+        sizes::check_shape("eye", &[n, n])?;
         tch::Tensor::f_eye(n, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("eye"))
@@ -624,6 +751,7 @@ pub mod tensor_module {
     /// Elementwise sum, broadcasting.
     #[rhai_fn(name = "+", return_raw)]
     pub fn add(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("add", &a.0.size(), &b.0.size())?;
         a.0.f_add(&b.0).map(Tensor).map_err(torch_error("add"))
     }
     /// Adds a number to every element.
@@ -659,6 +787,7 @@ pub mod tensor_module {
     /// Elementwise difference, broadcasting.
     #[rhai_fn(name = "-", return_raw)]
     pub fn sub(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("sub", &a.0.size(), &b.0.size())?;
         a.0.f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
     }
     /// Subtracts a number from every element.
@@ -694,6 +823,7 @@ pub mod tensor_module {
     /// Elementwise product, broadcasting.
     #[rhai_fn(name = "*", return_raw)]
     pub fn mul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("mul", &a.0.size(), &b.0.size())?;
         a.0.f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
     }
     /// Multiplies every element by a number.
@@ -729,6 +859,7 @@ pub mod tensor_module {
     /// Elementwise true division (always floating point), broadcasting.
     #[rhai_fn(name = "/", return_raw)]
     pub fn div(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("div", &a.0.size(), &b.0.size())?;
         a.0.f_div(&b.0).map(Tensor).map_err(torch_error("div"))
     }
     /// Divides every element by a number.
@@ -772,6 +903,7 @@ pub mod tensor_module {
     /// Elementwise `a > b` as a bool mask.
     #[rhai_fn(name = ">", name = "gt", return_raw)]
     pub fn gt(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("gt", &a.0.size(), &b.0.size())?;
         a.0.f_gt_tensor(&b.0).map(Tensor).map_err(torch_error("gt"))
     }
     /// Elementwise `a > x` as a bool mask.
@@ -782,6 +914,7 @@ pub mod tensor_module {
     /// Elementwise `a >= b` as a bool mask.
     #[rhai_fn(name = ">=", name = "ge", return_raw)]
     pub fn ge(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("ge", &a.0.size(), &b.0.size())?;
         a.0.f_ge_tensor(&b.0).map(Tensor).map_err(torch_error("ge"))
     }
     /// Elementwise `a >= x` as a bool mask.
@@ -792,6 +925,7 @@ pub mod tensor_module {
     /// Elementwise `a < b` as a bool mask.
     #[rhai_fn(name = "<", name = "lt", return_raw)]
     pub fn lt(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("lt", &a.0.size(), &b.0.size())?;
         a.0.f_lt_tensor(&b.0).map(Tensor).map_err(torch_error("lt"))
     }
     /// Elementwise `a < x` as a bool mask.
@@ -802,6 +936,7 @@ pub mod tensor_module {
     /// Elementwise `a <= b` as a bool mask.
     #[rhai_fn(name = "<=", name = "le", return_raw)]
     pub fn le(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("le", &a.0.size(), &b.0.size())?;
         a.0.f_le_tensor(&b.0).map(Tensor).map_err(torch_error("le"))
     }
     /// Elementwise `a <= x` as a bool mask.
@@ -837,6 +972,7 @@ pub mod tensor_module {
     /// Elementwise equality as a bool mask (`==` itself compares handles).
     #[rhai_fn(name = "eq", return_raw)]
     pub fn eq(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("eq", &a.0.size(), &b.0.size())?;
         a.0.f_eq_tensor(&b.0).map(Tensor).map_err(torch_error("eq"))
     }
     /// Elementwise equality with a number as a bool mask.
@@ -847,6 +983,8 @@ pub mod tensor_module {
     /// Picks `a` where `mask` is true, else `b` (broadcasting).
     #[rhai_fn(name = "where", return_raw)]
     pub fn where_(mask: Tensor, a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        let ab = sizes::broadcast(&a.0.size(), &b.0.size()).unwrap_or_default();
+        sizes::check_broadcast("where", &mask.0.size(), &ab)?;
         a.0.f_where_self(&mask.0, &b.0)
             .map(Tensor)
             .map_err(torch_error("where"))
@@ -919,6 +1057,8 @@ pub mod tensor_module {
     /// Limits every element to `[min, max]`.
     #[rhai_fn(return_raw)]
     pub fn clamp(t: Tensor, min: FLOAT, max: FLOAT) -> TensorResult<Tensor> {
+        super::check_number("clamp", min, super::float_arg_kind(&t.0))?;
+        super::check_number("clamp", max, super::float_arg_kind(&t.0))?;
         t.0.f_clamp(min, max)
             .map(Tensor)
             .map_err(torch_error("clamp"))
@@ -926,6 +1066,8 @@ pub mod tensor_module {
     /// Limits every element to `[min, max]` (int bounds).
     #[rhai_fn(name = "clamp", return_raw)]
     pub fn clamp_i(t: Tensor, min: INT, max: INT) -> TensorResult<Tensor> {
+        super::check_number("clamp", min as f64, t.0.kind())?;
+        super::check_number("clamp", max as f64, t.0.kind())?;
         t.0.f_clamp(min, max)
             .map(Tensor)
             .map_err(torch_error("clamp"))
@@ -933,6 +1075,7 @@ pub mod tensor_module {
     /// Limits every element to at least `min`.
     #[rhai_fn(return_raw)]
     pub fn clamp_min(t: Tensor, min: FLOAT) -> TensorResult<Tensor> {
+        super::check_number("clamp_min", min, super::float_arg_kind(&t.0))?;
         t.0.f_clamp_min(min)
             .map(Tensor)
             .map_err(torch_error("clamp_min"))
@@ -940,6 +1083,7 @@ pub mod tensor_module {
     /// Limits every element to at most `max`.
     #[rhai_fn(return_raw)]
     pub fn clamp_max(t: Tensor, max: FLOAT) -> TensorResult<Tensor> {
+        super::check_number("clamp_max", max, super::float_arg_kind(&t.0))?;
         t.0.f_clamp_max(max)
             .map(Tensor)
             .map_err(torch_error("clamp_max"))
@@ -964,6 +1108,14 @@ pub mod tensor_module {
     /// Every element raised to an int `exponent`.
     #[rhai_fn(name = "pow", return_raw)]
     pub fn pow_i(t: Tensor, exponent: INT) -> TensorResult<Tensor> {
+        if exponent < 0 && !super::is_float(t.0.kind()) {
+            return Err(format!(
+                "Tensor.pow: an integer tensor ({}) cannot be raised to a negative int power ({exponent}); use a float exponent",
+                super::dtype_name(t.0.kind())
+            )
+            .into());
+        }
+        super::check_number("pow", exponent as f64, t.0.kind())?;
         t.0.f_pow_tensor_scalar(exponent)
             .map(Tensor)
             .map_err(torch_error("pow"))
@@ -971,6 +1123,7 @@ pub mod tensor_module {
     /// Elementwise power with a tensor of exponents (broadcasting).
     #[rhai_fn(name = "pow", return_raw)]
     pub fn pow_t(t: Tensor, exponent: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("pow", &t.0.size(), &exponent.0.size())?;
         t.0.f_pow(&exponent.0)
             .map(Tensor)
             .map_err(torch_error("pow"))
@@ -1070,6 +1223,7 @@ pub mod tensor_module {
     /// Elementwise minimum of two tensors (broadcasting).
     #[rhai_fn(name = "minimum", return_raw)]
     pub fn minimum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("minimum", &a.0.size(), &b.0.size())?;
         a.0.f_minimum(&b.0)
             .map(Tensor)
             .map_err(torch_error("minimum"))
@@ -1095,6 +1249,7 @@ pub mod tensor_module {
     /// Elementwise maximum of two tensors (broadcasting).
     #[rhai_fn(name = "maximum", return_raw)]
     pub fn maximum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_broadcast("maximum", &a.0.size(), &b.0.size())?;
         a.0.f_maximum(&b.0)
             .map(Tensor)
             .map_err(torch_error("maximum"))
@@ -1141,6 +1296,7 @@ pub mod tensor_module {
     /// Matrix product with PyTorch's `matmul` broadcasting rules.
     #[rhai_fn(return_raw)]
     pub fn matmul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+        sizes::check_matmul(&a.0.size(), &b.0.size())?;
         a.0.f_matmul(&b.0)
             .map(Tensor)
             .map_err(torch_error("matmul"))
@@ -1198,7 +1354,21 @@ pub mod tensor_module {
     /// Broadcasts to a larger shape without copying (-1 keeps a dim).
     #[rhai_fn(return_raw)]
     pub fn expand(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
-        t.0.f_expand(shape_arg(&shape)?, false)
+        let shape = shape_arg(&shape)?;
+        // -1 keeps the dim it lines up with (from the right).
+        let old = t.0.size();
+        let result: Vec<i64> = shape
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| match (i + old.len()).checked_sub(shape.len()) {
+                Some(j) if d == -1 => old[j],
+                _ => d,
+            })
+            .collect();
+        if result.iter().all(|&d| d >= 0) {
+            sizes::check_shape("expand", &result)?;
+        }
+        t.0.f_expand(shape, false)
             .map(Tensor)
             .map_err(torch_error("expand"))
     }
@@ -1206,6 +1376,7 @@ pub mod tensor_module {
     #[rhai_fn(return_raw)]
     pub fn cat(tensors: Array, dim: INT) -> TensorResult<Tensor> {
         let parts = tensors_arg(&tensors, "cat")?;
+        super::check_total("cat", &parts)?;
         tch::Tensor::f_cat(&parts, dim)
             .map(Tensor)
             .map_err(torch_error("cat"))
@@ -1214,6 +1385,7 @@ pub mod tensor_module {
     #[rhai_fn(return_raw)]
     pub fn stack(tensors: Array, dim: INT) -> TensorResult<Tensor> {
         let parts = tensors_arg(&tensors, "stack")?;
+        super::check_total("stack", &parts)?;
         tch::Tensor::f_stack(&parts, dim)
             .map(Tensor)
             .map_err(torch_error("stack"))
@@ -1267,6 +1439,12 @@ pub mod tensor_module {
     #[rhai_fn(return_raw)]
     pub fn index_select(t: Tensor, dim: INT, indices: Dynamic) -> TensorResult<Tensor> {
         let idx = from_dynamic(&indices)?;
+        let d = dim_arg(&t.0, dim, "index_select")?;
+        let mut result = t.0.size();
+        if let Some(n) = result.get_mut(d as usize) {
+            *n = idx.numel() as i64;
+        }
+        sizes::check_shape("index_select", &result)?;
         t.0.f_index_select(dim, &idx)
             .map(Tensor)
             .map_err(torch_error("index_select"))
@@ -1380,7 +1558,9 @@ pub mod tensor_module {
     /// A copy with its own storage (still in the autograd graph).
     #[rhai_fn(name = "clone", return_raw)]
     pub fn deep_clone(t: Tensor) -> TensorResult<Tensor> {
-        Ok(Tensor(t.0.copy()))
+        let mut copy = t.0.f_zeros_like().map_err(torch_error("clone"))?;
+        copy.f_copy_(&t.0).map_err(torch_error("clone"))?;
+        Ok(Tensor(copy))
     }
 }
 

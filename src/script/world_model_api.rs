@@ -256,6 +256,17 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
         },
     };
     let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+    let mut widths = vec![
+        ("action_dim", cfg.action_dim),
+        ("stoch", cfg.stoch),
+        ("belief", cfg.belief),
+        ("hidden", cfg.hidden),
+        ("units", cfg.reward_mlp.units),
+    ];
+    if let ObservationConfig::Proprio { dim, embed, .. } = &cfg.observation {
+        widths.extend([("obs_dim", *dim), ("embed", *embed)]);
+    }
+    crate::script::sizes::check_network("world_model", &widths, cfg.reward_mlp.layers as i64)?;
     cfg.validate().map_err(anyhow_err)?;
     Ok((cfg, seed))
 }
@@ -490,6 +501,8 @@ pub mod world_model_module {
         wm: &mut WorldModelHandle,
         n: INT,
     ) -> Result<LatentHandle, Box<EvalAltResult>> {
+        let belief = wm.borrow()?.config().belief;
+        crate::script::sizes::check_shape("wm.init_state", &[n.max(0), belief])?;
         wm.borrow()?
             .init_state(n)
             .map(LatentHandle)
