@@ -46,11 +46,37 @@ struct Maxima {
     differing_pixels: usize,
 }
 
+/// The largest absolute difference, NaN when any difference is NaN (a NaN
+/// on either side), so that `d <= TOLERANCE` fails on it: `f64::max` would
+/// drop the NaN and report 0.
 fn max_abs(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
+        .fold(0.0, |m, d| {
+            if d.is_nan() || m.is_nan() {
+                f64::NAN
+            } else {
+                m.max(d)
+            }
+        })
+}
+
+/// Whether a difference passes (what the replay asserts).
+fn within_tolerance(d: f64) -> bool {
+    d <= TOLERANCE
+}
+
+#[test]
+fn a_nan_observation_is_a_difference() {
+    assert!(!within_tolerance(max_abs(
+        &[0.5, f64::NAN, 0.1],
+        &[0.5, 0.2, 0.1]
+    )));
+    assert!(!within_tolerance(max_abs(&[0.5, 0.2], &[f64::NAN, 0.2])));
+    assert!(!within_tolerance(max_abs(&[f64::NAN], &[f64::NAN])));
+    assert!(within_tolerance(max_abs(&[0.5, 0.2], &[0.5, 0.2])));
+    assert_eq!(max_abs(&[1.0, 2.0], &[1.5, 2.0]), 0.5);
 }
 
 fn compare_obs(step: usize, ts: &TimeStep, want: &Value, maxima: &mut Maxima) -> Result<()> {
@@ -72,9 +98,9 @@ fn compare_obs(step: usize, ts: &TimeStep, want: &Value, maxima: &mut Maxima) ->
         }
         assert_eq!(arr.data.len(), wdata.len(), "step {step}: size of {name}");
         let d = max_abs(&arr.data, &wdata);
-        maxima.obs = maxima.obs.max(d);
+        maxima.obs = if d.is_nan() { d } else { maxima.obs.max(d) };
         assert!(
-            d <= TOLERANCE,
+            within_tolerance(d),
             "step {step}: observation {name} differs by {d:e}\n  rust {:?}\n  dm_control {:?}",
             arr.data,
             wdata

@@ -2,16 +2,24 @@
 //!
 //! The fixtures of `tools/gen_dmc_golden.py` hold statistics of 200
 //! dm_control resets per task (mean, std, min, max of every qpos and qvel
-//! entry and of the model fields a reset draws). Our generator is not
-//! numpy's stream, so draws differ one by one; their laws must not. Here
-//! many Rust resets are sampled and, entry by entry:
+//! entry and of the model fields a reset draws), and the 200 resets
+//! themselves (`resets/<task>.json`). Our generator is not numpy's stream,
+//! so draws differ one by one; their laws must not. Here many Rust resets
+//! are sampled and, entry by entry:
 //! - constant entries must equal dm_control's constant;
 //! - means must agree within 5 standard errors of the difference;
-//! - stds must agree within 35% (about 5 standard errors at these sizes);
-//! - the Rust range must sit inside dm_control's observed range widened by
-//!   a quarter of its span plus 1.5 stds (normal tails, and the skewed
-//!   laws left by physics at reset, reach a little further with more
-//!   samples; hard bounds are checked exactly below).
+//! - the two samples must pass a two-sample Kolmogorov-Smirnov test (the
+//!   whole law, tails and range included) and a bootstrap test of their
+//!   std ratio (the spread, where KS has little power at 200 draws), each
+//!   at level `ALPHA / entries`.
+//!
+//! False alarms: the tests are Bonferroni-corrected, so a task whose laws
+//! do match fails them with probability below `2 * ALPHA` (2e-4), whatever
+//! the reset seed, heavy-tailed entries included (cheetah-run's joints
+//! after 200 settling steps). The fixed tolerances these tests replace (a
+//! std ratio within 35%, a range widened by a heuristic slack) had no
+//! stated rate and failed on some seeds. Hard bounds are checked exactly
+//! below.
 //!
 //! Besides, the domains' own definitions are checked exactly where they
 //! give hard bounds (uniform ranges, unit quaternions, contact-free starts).
@@ -23,6 +31,13 @@ use drive::env::Env;
 use serde_json::Value;
 
 const SAMPLES: usize = 300;
+/// The false-alarm rate of each test (KS, std ratio) over all the entries
+/// of one task.
+const ALPHA: f64 = 1e-4;
+/// Bootstrap resamples for the std ratio's standard error.
+const BOOTSTRAP: usize = 400;
+/// The seed of the Rust resets the task tests draw.
+const RESET_SEED: u64 = 12345;
 
 fn fixture(task: &str) -> Value {
     let path =
@@ -50,9 +65,106 @@ fn env(task: &str, seed: u64) -> DmcEnv {
     .unwrap()
 }
 
+/// dm_control's resets: per key of the fixture, one row per reset.
+fn dm_resets(task: &str) -> serde_json::Map<String, Value> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("tests/fixtures/dmc/resets/{task}.json"));
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    v["fields"].as_object().unwrap().clone()
+}
+
+/// Entry `d` of every row of `rows` (a fixture's list of rows).
+fn column(rows: &Value, d: usize) -> Vec<f64> {
+    rows.as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r[d].as_f64().unwrap())
+        .collect()
+}
+
+/// The two-sample Kolmogorov-Smirnov statistic: the largest gap between
+/// the two empirical distribution functions (ties stepped together).
+fn ks_statistic(a: &[f64], b: &[f64]) -> f64 {
+    let mut a = a.to_vec();
+    let mut b = b.to_vec();
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    let (n, m) = (a.len() as f64, b.len() as f64);
+    let (mut i, mut j, mut d) = (0, 0, 0.0f64);
+    while i < a.len() && j < b.len() {
+        let x = a[i].min(b[j]);
+        while i < a.len() && a[i] <= x {
+            i += 1;
+        }
+        while j < b.len() && b[j] <= x {
+            j += 1;
+        }
+        d = d.max((i as f64 / n - j as f64 / m).abs());
+    }
+    d
+}
+
+/// P(D >= d) for samples of sizes `n` and `m` of one law: the Kolmogorov
+/// distribution with Stephens' small-sample correction (conservative with
+/// ties, as atoms at joint limits make).
+fn ks_p_value(d: f64, n: usize, m: usize) -> f64 {
+    let ne = (n * m) as f64 / (n + m) as f64;
+    let lambda = (ne.sqrt() + 0.12 + 0.11 / ne.sqrt()) * d;
+    if lambda < 0.2 {
+        return 1.0;
+    }
+    let q: f64 = (1..=100)
+        .map(|k| {
+            let k = k as f64;
+            let sign = if k as i64 % 2 == 1 { 1.0 } else { -1.0 };
+            sign * (-2.0 * k * k * lambda * lambda).exp()
+        })
+        .sum();
+    (2.0 * q).clamp(0.0, 1.0)
+}
+
+fn std_of(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    (v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt()
+}
+
+/// The two-sided p-value of `log(std(a) / std(b)) = 0`, its standard error
+/// from `BOOTSTRAP` resamples of each sample (valid under heavy tails,
+/// unlike a fixed ratio or an F test), by the normal approximation.
+fn std_ratio_p_value(a: &[f64], b: &[f64], rng: &mut rand::rngs::StdRng) -> f64 {
+    use rand::Rng;
+    let observed = (std_of(a) / std_of(b)).ln();
+    let mut resample = |v: &[f64]| -> Vec<f64> {
+        (0..v.len())
+            .map(|_| v[rng.random_range(0..v.len())])
+            .collect()
+    };
+    let logs: Vec<f64> = (0..BOOTSTRAP)
+        .map(|_| (std_of(&resample(a)) / std_of(&resample(b))).ln())
+        .filter(|x| x.is_finite())
+        .collect();
+    let se = std_of(&logs);
+    if se.is_nan() || se <= 0.0 {
+        return if observed == 0.0 { 1.0 } else { 0.0 };
+    }
+    2.0 * normal_tail(observed.abs() / se)
+}
+
+/// P(Z > z) for a standard Normal (Abramowitz-Stegun 7.1.26 erfc, error < 1.5e-7).
+fn normal_tail(z: f64) -> f64 {
+    let x = z / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    0.5 * poly * (-x * x).exp()
+}
+
 /// Rows of (qpos, qvel, model fields...) per reset, keyed as in the fixture.
-fn sample(task: &str, keys: &[String], n: usize) -> Vec<Vec<Vec<f64>>> {
-    let mut e = env(task, 12345);
+fn sample(task: &str, keys: &[String], n: usize, seed: u64) -> Vec<Vec<Vec<f64>>> {
+    let mut e = env(task, seed);
     let mut rows = vec![Vec::new(); keys.len()];
     for _ in 0..n {
         e.reset().unwrap();
@@ -94,13 +206,19 @@ fn stats(values: impl Iterator<Item = f64>) -> Stats {
 
 /// Compares every entry with dm_control's statistics; returns the largest
 /// mean difference in standard errors, for the log.
-fn compare(task: &str) -> f64 {
+fn compare(task: &str, seed: u64) -> f64 {
+    use rand::SeedableRng;
     let fx = fixture(task);
     let rs = &fx["reset_stats"];
     let dm_n = rs["samples"].as_f64().unwrap();
     let fields = rs["fields"].as_object().unwrap();
+    let dm_rows = dm_resets(task);
     let keys: Vec<String> = fields.keys().cloned().collect();
-    let rows = sample(task, &keys, SAMPLES);
+    let rows = sample(task, &keys, SAMPLES, seed);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    // Bonferroni: the level of each entry's test.
+    let entries: usize = keys.iter().map(|k| floats(&fields[k]["std"]).len()).sum();
+    let level = ALPHA / entries as f64;
     let mut worst_z: f64 = 0.0;
     for (k, key) in keys.iter().enumerate() {
         let f = &fields[key];
@@ -128,17 +246,19 @@ fn compare(task: &str) -> f64 {
             let z = (s.mean - dm_mean[d]).abs() / se;
             worst_z = worst_z.max(z);
             assert!(z < 5.0, "mean differs by {z:.1} standard errors: {what}");
-            let ratio = s.std / dm_std[d];
+            let ours: Vec<f64> = rows[k].iter().map(|r| r[d]).collect();
+            let theirs = column(&dm_rows[key], d);
+            let ks = ks_statistic(&ours, &theirs);
+            let p = ks_p_value(ks, ours.len(), theirs.len());
             assert!(
-                (0.65..1.35).contains(&ratio),
-                "std ratio {ratio:.2}: {what}"
+                p >= level,
+                "two-sample KS test fails (D = {ks:.3}, p = {p:.2e} < {level:.1e}): {what}"
             );
-            // Tails after physics (cheetah settles for 200 steps) reach a
-            // little further than dm_control's 200 draws did.
-            let slack = 0.25 * (dm_max[d] - dm_min[d]) + 1.5 * dm_std[d];
+            let p = std_ratio_p_value(&ours, &theirs, &mut rng);
             assert!(
-                s.min >= dm_min[d] - slack && s.max <= dm_max[d] + slack,
-                "range outside dm_control's: {what}"
+                p >= level,
+                "std ratio {:.2} differs from 1 (bootstrap p = {p:.2e} < {level:.1e}): {what}",
+                s.std / dm_std[d]
             );
         }
     }
@@ -154,7 +274,7 @@ macro_rules! distribution {
         $(
             #[test]
             fn $test() {
-                compare($task);
+                compare($task, RESET_SEED);
             }
         )*
     };
@@ -176,6 +296,75 @@ distribution! {
     ball_in_cup_catch => "ball_in_cup-catch",
     quadruped_walk => "quadruped-walk",
     quadruped_run => "quadruped-run",
+}
+
+/// The tests at their stated level: on two samples of one heavy-tailed law
+/// they reject at about that rate, and they catch a 1.6x wider law.
+#[test]
+fn two_sample_tests_hold_their_level_and_have_power() {
+    use rand::SeedableRng;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    // Student-t with 3 degrees of freedom: heavy tails, as cheetah's qpos[6].
+    let mut t3 = |scale: f64, n: usize| -> Vec<f64> {
+        (0..n)
+            .map(|_| {
+                let z: f64 =
+                    rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng);
+                let chi2: f64 = (0..3)
+                    .map(|_| {
+                        let g: f64 =
+                            rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng);
+                        g * g
+                    })
+                    .sum();
+                scale * z / (chi2 / 3.0).sqrt()
+            })
+            .collect()
+    };
+    let trials = 300;
+    let (mut ks_alarms, mut ratio_alarms, mut ks_hits, mut ratio_hits) = (0, 0, 0, 0);
+    let mut boot = rand::rngs::StdRng::seed_from_u64(6);
+    for _ in 0..trials {
+        let (a, b) = (t3(1.0, SAMPLES), t3(1.0, 200));
+        ks_alarms += (ks_p_value(ks_statistic(&a, &b), a.len(), b.len()) < 0.05) as usize;
+        ratio_alarms += (std_ratio_p_value(&a, &b, &mut boot) < 0.05) as usize;
+        let wide = t3(1.6, SAMPLES);
+        ks_hits += (ks_p_value(ks_statistic(&wide, &b), wide.len(), b.len()) < 0.05) as usize;
+        ratio_hits += (std_ratio_p_value(&wide, &b, &mut boot) < 0.05) as usize;
+    }
+    let rate = |k: usize| k as f64 / trials as f64;
+    println!(
+        "at level 0.05: false alarms KS {:.3}, std ratio {:.3}; power against 1.6x: KS {:.3}, std ratio {:.3}",
+        rate(ks_alarms), rate(ratio_alarms), rate(ks_hits), rate(ratio_hits)
+    );
+    // Binomial(300, 0.05) stays in [0.01, 0.10] but with probability < 1e-4.
+    assert!(
+        rate(ks_alarms) <= 0.10,
+        "KS false alarms {}",
+        rate(ks_alarms)
+    );
+    assert!(
+        (0.01..=0.10).contains(&rate(ratio_alarms)),
+        "std-ratio false alarms {}",
+        rate(ratio_alarms)
+    );
+    assert!(rate(ks_hits) > 0.5 && rate(ratio_hits) > 0.5, "no power");
+    // Identical samples, a shifted one.
+    let a = t3(1.0, 100);
+    assert_eq!(ks_statistic(&a, &a), 0.0);
+    let shifted: Vec<f64> = a.iter().map(|x| x + 100.0).collect();
+    assert_eq!(ks_statistic(&a, &shifted), 1.0);
+    assert!(ks_p_value(1.0, 100, 100) < 1e-20);
+}
+
+/// cheetah-run's heavy-tailed joints pass on other reset seeds too: the
+/// fixed range slack failed on these (`qvel[6]` at seeds 2, 24 and 30,
+/// `qvel[4]` at 30; of seeds 1..=45, all of which these tests pass).
+#[test]
+fn cheetah_run_passes_for_other_reset_seeds() {
+    for seed in [2, 24, 30] {
+        compare("cheetah-run", seed);
+    }
 }
 
 /// The hard bounds of the definitions, on many resets.

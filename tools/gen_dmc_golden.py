@@ -8,6 +8,10 @@ statistics of many resets (for the Rust reset-distribution tests).
 
 Run with the pinned venv laid out by tools/setup.sh:
     MUJOCO_GL=egl .deps/venv/bin/python tools/gen_dmc_golden.py [task ...]
+
+`--resets` writes only `resets/<task>.json`: the raw qpos, qvel and drawn
+model fields of RESET_SAMPLES dm_control resets (the stream the statistics
+come from), for the two-sample tests of tests/dmc_reset.rs.
 """
 import json
 import os
@@ -84,7 +88,8 @@ def actions_for(spec, rng):
     return np.round(a, 3)
 
 
-def reset_stats(domain, task, fields):
+def reset_rows(domain, task, fields):
+    """Each entry's values over RESET_SAMPLES seeded resets."""
     env = suite.load(domain, task, task_kwargs={"random": SEED + 1000})
     rows = {"qpos": [], "qvel": []}
     for f, n in fields:
@@ -96,6 +101,11 @@ def reset_stats(domain, task, fields):
         rows["qvel"].append(flat(p.data.qvel))
         for f, n in fields:
             rows[f"{f}:{n}"].append(model_field(p, f, n))
+    return rows
+
+
+def reset_stats(domain, task, fields):
+    rows = reset_rows(domain, task, fields)
     out = {}
     for k, v in rows.items():
         v = np.asarray(v)
@@ -160,7 +170,26 @@ def generate(name):
     print(f"{name}: {STEPS} steps, reward sum {sum(rewards):.3f}")
 
 
+def write_reset_samples(name):
+    domain, task = name.split("-", 1)
+    rows = reset_rows(domain, task, STAT_MODEL_FIELDS.get(domain, []))
+    # Nine significant digits: ample for distribution tests, half the bytes.
+    fields = {k: [[float(f"{x:.9g}") for x in row] for row in v] for k, v in rows.items()}
+    out = {"task": name, "dm_control": "1.0.50", "seed": SEED + 1000,
+           "samples": RESET_SAMPLES, "fields": fields}
+    (OUT / "resets").mkdir(parents=True, exist_ok=True)
+    (OUT / "resets" / f"{name}.json").write_text(json.dumps(out, separators=(",", ":")))
+    print(f"{name}: {RESET_SAMPLES} resets")
+
+
 if __name__ == "__main__":
     OUT.mkdir(parents=True, exist_ok=True)
-    for name in sys.argv[1:] or TASKS:
-        generate(name)
+    args = sys.argv[1:]
+    resets_only = "--resets" in args
+    names = [a for a in args if a != "--resets"] or TASKS
+    for name in names:
+        if resets_only:
+            write_reset_samples(name)
+        else:
+            generate(name)
+            write_reset_samples(name)
