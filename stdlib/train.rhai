@@ -237,14 +237,21 @@ fn save_checkpoint() {
     ck
 }
 
-/// Restores the loop from checkpoint `ck` (made by `save_checkpoint`).
+/// Restores the loop from checkpoint `ck` (made by `save_checkpoint`). It
+/// throws on a checkpoint of other settings or with a part that does not
+/// restore, and then `run.resume` falls back to the previous checkpoint.
 fn restore(ck) {
     ck.check_meta(#{ task: this.cfg.task, pixels: this.cfg.pixels, seed: this.cfg.seed });
+    ck.check_settings("config.json", resolved(this.cfg));
+    let c = ck.json("state.json");
+    if !("pretrain_left" in c) { c.pretrain_left = 0; }   // checkpoints from before `pretrain`
+    for k in fresh_counters(this.cfg).keys() {
+        if !(k in c) { throw `checkpoint ${ck.path}: state.json has no counter "${k}"`; }
+    }
     this.wm.load(ck.file("world_model.ckpt"));
     this.ag.load(ck.file("agent.ckpt"));
     this.rb = if this.cfg.replay_disk { ck.replay(this.run.path + "/replay") } else { ck.replay() };
-    this.c = ck.json("state.json");
-    if !("pretrain_left" in this.c) { this.c.pretrain_left = 0; }   // checkpoints from before `pretrain`
+    this.c = c;
     this.rng.set_state(this.c.rng_state);
     this.wall_before = this.c.wall_s;
     info(`resuming ${this.run.path} from ${ck.path}: ${this.c.env_steps} env steps, ${this.c.updates} updates`);
@@ -556,8 +563,8 @@ fn run(cfg) {
         disk: if cfg.replay_disk { s.run.path + "/replay" } else { "" },
     });
     s.c = fresh_counters(cfg);
-    let ck = s.run.resume_point();
-    if ck != () { s.restore(ck); }
+    let run = s.run;
+    let ck = run.resume(|ck| s.restore(ck));
     s.start_steps = s.c.env_steps;
     s.bar = progress(if cfg.steps > s.start_steps { cfg.steps - s.start_steps } else { 0 }, cfg.task);
     s.show();
@@ -588,6 +595,7 @@ fn run(cfg) {
     }
     s.c.stopped = stopped;
     s.c.run_dir = s.run.path;
+    s.c.resumed_from = if ck == () { () } else { ck.path };
     s.c
 }
 

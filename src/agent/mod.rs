@@ -500,16 +500,24 @@ impl Agent {
         let tensors = checkpoint::load_tensors(path, CHECKPOINT_WHAT, self.cfg.device)
             .with_context(|| format!("loading the agent from {}", path.display()))?;
         let ctx = || format!("loading the agent from {}", path.display());
+        // Every part is validated before any is written: a failed load
+        // leaves the agent as it was.
         let mut counters = self.counters.clone();
         counters.load_state(&tensors, "counter").with_context(ctx)?;
+        checkpoint::check_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
+        checkpoint::check_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
+        let actor_opt = self
+            .actor_opt
+            .stage_state(&tensors, "actor_opt")
+            .with_context(ctx)?;
+        let value_opt = self
+            .value_opt
+            .stage_state(&tensors, "value_opt")
+            .with_context(ctx)?;
         checkpoint::copy_into_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
         checkpoint::copy_into_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
-        self.actor_opt
-            .load_state(&tensors, "actor_opt")
-            .with_context(ctx)?;
-        self.value_opt
-            .load_state(&tensors, "value_opt")
-            .with_context(ctx)?;
+        self.actor_opt.apply_state(actor_opt);
+        self.value_opt.apply_state(value_opt);
         self.counters = counters;
         Ok(())
     }

@@ -40,6 +40,15 @@ impl Default for AdamConfig {
     }
 }
 
+/// An optimiser state read and validated, not yet applied
+/// ([`Adam::stage_state`]).
+#[derive(Debug)]
+pub struct AdamState {
+    step: i64,
+    /// `exp_avg` and `exp_avg_sq` of each parameter in turn.
+    moments: Vec<Tensor>,
+}
+
 /// Adam over a fixed, named list of parameters.
 #[derive(Debug)]
 pub struct Adam {
@@ -182,7 +191,21 @@ impl Adam {
 
     /// Restores the state written by [`Adam::state_tensors`] with the same
     /// `prefix`; every moment must be present with its parameter's shape.
+    /// On error nothing is changed.
     pub fn load_state(&mut self, tensors: &HashMap<String, Tensor>, prefix: &str) -> Result<()> {
+        let staged = self.stage_state(tensors, prefix)?;
+        self.apply_state(staged);
+        Ok(())
+    }
+
+    /// Validates the state [`Adam::load_state`] would restore and copies it
+    /// to the parameters' devices, changing nothing: a load of several parts
+    /// stages them all before it applies any ([`Adam::apply_state`]).
+    pub fn stage_state(
+        &self,
+        tensors: &HashMap<String, Tensor>,
+        prefix: &str,
+    ) -> Result<AdamState> {
         let get = |key: &str| {
             tensors
                 .get(key)
@@ -197,7 +220,7 @@ impl Adam {
             );
         }
         let step = step.f_int64_value(&[])?;
-        let mut loaded = Vec::with_capacity(2 * self.params.len());
+        let mut moments = Vec::with_capacity(2 * self.params.len());
         for (name, p) in &self.params {
             for which in ["exp_avg", "exp_avg_sq"] {
                 let key = format!("{prefix}.{which}.{name}");
@@ -211,11 +234,16 @@ impl Adam {
                         p.kind()
                     );
                 }
-                loaded.push(t.to_device(p.device()));
+                moments.push(t.f_to_device(p.device())?);
             }
         }
+        Ok(AdamState { step, moments })
+    }
+
+    /// Applies a state [`Adam::stage_state`] validated (cannot fail).
+    pub fn apply_state(&mut self, staged: AdamState) {
         tch::no_grad(|| {
-            for (k, t) in loaded.iter().enumerate() {
+            for (k, t) in staged.moments.iter().enumerate() {
                 let dst = if k % 2 == 0 {
                     &mut self.exp_avg[k / 2]
                 } else {
@@ -224,8 +252,7 @@ impl Adam {
                 dst.copy_(t);
             }
         });
-        self.step = step;
-        Ok(())
+        self.step = staged.step;
     }
 }
 

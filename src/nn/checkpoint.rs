@@ -110,6 +110,9 @@ pub fn save_tensors(path: &Path, what: &str, tensors: &[(String, Tensor)]) -> Re
     write().with_context(|| format!("writing checkpoint {}", path.display()))?;
     std::fs::rename(&tmp, path)
         .with_context(|| format!("writing checkpoint {}", path.display()))?;
+    // The rename is durable only once the folder is synced.
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+    crate::replay::persist::sync_dir(parent.unwrap_or(Path::new(".")))?;
     Ok(())
 }
 
@@ -193,10 +196,30 @@ pub fn copy_into_var_store(
     tensors: &HashMap<String, Tensor>,
     prefix: &str,
 ) -> Result<()> {
+    // Validate everything before writing anything, so a bad file leaves the model untouched.
+    check_var_store(vs, tensors, prefix)?;
     let vars = vs.variables();
     let mut names: Vec<&String> = vars.keys().collect();
     names.sort();
-    // Validate everything before writing anything, so a bad file leaves the model untouched.
+    tch::no_grad(|| {
+        for name in names {
+            let mut dst = vars[name].shallow_clone();
+            dst.copy_(&tensors[&format!("{prefix}{name}")]);
+        }
+    });
+    Ok(())
+}
+
+/// Checks that [`copy_into_var_store`] would succeed, writing nothing: a
+/// load that has more parts validates them all before it writes any.
+pub fn check_var_store(
+    vs: &VarStore,
+    tensors: &HashMap<String, Tensor>,
+    prefix: &str,
+) -> Result<()> {
+    let vars = vs.variables();
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
     for name in &names {
         let key = format!("{prefix}{name}");
         let src = tensors
@@ -212,12 +235,6 @@ pub fn copy_into_var_store(
             dst.kind()
         );
     }
-    tch::no_grad(|| {
-        for name in names {
-            let mut dst = vars[name].shallow_clone();
-            dst.copy_(&tensors[&format!("{prefix}{name}")]);
-        }
-    });
     Ok(())
 }
 

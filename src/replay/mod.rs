@@ -161,8 +161,9 @@ impl ReplayBuffer {
     }
 
     /// Like [`ReplayBuffer::new`], but pixels go to one file per episode under
-    /// `dir` (created if missing; stale episode files there are removed) and
-    /// are read back with positioned reads.
+    /// `dir` and are read back with positioned reads. `dir` must be new, empty
+    /// or a store made before (it holds the store marker): stale episode files
+    /// there are removed when the first episode is written.
     pub fn with_disk(capacity: usize, seed: u64, dir: impl AsRef<Path>) -> Result<Self> {
         let mut rb = Self::new(capacity, seed)?;
         rb.disk = Some(DiskStore::open(dir.as_ref())?);
@@ -261,7 +262,7 @@ impl ReplayBuffer {
             }
             let id = self.next_episode_id;
             self.next_episode_id += 1;
-            let pixels = match (&self.disk, step.pixels) {
+            let pixels = match (&mut self.disk, step.pixels) {
                 (Some(disk), Some(_)) => disk.create_episode(id)?,
                 (None, Some(_)) => EpisodePixels::Memory(Vec::new()),
                 (_, None) => EpisodePixels::None,

@@ -6,9 +6,15 @@
 //!   episode its length and the size and CRC-32 of its pixel file;
 //! - `replay-arrays.bin`: every episode's actions, rewards, discounts and
 //!   proprio vectors, little-endian f32, oldest episode first;
-//! - `replay-pixels/ep-<id>.u8`: each episode's CHW uint8 frames. A closed
-//!   episode of a disk store is hard-linked, not copied (it never changes
-//!   again), so checkpointing a 12 GiB buffer costs no space or time.
+//! - `replay-pixels/ep-<id>.u8`: each episode's CHW uint8 frames.
+//!
+//! A save never shares a file with the live disk store: a closed episode is
+//! copied (and fsynced) the first time it is saved, and later saves into a
+//! checkpoint hard-link the previous checkpoint's copy (`share_from`), which
+//! never changes again. So the pixels exist twice, once in the store and
+//! once in the checkpoints, each copy checksummed: one flipped byte in
+//! either is detected and can be repaired from the other (see
+//! `run::checkpoint`). Loading copies the pixels back into the store.
 
 use std::collections::VecDeque;
 use std::fs::{self, File};
@@ -24,7 +30,8 @@ use super::{Episode, ReplayBuffer, SplitMix64, StepSpec};
 const FORMAT: u32 = 1;
 const META: &str = "replay.json";
 const ARRAYS: &str = "replay-arrays.bin";
-const PIXELS_DIR: &str = "replay-pixels";
+/// The folder of a save that holds the episodes' pixel files.
+pub const PIXELS_DIR: &str = "replay-pixels";
 
 /// One file written by a save: its path relative to the save folder, its
 /// size and CRC-32 (what a checkpoint manifest records).
@@ -70,6 +77,20 @@ pub fn write_synced(path: &Path, rel: &str, bytes: &[u8]) -> Result<SavedFile> {
     })
 }
 
+/// Fsyncs a folder, so the names created or renamed in it are durable.
+pub fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("syncing folder {}", dir.display()))
+}
+
+/// Copies `from` to `to` and fsyncs the copy.
+pub fn copy_synced(from: &Path, to: &Path) -> Result<()> {
+    let ctx = || format!("copying {} to {}", from.display(), to.display());
+    fs::copy(from, to).with_context(ctx)?;
+    File::open(to).and_then(|f| f.sync_all()).with_context(ctx)
+}
+
 /// Size and CRC-32 of a file, read in 1 MiB chunks.
 pub fn checksum_file(path: &Path) -> Result<(u64, u32)> {
     let mut file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
@@ -99,6 +120,13 @@ impl ReplayBuffer {
     /// Saves the whole buffer into the folder `dir` (created; it must not
     /// already hold a save). Returns every file written, `replay.json` last.
     pub fn save(&self, dir: &Path) -> Result<Vec<SavedFile>> {
+        self.save_sharing(dir, None)
+    }
+
+    /// As [`ReplayBuffer::save`]; a closed disk episode whose pixel file a
+    /// previous save `share_from` holds (same size) is hard-linked from
+    /// there instead of copied from the store.
+    pub fn save_sharing(&self, dir: &Path, share_from: Option<&Path>) -> Result<Vec<SavedFile>> {
         ensure!(
             !dir.join(META).exists(),
             "{} already holds a replay save; refusing to overwrite it",
@@ -121,11 +149,15 @@ impl ReplayBuffer {
                 EpisodePixels::None => None,
                 EpisodePixels::Memory(bytes) => Some(write_synced(&target, &rel, bytes)?),
                 EpisodePixels::Disk(d) if !d.is_open() => {
-                    // Closed episode files never change: share them.
-                    if fs::hard_link(&d.path, &target).is_err() {
-                        fs::copy(&d.path, &target).with_context(|| {
-                            format!("copying {} to {}", d.path.display(), target.display())
-                        })?;
+                    // A closed episode never changes: share an earlier save's
+                    // copy, else make the save's own (never the store's file).
+                    let earlier = share_from.map(|from| from.join(&rel));
+                    let shared = earlier.is_some_and(|e| {
+                        fs::metadata(&e).is_ok_and(|m| m.len() == d.bytes)
+                            && fs::hard_link(&e, &target).is_ok()
+                    });
+                    if !shared {
+                        copy_synced(&d.path, &target)?;
                     }
                     Some(SavedFile {
                         path: rel,
@@ -162,7 +194,8 @@ impl ReplayBuffer {
         };
         let json = serde_json::to_vec_pretty(&meta)?;
         files.push(write_synced(&dir.join(META), META, &json)?);
-        File::open(&pixels_dir).and_then(|d| d.sync_all()).ok();
+        sync_dir(&pixels_dir)?;
+        sync_dir(dir)?;
         Ok(files)
     }
 
@@ -243,6 +276,10 @@ impl ReplayBuffer {
                 arrays_path.display()
             );
         }
+        if let Some(store) = rb.disk.as_mut() {
+            let keep = episodes.iter().map(|e| e.id).collect();
+            store.clear_stale(&keep)?;
+        }
         rb.stored_steps = episodes.iter().map(|e| e.len).sum();
         rb.episodes = episodes;
         Ok(rb)
@@ -294,19 +331,18 @@ fn load_pixels(
                     saved.bytes
                 );
             }
+            // The store keeps its own copy, never the save's file (see the
+            // module docs). A stale file of that name is unlinked first: it
+            // may be a hard link to `src` (saves of older versions), which a
+            // copy onto it would truncate.
             let dst = store.episode_path(em.id);
-            if em.closed {
-                if fs::hard_link(&src, &dst).is_err() {
-                    fs::copy(&src, &dst).with_context(|| {
-                        format!("copying {} to {}", src.display(), dst.display())
-                    })?;
-                }
-            } else {
-                // The open episode will be appended to: never share its inode
-                // with the save.
-                fs::copy(&src, &dst)
-                    .with_context(|| format!("copying {} to {}", src.display(), dst.display()))?;
+            match fs::remove_file(&dst) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(e).with_context(|| format!("replacing {}", dst.display())),
             }
+            fs::copy(&src, &dst)
+                .with_context(|| format!("copying {} to {}", src.display(), dst.display()))?;
             Ok(EpisodePixels::Disk(DiskEpisode::adopt(
                 dst,
                 saved.bytes,

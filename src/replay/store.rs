@@ -2,56 +2,91 @@
 //! back with positioned reads (so a million 64x64x3 steps, ~12 GiB, need not
 //! fit in RAM).
 
+use std::collections::HashSet;
 use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{ensure, Context, Result};
+
+/// The file that marks a folder as a disk store. Only a folder with it (or
+/// an empty one, which gets it) is used: a store deletes its stale episode
+/// files, so it must never take a folder of someone else's files.
+pub(crate) const STORE_MARKER: &str = ".drive-replay-store";
 
 /// File name of episode `id`'s pixels in a disk store.
 pub(crate) fn episode_file_name(id: u64) -> String {
     format!("ep-{id:010}.u8")
 }
 
-fn is_episode_file(name: &str) -> bool {
-    name.starts_with("ep-") && name.ends_with(".u8")
+fn episode_id(name: &str) -> Option<u64> {
+    name.strip_prefix("ep-")?.strip_suffix(".u8")?.parse().ok()
 }
 
 /// A folder of episode pixel files.
 #[derive(Debug)]
 pub(crate) struct DiskStore {
     dir: PathBuf,
+    /// Whether the episode files a previous buffer left here are gone. They
+    /// stay until this buffer writes its first episode (or adopts a
+    /// checkpoint's), so a resume can still repair a checkpoint from them.
+    stale_cleared: bool,
 }
 
 impl DiskStore {
-    /// Opens (creating) `dir` and removes episode files a previous run left
-    /// there: the buffer's contents come from this run or from a checkpoint.
+    /// Opens (creating) the store folder `dir`: a folder with the store
+    /// marker, or an empty one, which gets the marker. Episode files a
+    /// previous run left there are removed once this buffer writes its
+    /// first episode.
     pub(crate) fn open(dir: &Path) -> Result<Self> {
         fs::create_dir_all(dir)
             .with_context(|| format!("creating replay disk store {}", dir.display()))?;
-        let store = Self {
+        let marker = dir.join(STORE_MARKER);
+        if !marker.exists() {
+            let mut foreign: Vec<String> = fs::read_dir(dir)
+                .with_context(|| format!("reading {}", dir.display()))?
+                .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+                .collect();
+            foreign.sort();
+            ensure!(
+                foreign.is_empty(),
+                "replay disk folder {} was not made by a replay buffer (it holds {} but no {STORE_MARKER}); \
+                 a store deletes stale episode files, so it only takes an empty or new folder, or one it made",
+                dir.display(),
+                foreign.iter().take(3).cloned().collect::<Vec<_>>().join(", ")
+                    + if foreign.len() > 3 { ", ..." } else { "" }
+            );
+            crate::replay::persist::write_synced(
+                &marker,
+                STORE_MARKER,
+                b"A drive replay disk store: ep-*.u8 hold episode pixels; stale ones are deleted.\n",
+            )?;
+            crate::replay::persist::sync_dir(dir)?;
+        }
+        Ok(Self {
             dir: dir.to_path_buf(),
-        };
-        store.clear()?;
-        Ok(store)
+            stale_cleared: false,
+        })
     }
 
     pub(crate) fn dir(&self) -> &Path {
         &self.dir
     }
 
-    /// Removes every episode file in the store folder.
-    pub(crate) fn clear(&self) -> Result<()> {
+    /// Removes every episode file in the store folder but those of `keep`.
+    pub(crate) fn clear_stale(&mut self, keep: &HashSet<u64>) -> Result<()> {
         let entries =
             fs::read_dir(&self.dir).with_context(|| format!("reading {}", self.dir.display()))?;
         for entry in entries {
             let entry = entry?;
-            if entry.file_name().to_str().is_some_and(is_episode_file) {
+            let id = entry.file_name().to_str().and_then(episode_id);
+            if id.is_some_and(|id| !keep.contains(&id)) {
                 fs::remove_file(entry.path())
                     .with_context(|| format!("removing stale {}", entry.path().display()))?;
             }
         }
+        self.stale_cleared = true;
         Ok(())
     }
 
@@ -59,8 +94,12 @@ impl DiskStore {
         self.dir.join(episode_file_name(id))
     }
 
-    /// A new, empty episode file open for appending.
-    pub(crate) fn create_episode(&self, id: u64) -> Result<EpisodePixels> {
+    /// A new, empty episode file open for appending (the first one removes
+    /// the stale files of a previous buffer).
+    pub(crate) fn create_episode(&mut self, id: u64) -> Result<EpisodePixels> {
+        if !self.stale_cleared {
+            self.clear_stale(&HashSet::new())?;
+        }
         let path = self.episode_path(id);
         let file = OpenOptions::new()
             .create(true)

@@ -200,7 +200,10 @@ fn disk_store_round_trip_matches_memory() {
         );
     }
     // Evicted episodes' files are gone; stored ones are there.
-    let files = std::fs::read_dir(dir.join("store")).unwrap().count();
+    let files = std::fs::read_dir(dir.join("store"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name() != store::STORE_MARKER)
+        .count();
     assert_eq!(files, disk.num_episodes());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -349,4 +352,46 @@ pub(crate) fn tempdir(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// A disk store takes only a new or empty folder, or one it made (it holds
+/// the marker): it deletes stale `ep-*.u8` files, so a folder of someone
+/// else's files is refused and left as it was.
+#[test]
+fn disk_store_refuses_a_folder_it_did_not_make() {
+    let dir = tempdir("marker");
+    let foreign = dir.join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("ep-0000000000.u8"), b"precious").unwrap();
+    std::fs::write(foreign.join("notes.txt"), b"mine").unwrap();
+    let err = format!(
+        "{:#}",
+        ReplayBuffer::with_disk(10, 0, &foreign).unwrap_err()
+    );
+    assert!(
+        err.contains("was not made by a replay buffer") && err.contains("ep-0000000000.u8"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(foreign.join("ep-0000000000.u8")).unwrap(),
+        b"precious"
+    );
+    // A new folder becomes a store; reopened, its stale files go once it writes.
+    let store = dir.join("store");
+    let mut rb = ReplayBuffer::with_disk(100, 0, &store).unwrap();
+    assert!(store.join(store::STORE_MARKER).exists());
+    fill(&mut rb, &[4, 4], 0);
+    drop(rb);
+    let mut rb = ReplayBuffer::with_disk(100, 0, &store).unwrap();
+    assert!(
+        store.join("ep-0000000001.u8").exists(),
+        "kept until the first write"
+    );
+    fill(&mut rb, &[3], 0);
+    assert!(
+        !store.join("ep-0000000001.u8").exists(),
+        "stale file removed"
+    );
+    assert_eq!(rb.episode_lengths(), vec![3]);
+    let _ = std::fs::remove_dir_all(&dir);
 }

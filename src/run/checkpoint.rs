@@ -15,7 +15,7 @@ use anyhow::{bail, ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::replay::persist::{checksum_file, write_synced, SavedFile};
+use crate::replay::persist::{checksum_file, copy_synced, sync_dir, write_synced, SavedFile};
 use crate::replay::ReplayBuffer;
 
 const MANIFEST: &str = "MANIFEST.json";
@@ -51,12 +51,6 @@ pub struct Refusal {
 
 fn sequence_of(name: &str) -> Option<u64> {
     name.strip_prefix("ckpt-").and_then(|n| n.parse().ok())
-}
-
-fn sync_dir(dir: &Path) -> Result<()> {
-    File::open(dir)
-        .and_then(|d| d.sync_all())
-        .with_context(|| format!("syncing folder {}", dir.display()))
 }
 
 /// Checks a part name: a relative path of plain components.
@@ -144,9 +138,18 @@ impl Checkpoints {
     /// The newest checkpoint that verifies, with the newer ones refused on
     /// the way (each with its reason). `None` when there is none at all.
     pub fn latest(&self) -> Result<(Option<Checkpoint>, Vec<Refusal>)> {
+        self.latest_repairing(&[])
+    }
+
+    /// As [`Checkpoints::latest`], repairing damaged replay pixel parts from
+    /// intact copies in `repair_from` (see [`Checkpoint::open_repairing`]).
+    pub fn latest_repairing(
+        &self,
+        repair_from: &[PathBuf],
+    ) -> Result<(Option<Checkpoint>, Vec<Refusal>)> {
         let mut refused = Vec::new();
         for (_, path) in self.list()?.into_iter().rev() {
-            match Checkpoint::open(&path) {
+            match Checkpoint::open_repairing(&path, repair_from) {
                 Ok(ckpt) => return Ok((Some(ckpt), refused)),
                 Err(err) => refused.push(Refusal {
                     path,
@@ -229,8 +232,14 @@ impl CheckpointWriter {
             !dir.exists(),
             "this checkpoint already holds a replay buffer"
         );
+        // Closed episodes share the newest checkpoint's copies (see `persist`).
+        let previous = self
+            .checkpoints
+            .list()?
+            .pop()
+            .map(|(_, path)| path.join(REPLAY_PART));
         for mut saved in replay
-            .save(&dir)
+            .save_sharing(&dir, previous.as_deref())
             .context("saving the replay buffer into the checkpoint")?
         {
             saved.path = format!("{REPLAY_PART}/{}", saved.path);
@@ -358,23 +367,101 @@ impl Checkpoint {
     /// Opens the checkpoint folder `dir`, verifying every file's size and
     /// CRC-32 against the manifest; the error names the first bad part.
     pub fn open(dir: impl AsRef<Path>) -> Result<Checkpoint> {
+        Self::open_repairing(dir, &[])
+    }
+
+    /// As [`Checkpoint::open`], but a damaged replay pixel part
+    /// (`replay/replay-pixels/ep-*.u8`) is rewritten from a file of the same
+    /// name in one of `repair_from` (a run's disk store keeps its own copy of
+    /// every episode) whose size and CRC-32 match the manifest; each repair
+    /// is logged as a warning.
+    pub fn open_repairing(dir: impl AsRef<Path>, repair_from: &[PathBuf]) -> Result<Checkpoint> {
         let dir = dir.as_ref();
         let manifest = Self::read_manifest(dir)?;
-        Self::check_sizes(dir, &manifest)?;
-        for f in &manifest.files {
-            let (_, crc) = checksum_file(&dir.join(&f.path))?;
-            ensure!(
-                crc == f.crc32,
-                "checkpoint {}: part {} is corrupted (CRC-32 {crc:08x}, the manifest records {:08x})",
-                dir.display(),
-                f.path,
-                f.crc32
-            );
+        if let Err(err) = Self::check_sizes(dir, &manifest) {
+            let damaged = Self::damaged_parts(dir, &manifest, false);
+            if Self::repair_plan(&damaged, repair_from).is_err() {
+                return Err(err);
+            }
+        }
+        let damaged = Self::damaged_parts(dir, &manifest, true);
+        match Self::repair_plan(&damaged, repair_from) {
+            Ok(plan) => Self::repair(dir, plan)?,
+            Err(f) => {
+                let crc = checksum_file(&dir.join(&f.path)).map_or(0, |(_, c)| c);
+                bail!(
+                    "checkpoint {}: part {} is corrupted (CRC-32 {crc:08x}, the manifest records {:08x})",
+                    dir.display(),
+                    f.path,
+                    f.crc32
+                );
+            }
         }
         Ok(Checkpoint {
             path: dir.to_path_buf(),
             manifest,
         })
+    }
+
+    /// The parts whose size (and with `crc`, CRC-32) differ from the manifest.
+    fn damaged_parts<'m>(dir: &Path, manifest: &'m Manifest, crc: bool) -> Vec<&'m SavedFile> {
+        manifest
+            .files
+            .iter()
+            .filter(|f| {
+                let path = dir.join(&f.path);
+                if crc {
+                    checksum_file(&path).map_or(true, |got| got != (f.bytes, f.crc32))
+                } else {
+                    fs::metadata(&path).map_or(true, |m| m.len() != f.bytes)
+                }
+            })
+            .collect()
+    }
+
+    /// An intact copy in `sources` for every `damaged` part (a replay pixel
+    /// file whose size and CRC-32 match the manifest), or the first part
+    /// that has none.
+    fn repair_plan<'m>(
+        damaged: &[&'m SavedFile],
+        sources: &[PathBuf],
+    ) -> std::result::Result<Vec<(&'m SavedFile, PathBuf)>, &'m SavedFile> {
+        let prefix = format!("{REPLAY_PART}/{}/", crate::replay::persist::PIXELS_DIR);
+        damaged
+            .iter()
+            .map(|&f| {
+                let name = f.path.strip_prefix(&prefix).filter(|n| !n.contains('/'));
+                let source = name.and_then(|name| {
+                    sources
+                        .iter()
+                        .map(|s| s.join(name))
+                        .find(|s| checksum_file(s).is_ok_and(|got| got == (f.bytes, f.crc32)))
+                });
+                source.map(|s| (f, s)).ok_or(f)
+            })
+            .collect()
+    }
+
+    /// Rewrites each planned part from its intact copy, logging a warning.
+    fn repair(dir: &Path, plan: Vec<(&SavedFile, PathBuf)>) -> Result<()> {
+        for (f, source) in plan {
+            let target = dir.join(&f.path);
+            let tmp = target.with_extension("repair-tmp");
+            copy_synced(&source, &tmp)?;
+            // A rename, not a write: the damaged file may be shared (hard
+            // links) with older checkpoints, which are repaired on their own.
+            fs::rename(&tmp, &target).with_context(|| format!("replacing {}", target.display()))?;
+            if let Some(parent) = target.parent() {
+                sync_dir(parent)?;
+            }
+            tracing::warn!(
+                "checkpoint {}: part {} was damaged; repaired from {}",
+                dir.display(),
+                f.path,
+                source.display()
+            );
+        }
+        Ok(())
     }
 
     /// The checkpoint's folder.
@@ -446,6 +533,22 @@ impl Checkpoint {
                 self.path.display()
             )
         })
+    }
+
+    /// Checks that the settings this checkpoint was written with (its JSON
+    /// part `part`, e.g. `config.json`) are `settings`, but for the keys a
+    /// resumed run may change ([`crate::run::RESUME_MAY_CHANGE`]); the error
+    /// names every key that differs (`agent.horizon: 3 -> 5`).
+    pub fn check_settings(&self, part: &str, settings: &Value) -> Result<()> {
+        let saved = self.json(part)?;
+        let differing = crate::run::differing_settings(&saved, settings);
+        ensure!(
+            differing.is_empty(),
+            "checkpoint {} was written with other settings ({})",
+            self.path.display(),
+            differing.join("; ")
+        );
+        Ok(())
     }
 
     /// Checks that the checkpoint's `meta` agrees with `expected` on every

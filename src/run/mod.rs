@@ -5,6 +5,9 @@
 //!   config.json      resolved settings and versions (written once)
 //!   metrics.jsonl    one JSON object per line, append-only
 //!   checkpoints/     ckpt-<n>/ with MANIFEST.json (see `checkpoint`)
+//!   replay/          the disk store of replay pixels, when a script keeps one
+//!                    there (`.drive-replay-store`); resuming repairs damaged
+//!                    checkpoint pixels from it
 //!   plots/           PNG figures
 //!   videos/          eval GIFs
 //! ```
@@ -28,7 +31,10 @@ use serde_json::{json, Map, Value};
 
 pub use checkpoint::{Checkpoint, CheckpointWriter, Checkpoints, Refusal};
 
-/// Settings a resumed run may change (a longer run, another device, ...).
+/// Settings a resumed run may change: they set how long it runs, where
+/// and how it reports, never what it computes (a longer run, another
+/// device or thread count, quieter output). Every other setting must match
+/// both `config.json` and the checkpoint resumed from.
 pub const RESUME_MAY_CHANGE: &[&str] = &[
     "steps",
     "device",
@@ -36,6 +42,7 @@ pub const RESUME_MAY_CHANGE: &[&str] = &[
     "log_every",
     "threads",
     "checkpoint",
+    "quiet",
 ];
 /// The key under which checkpoints written through a [`RunDir`] record the
 /// length of `metrics.jsonl`.
@@ -178,7 +185,9 @@ impl RunDir {
                 "config.json",
                 &serde_json::to_vec_pretty(&config)?,
             )?;
-            fs::rename(&tmp, &config_path)?;
+            fs::rename(&tmp, &config_path)
+                .with_context(|| format!("writing {}", config_path.display()))?;
+            crate::replay::persist::sync_dir(&root)?;
         }
         let metrics = MetricsWriter::open(root.join("metrics.jsonl"))?;
         let checkpoints = Checkpoints::new(root.join("checkpoints"), 2)?;
@@ -237,14 +246,14 @@ impl RunDir {
     /// logged as a warning naming what is wrong). Cuts `metrics.jsonl` back
     /// to the checkpoint's length.
     pub fn resume_point(&mut self) -> Result<Option<Checkpoint>> {
-        let (found, refused) = self.checkpoints.latest()?;
+        let (found, refused) = self
+            .checkpoints
+            .latest_repairing(&[crate::replay::default_disk_dir(&self.root)])?;
         for r in &refused {
             tracing::warn!("refusing checkpoint {}: {}", r.path.display(), r.reason);
         }
         if let Some(ckpt) = &found {
-            if let Some(bytes) = ckpt.meta().get(METRICS_BYTES).and_then(Value::as_u64) {
-                self.metrics.truncate(bytes)?;
-            }
+            self.resumed_from(ckpt)?;
         } else if let Some(r) = refused.first() {
             anyhow::bail!(
                 "run folder {} has checkpoints but none is usable; newest refused: {}",
@@ -256,21 +265,67 @@ impl RunDir {
     }
 }
 
-/// `key: old -> new` for each setting that differs and may not change.
-fn differing_settings(old: &Value, new: &Value) -> Vec<String> {
+impl RunDir {
+    /// The published checkpoints, newest first, not yet verified: what a
+    /// resume tries in turn ([`RunDir::open_candidate`]).
+    pub fn resume_candidates(&self) -> Result<Vec<PathBuf>> {
+        Ok(self
+            .checkpoints
+            .list()?
+            .into_iter()
+            .rev()
+            .map(|(_, p)| p)
+            .collect())
+    }
+
+    /// Verifies the checkpoint at `path`, repairing damaged replay pixels
+    /// from the run's disk store (`<run>/replay`) when it has intact copies.
+    pub fn open_candidate(&self, path: &Path) -> Result<Checkpoint> {
+        Checkpoint::open_repairing(path, &[crate::replay::default_disk_dir(&self.root)])
+    }
+
+    /// Records that the run resumes from `ck`: `metrics.jsonl` is cut back
+    /// to what `ck` had seen.
+    pub fn resumed_from(&mut self, ck: &Checkpoint) -> Result<()> {
+        if let Some(bytes) = ck.meta().get(METRICS_BYTES).and_then(Value::as_u64) {
+            self.metrics.truncate(bytes)?;
+        }
+        Ok(())
+    }
+}
+
+/// `key: old -> new` for each setting that differs and may not change
+/// ([`RESUME_MAY_CHANGE`]); nested maps are compared key by key
+/// (`agent.horizon: 3 -> 5`).
+pub fn differing_settings(old: &Value, new: &Value) -> Vec<String> {
+    let mut out = Vec::new();
+    collect_differences("", old, new, &mut out);
+    out
+}
+
+fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<String>) {
     let empty = Map::new();
     let old = old.as_object().unwrap_or(&empty);
     let new = new.as_object().unwrap_or(&empty);
     let mut keys: Vec<&String> = old.keys().chain(new.keys()).collect();
     keys.sort();
     keys.dedup();
-    keys.into_iter()
-        .filter(|k| !RESUME_MAY_CHANGE.contains(&k.as_str()) && old.get(*k) != new.get(*k))
-        .map(|k| {
-            let show = |v: Option<&Value>| v.map_or("unset".to_string(), Value::to_string);
-            format!("{k}: {} -> {}", show(old.get(k)), show(new.get(k)))
-        })
-        .collect()
+    for k in keys {
+        if prefix.is_empty() && RESUME_MAY_CHANGE.contains(&k.as_str()) {
+            continue;
+        }
+        let (a, b) = (old.get(k), new.get(k));
+        match (a, b) {
+            (Some(a @ Value::Object(_)), Some(b @ Value::Object(_))) => {
+                collect_differences(&format!("{prefix}{k}."), a, b, out)
+            }
+            _ if a != b => {
+                let show = |v: Option<&Value>| v.map_or("unset".to_string(), Value::to_string);
+                out.push(format!("{prefix}{k}: {} -> {}", show(a), show(b)));
+            }
+            _ => {}
+        }
+    }
 }
 
 #[cfg(test)]

@@ -247,3 +247,85 @@ fn plots_are_written_as_png() {
     assert!(plot::plot_return_dist(&dir.join("no/such/dir.png"), &[0.0], &[1.0], "t").is_err());
     let _ = fs::remove_dir_all(&dir);
 }
+
+/// A disk replay with closed episodes (pixels of episode `e` all `e + 1`)
+/// and an open one, its store at the run's `<run>/replay`.
+fn disk_replay(run: &Path) -> ReplayBuffer {
+    let mut rb = ReplayBuffer::with_disk(100, 2, crate::replay::default_disk_dir(run)).unwrap();
+    for (e, len) in [6usize, 5, 3].into_iter().enumerate() {
+        for t in 0..len {
+            let frame = [e as u8 + 1; 12];
+            rb.add(Step {
+                pixels: Some(Pixels {
+                    data: &frame,
+                    shape: [3, 2, 2],
+                }),
+                proprio: None,
+                action: &[t as f32],
+                reward: 1.0,
+                discount: 1.0,
+                first: t == 0,
+                last: e < 2 && t + 1 == len,
+            })
+            .unwrap();
+        }
+    }
+    rb
+}
+
+fn flip_a_byte(path: &Path) {
+    let mut bytes = fs::read(path).unwrap();
+    bytes[5] ^= 0x40;
+    fs::write(path, bytes).unwrap();
+}
+
+/// A checkpoint's pixel files never share storage with the live store (one
+/// flipped byte there used to damage the store and every checkpoint, all
+/// hard links of one file), and a damaged one is repaired from the store's
+/// intact copy when the run resumes.
+#[test]
+fn disk_replay_checkpoints_are_independent_of_the_store_and_repaired_from_it() {
+    let root = tempdir("disk-replay").join("run");
+    let settings = json!({ "task": "cartpole-swingup" });
+    let mut run = RunDir::open(&root, &settings, &json!({})).unwrap();
+    let rb = disk_replay(&root);
+    for step in [1, 2] {
+        let mut w = run.begin_checkpoint(json!({ "env_steps": step })).unwrap();
+        w.put_replay(&rb).unwrap();
+        w.commit().unwrap();
+    }
+    let store_file = crate::replay::default_disk_dir(&root).join("ep-0000000000.u8");
+    let live = fs::read(&store_file).unwrap();
+    let newest = run.checkpoints().list().unwrap().pop().unwrap().1;
+    let part = "replay/replay-pixels/ep-0000000000.u8";
+    flip_a_byte(&newest.join(part));
+    assert_eq!(
+        fs::read(&store_file).unwrap(),
+        live,
+        "the store shares the checkpoint's file"
+    );
+    // Without the store the damage is found, naming the part.
+    let err = format!("{:#}", Checkpoint::open(&newest).unwrap_err());
+    assert!(err.contains(part) && err.contains("corrupted"), "{err}");
+    drop(run);
+    drop(rb);
+    // Resuming repairs it from the store and loads the buffer.
+    let mut run = RunDir::open(&root, &settings, &json!({})).unwrap();
+    let ck = run.resume_point().unwrap().unwrap();
+    assert_eq!(ck.path(), newest.as_path());
+    assert_eq!(fs::read(newest.join(part)).unwrap(), live);
+    let back = ck
+        .replay(Some(&crate::replay::default_disk_dir(&root)))
+        .unwrap();
+    assert_eq!(back.episode_lengths(), vec![6, 5, 3]);
+    // A damaged part with no intact copy anywhere stays refused.
+    let older = run.checkpoints().list().unwrap()[0].1.clone();
+    flip_a_byte(&older.join("replay/replay-pixels/ep-0000000001.u8"));
+    flip_a_byte(&crate::replay::default_disk_dir(&root).join("ep-0000000001.u8"));
+    let err = format!("{:#}", run.open_candidate(&older).unwrap_err());
+    assert!(
+        err.contains("ep-0000000001.u8") && err.contains("corrupted"),
+        "{err}"
+    );
+    let _ = fs::remove_dir_all(root.parent().unwrap());
+}

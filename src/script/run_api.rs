@@ -3,7 +3,7 @@
 //!
 //! ```rhai
 //! let run = open_run(run_dir(), cfg);          // writes config.json, or checks it on resume
-//! let ck = run.resume_point();                 // newest good checkpoint, or ()
+//! let ck = run.resume(|ck| restore(ck));       // newest checkpoint that verifies and restores, or ()
 //! run.check_finite(terms, "world model");      // NaN/inf stops the run, naming the term
 //! run.log(#{env_steps: 1000, loss: 3.2});      // one line of metrics.jsonl
 //! let w = run.begin_checkpoint(#{env_steps: 1000});
@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, TypeBuilder, FLOAT, INT};
+use rhai::{Array, CustomType, Dynamic, EvalAltResult, FnPtr, Map, TypeBuilder, FLOAT, INT};
 use serde_json::{json, Value};
 use tch::Kind;
 
@@ -480,6 +480,64 @@ pub mod run_module {
         }))
     }
 
+    /// Resumes from the newest checkpoint that both verifies and restores. Each published
+    /// checkpoint, newest first, is verified (every part's size and CRC-32; damaged replay
+    /// pixels are repaired from the run's disk store `<run>/replay` when it has intact
+    /// copies) and handed to `restore(ck)`. One that fails either is refused with a warning
+    /// naming it and why, and the next older one is tried, so garbage behind a consistent
+    /// manifest, a `state.json` that is not JSON or another config's shapes fall back as a
+    /// CRC failure does. Returns the checkpoint used (`metrics.jsonl` is cut back to it), or
+    /// `()` when the run has none; an error when it has some but none restores. `restore`
+    /// must redo everything it sets, as a later try starts over from an older checkpoint.
+    #[rhai_fn(return_raw, pure)]
+    pub fn resume(context: NativeCallContext, run: &mut Run, restore: FnPtr) -> ApiResult<Dynamic> {
+        let candidates = run
+            .0
+            .borrow()
+            .resume_candidates()
+            .map_err(ctx_err("run.resume"))?;
+        let mut refused: Vec<String> = Vec::new();
+        for path in candidates {
+            let opened = run.0.borrow().open_candidate(&path);
+            let reason = match opened {
+                Err(e) => format!("{e:#}"),
+                Ok(ck) => {
+                    let handle = CheckpointHandle(Rc::new(ck));
+                    match restore.call_within_context::<Dynamic>(&context, (handle.clone(),)) {
+                        Ok(_) => {
+                            run.0
+                                .borrow_mut()
+                                .resumed_from(&handle.0)
+                                .map_err(ctx_err("run.resume"))?;
+                            if !refused.is_empty() {
+                                tracing::warn!(
+                                    "resuming from the older checkpoint {}",
+                                    handle.0.path().display()
+                                );
+                            }
+                            return Ok(Dynamic::from(handle));
+                        }
+                        // An interrupt or an exhausted budget is no reason to try another.
+                        Err(e) if crate::script::testing::is_fatal(&e) => return Err(e),
+                        Err(e) => format!(
+                            "it verifies but does not restore: {}",
+                            crate::script::testing::bare_message(&e)
+                        ),
+                    }
+                }
+            };
+            tracing::warn!("refusing checkpoint {}: {reason}", path.display());
+            refused.push(format!("{}: {reason}", path.display()));
+        }
+        match refused.first() {
+            None => Ok(Dynamic::UNIT),
+            Some(newest) => Err(err(format!(
+                "run.resume: run folder {} has checkpoints but none restores; newest refused: {newest}",
+                run.0.borrow().root().display()
+            ))),
+        }
+    }
+
     /// Paths of the published checkpoints, oldest first.
     #[rhai_fn(return_raw, pure)]
     pub fn checkpoints(run: &mut Run) -> ApiResult<Array> {
@@ -604,6 +662,17 @@ pub mod run_module {
     pub fn check_meta(c: &mut CheckpointHandle, expected: Map) -> ApiResult<()> {
         let v = to_json(&Dynamic::from_map(expected), "")?;
         c.0.check_meta(&v).map_err(ctx_err("checkpoint.check_meta"))
+    }
+    /// Checks that the settings the checkpoint was written with (its JSON part `part`,
+    /// e.g. `"config.json"`) are `settings`, but for the keys a resumed run may change
+    /// (`steps`, `device`, `run_dir`, `log_every`, `threads`, `checkpoint`, `quiet`):
+    /// a checkpoint of another config with the same shapes (another `agent.horizon`, say)
+    /// is refused, the error naming each differing key.
+    #[rhai_fn(return_raw, pure)]
+    pub fn check_settings(c: &mut CheckpointHandle, part: &str, settings: Map) -> ApiResult<()> {
+        let v = to_json(&Dynamic::from_map(settings), "")?;
+        c.0.check_settings(part, &v)
+            .map_err(ctx_err("checkpoint.check_settings"))
     }
 
     // ---- metrics, plots, videos, histograms ----

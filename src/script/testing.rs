@@ -26,7 +26,7 @@ pub fn bare_message(err: &EvalAltResult) -> String {
 
 /// Whether an error must pass through `assert_err` untouched: a stop
 /// request or an exhausted sandbox budget is not the error under test.
-fn is_fatal(err: &EvalAltResult) -> bool {
+pub fn is_fatal(err: &EvalAltResult) -> bool {
     match err {
         EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
         | EvalAltResult::ErrorInModule(_, inner, _) => is_fatal(inner),

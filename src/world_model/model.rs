@@ -622,10 +622,14 @@ impl WorldModel {
     pub fn load(&mut self, path: &Path) -> Result<()> {
         let tensors = checkpoint::load_tensors(path, CHECKPOINT_KIND, self.device)?;
         let ctx = || format!("loading world model from {}", path.display());
+        // Every part is validated before any is written: a failed load
+        // leaves the model as it was.
         let mut counters = self.counters.clone();
         counters.load_state(&tensors, "counter").with_context(ctx)?;
+        checkpoint::check_var_store(&self.vs, &tensors, "model.").with_context(ctx)?;
+        let opt = self.opt.stage_state(&tensors, "opt").with_context(ctx)?;
         checkpoint::copy_into_var_store(&self.vs, &tensors, "model.").with_context(ctx)?;
-        self.opt.load_state(&tensors, "opt").with_context(ctx)?;
+        self.opt.apply_state(opt);
         self.counters = counters;
         Ok(())
     }
