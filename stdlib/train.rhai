@@ -11,7 +11,11 @@
 //! exploration noise), `train_steps` updates every `train_every` env steps,
 //! and `eval_episodes` episodes with the policy mean every `eval_every` env
 //! steps. Env steps count simulator control steps, so one agent step is
-//! `action_repeat` env steps.
+//! `action_repeat` env steps. `eval_every = 0` and `checkpoint_every = 0`
+//! mean never (a run still checkpoints at its end and when interrupted);
+//! `train_every`, `eval_episodes`, `dist_states`, `batch`, `length`,
+//! `action_repeat` and `episode_steps` must be at least 1 (see
+//! `check_schedule`).
 //!
 //! Every value of `config()` can be given by the script and then by
 //! `--set key=value` (`--set wm.belief=100`, `--set agent.horizon=5` for the
@@ -140,6 +144,26 @@ fn resolved(cfg) {
         }
     }
     out
+}
+
+/// Refuses a schedule the loop cannot follow, before anything is written:
+/// sizes and periods of 0 that would hang it or fail later with an unrelated
+/// message. `eval_every` and `checkpoint_every` may be 0: never.
+fn check_schedule(cfg) {
+    let at_least_one = ["train_every", "eval_episodes", "dist_states", "batch", "length", "action_repeat", "episode_steps"];
+    for k in at_least_one {
+        let v = cfg[k];
+        if type_of(v) != "i64" || v < 1 {
+            throw `train: "${k}" must be an int of at least 1, got ${v}` +
+                if k == "eval_episodes" { " (eval_every = 0 turns evaluation off)" } else { "" };
+        }
+    }
+    for k in ["steps", "prefill", "pretrain", "train_steps", "eval_every", "checkpoint_every"] {
+        let v = cfg[k];
+        if type_of(v) != "i64" || v < 0 {
+            throw `train: "${k}" must be an int of at least 0, got ${v}`;
+        }
+    }
 }
 
 /// An environment of the run's task (training and evaluation each get one).
@@ -547,6 +571,7 @@ fn plots() {
 
 /// Runs (or resumes) training with `cfg` (from `config()`); returns the final counters.
 fn run(cfg) {
+    check_schedule(cfg);
     handle_interrupts(true);
     if cfg.threads > 0 { set_torch_threads(cfg.threads); }
     let s = #{ cfg: cfg, spi: (), pace: (), wall_before: 0.0, started: timestamp() };
@@ -574,12 +599,12 @@ fn run(cfg) {
         if interrupted() { stopped = true; break; }
         s.train_phase();
         if interrupted() { stopped = true; break; }
-        if s.c.env_steps >= s.c.next_eval {
+        if cfg.eval_every > 0 && s.c.env_steps >= s.c.next_eval {
             s.evaluate();
             while s.c.next_eval <= s.c.env_steps { s.c.next_eval += cfg.eval_every; }
         }
         if s.c.env_steps >= cfg.steps { break; }
-        if s.c.env_steps >= s.c.next_checkpoint {
+        if cfg.checkpoint_every > 0 && s.c.env_steps >= s.c.next_checkpoint {
             s.save_checkpoint();
             while s.c.next_checkpoint <= s.c.env_steps { s.c.next_checkpoint += cfg.checkpoint_every; }
         }
