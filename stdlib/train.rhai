@@ -344,8 +344,10 @@ fn pretrain_phase() {
         this.add_to_phase("wm_", u.terms);
         this.c.phase.done += 1;
         this.c.pretrain_left -= 1;
+        this.show_updates("pretrain", this.c.pretrain_left, t0);
     }
     this.c.phase.secs += t0.elapsed;
+    if this.updating != () { this.updating = (); this.show(); }
     if this.c.pretrain_left > 0 { return; }
     this.log_phase("pretrain", batch);
 }
@@ -423,8 +425,10 @@ fn train_phase() {
         this.c.phase.done += 1;
         this.c.updates += 1;
         this.c.pending_updates -= 1;
+        this.show_updates("train", this.c.pending_updates, t0);
     }
     this.c.phase.secs += t0.elapsed;
+    if this.updating != () { this.updating = (); this.show(); }
     if this.c.pending_updates > 0 { return; }
     this.log_phase("train", batch);
 }
@@ -526,13 +530,35 @@ private fn short_time(secs) {
     `${s / 3600}h${if m < 10 { "0" } else { "" }}${m}m`
 }
 
+/// The progress line during an update phase (`kind` "train" or "pretrain",
+/// `left` updates to go, the phase's part in this call started at `t0`):
+/// updates done of the phase, the SPI so far and the ETA, after each update,
+/// so that long phases do not look hung.
+private fn show_updates(kind, left, t0) {
+    let done = this.c.phase.done;
+    this.spi = (this.c.phase.secs + t0.elapsed) / done;
+    this.updating = `${kind} update ${done}/${done + left}`;
+    this.show();
+}
+
+/// Updates still to come: the phase under way, the pretraining left, and
+/// `train_steps` per training phase due before `steps`.
+private fn updates_left() {
+    let cfg = this.cfg;
+    let left = this.c.pending_updates + this.c.pretrain_left;
+    let next = if this.c.next_train < cfg.prefill { cfg.prefill } else { this.c.next_train };
+    if cfg.steps >= next { left += ((cfg.steps - next) / cfg.train_every + 1) * cfg.train_steps; }
+    left
+}
+
 /// The progress line: env steps, last return, eval return, SPI (seconds per
-/// update) and an ETA from the pace since training started (random prefill
-/// is much faster than the rest, so the bar's own estimate runs early).
+/// update), the update phase under way and an ETA from the pace since
+/// training started (random prefill is much faster than the rest, so the
+/// bar's own estimate runs early), or from the SPI until that pace is known.
 fn show() {
     let ev = if this.c.last_eval == () { "-" } else { `${this.c.last_eval.round()}` };
     let spi = if this.spi == () { "-" } else { `${(this.spi * 1000.0).round() / 1000.0}s` };
-    let eta = "after the first updates";
+    let eta = if this.spi == () { "after the first updates" } else { short_time(this.updates_left() * this.spi) };
     if this.c.updates > 0 {
         if this.pace == () {
             this.pace = #{ t0: timestamp(), steps0: this.c.env_steps };
@@ -545,7 +571,8 @@ fn show() {
             }
         }
     }
-    this.bar.set_message(`${this.c.env_steps} env steps | return ${this.c.last_return.round()} | eval ${ev} | SPI ${spi} | ${this.c.updates} updates | ETA ${eta}`);
+    let phase = if this.updating == () { "" } else { ` | ${this.updating}` };
+    this.bar.set_message(`${this.c.env_steps} env steps | return ${this.c.last_return.round()} | eval ${ev} | SPI ${spi} | ${this.c.updates} updates${phase} | ETA ${eta}`);
 }
 
 /// The learning curve, the objective terms and the last state of the run, as PNGs.
@@ -574,7 +601,7 @@ fn run(cfg) {
     check_schedule(cfg);
     handle_interrupts(true);
     if cfg.threads > 0 { set_torch_threads(cfg.threads); }
-    let s = #{ cfg: cfg, spi: (), pace: (), wall_before: 0.0, started: timestamp() };
+    let s = #{ cfg: cfg, spi: (), pace: (), updating: (), wall_before: 0.0, started: timestamp() };
     s.run = open_run(run_dir(), resolved(cfg));
     s.env = make_env(cfg);
     s.eval_env = make_env(cfg);

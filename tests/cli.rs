@@ -580,3 +580,69 @@ fn max_tensor_elements_refuses_huge_tensors() {
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
 }
+
+/// The progress line ticks during update phases (updates done of the phase,
+/// SPI, ETA), in the plain lines too, not only after each episode: the
+/// first phase of a real run is 20 minutes of updates.
+#[test]
+fn progress_ticks_during_update_phases() {
+    let dir = scratch("progress");
+    let script = write(
+        &dir,
+        "loop.rhai",
+        "import \"train\" as train;\ntrain::run(train::config(#{}));\n",
+    );
+    let run_dir = dir.join("run").display().to_string();
+    let mut args = vec!["run", &script, "--device", "cpu", "--run-dir", &run_dir];
+    let settings = [
+        "task=cartpole-balance",
+        "pixels=false",
+        "steps=200",
+        "episode_steps=100",
+        "prefill=100",
+        "pretrain=4",
+        "train_every=100",
+        "train_steps=3",
+        "batch=4",
+        "length=8",
+        "eval_every=0",
+        "checkpoint_every=0",
+        "quiet=true",
+        "wm.stoch=4",
+        "wm.belief=8",
+        "wm.hidden=8",
+        "wm.units=16",
+        "wm.layers=1",
+        "agent.horizon=3",
+        "agent.units=16",
+        "agent.layers=1",
+    ];
+    for s in &settings {
+        args.extend(["--set", s]);
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_drive"))
+        .args(&args)
+        .env("DRIVE_PROGRESS_PLAIN", "1")
+        .env("DRIVE_PROGRESS_INTERVAL", "0")
+        .env_remove("DRIVE_STDLIB")
+        .output()
+        .unwrap();
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    for phase in [
+        "pretrain update 1/4",
+        "pretrain update 4/4",
+        "train update 1/3",
+        "train update 3/3",
+    ] {
+        let line = stderr
+            .lines()
+            .find(|l| l.contains(phase))
+            .unwrap_or_else(|| panic!("no progress line with `{phase}`:\n{stderr}"));
+        assert!(line.contains("SPI ") && !line.contains("SPI -"), "{line}");
+        assert!(
+            line.contains("ETA ") && !line.contains("ETA after"),
+            "{line}"
+        );
+    }
+}

@@ -65,6 +65,8 @@ impl Progress {
                 bar.set_style(style);
             }
             bar.set_prefix(label.to_string());
+            // Redraw (elapsed time, spinner) while a long step runs between updates.
+            bar.enable_steady_tick(Duration::from_secs(1));
             Display::Bar(bar)
         } else {
             let secs = std::env::var("DRIVE_PROGRESS_INTERVAL")
