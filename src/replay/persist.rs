@@ -237,6 +237,27 @@ impl ReplayBuffer {
             .spec
             .as_ref()
             .map_or((0, 0), |s| (s.action_dim, s.proprio_dim.unwrap_or(0)));
+        // Sizes come from a file: checked arithmetic, never an overflow.
+        let frame = match meta.spec.as_ref().and_then(|s| s.pixel_shape) {
+            None => 0,
+            Some([c, h, w]) => c
+                .checked_mul(h)
+                .and_then(|ch| ch.checked_mul(w))
+                .with_context(|| {
+                    format!(
+                        "{}: pixel shape [{c}, {h}, {w}] overflows",
+                        meta_path.display()
+                    )
+                })?,
+        };
+        let sized = |n: usize, per: usize, what: &str, id: u64| {
+            n.checked_mul(per).with_context(|| {
+                format!(
+                    "{}: episode {id} of {n} steps has too many {what}",
+                    meta_path.display()
+                )
+            })
+        };
         let mut floats = arrays
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
@@ -250,11 +271,36 @@ impl ReplayBuffer {
             Ok(v)
         };
         let mut episodes = VecDeque::with_capacity(meta.episodes.len());
+        let mut stored_steps = 0usize;
         for em in &meta.episodes {
-            let actions = take(em.len * a, "actions", em.id)?;
+            stored_steps = stored_steps.checked_add(em.len).with_context(|| {
+                format!("{}: the episodes' lengths overflow", meta_path.display())
+            })?;
+            let actions = take(sized(em.len, a, "actions", em.id)?, "actions", em.id)?;
             let rewards = take(em.len, "rewards", em.id)?;
             let discounts = take(em.len, "discounts", em.id)?;
-            let proprio = take(em.len * d, "proprio", em.id)?;
+            let proprio = take(sized(em.len, d, "proprio values", em.id)?, "proprio", em.id)?;
+            if let Some(saved) = &em.pixels {
+                let rel = format!("{PIXELS_DIR}/{}", episode_file_name(em.id));
+                ensure!(
+                    saved.path == rel,
+                    "{}: episode {}'s pixels are at {:?}, expected {rel:?}",
+                    meta_path.display(),
+                    em.id,
+                    saved.path
+                );
+                ensure!(
+                    Some(saved.bytes)
+                        == sized(em.len, frame, "pixel bytes", em.id)
+                            .ok()
+                            .map(|b| b as u64),
+                    "{}: episode {} has {} steps but {} pixel bytes (frames of {frame})",
+                    meta_path.display(),
+                    em.id,
+                    em.len,
+                    saved.bytes
+                );
+            }
             let pixels = match (&em.pixels, &rb.disk) {
                 (None, _) => EpisodePixels::None,
                 (Some(saved), disk) => load_pixels(dir, saved, disk.as_ref(), em, verify_pixels)?,
@@ -280,7 +326,7 @@ impl ReplayBuffer {
             let keep = episodes.iter().map(|e| e.id).collect();
             store.clear_stale(&keep)?;
         }
-        rb.stored_steps = episodes.iter().map(|e| e.len).sum();
+        rb.stored_steps = stored_steps;
         rb.episodes = episodes;
         Ok(rb)
     }
