@@ -340,3 +340,187 @@ fn fixture_floats_parse_exactly() {
     }
     assert!(checked > 100);
 }
+
+/// The modes the agent sees, end to end, against dm_control's own wrappers
+/// (`tools/gen_dmc_golden.py --modes`): flat observations under an action
+/// repeat of 2 (rewards summed, stopping at the episode's end), through the
+/// whole episode and one step past it, where the environment must start a
+/// new episode (a first step without reward, discount 1); and 64x64 pixel
+/// observations pixel for pixel.
+fn replay_modes(task: &str) -> Result<()> {
+    let path = fixture_dir().join(format!("modes/{task}.json"));
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "reading {}; run tools/gen_dmc_golden.py --modes",
+            path.display()
+        )
+    })?;
+    let fx: Value = serde_json::from_str(&text)?;
+    let seed = field(&fx, "seed")?.as_u64().unwrap_or(0);
+    let repeat = field(&fx, "action_repeat")?.as_u64().unwrap() as usize;
+    let s = field(&fx, "state")?;
+    let state = PhysicsState {
+        time: field(s, "time")?.as_f64().unwrap(),
+        qpos: floats(field(s, "qpos")?)?,
+        qvel: floats(field(s, "qvel")?)?,
+        act: floats(field(s, "act")?)?,
+        qacc_warmstart: floats(field(s, "qacc_warmstart")?)?,
+    };
+    let model_fields: Vec<(String, String, Vec<f64>)> = field(&fx, "model_fields")?
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            Ok((
+                e[0].as_str().unwrap().to_string(),
+                e[1].as_str().unwrap().to_string(),
+                floats(&e[2])?,
+            ))
+        })
+        .collect::<Result<_>>()?;
+    let actions = field(&fx, "actions")?.as_array().unwrap();
+
+    // Flat observations with the action repeat, to the end and past it.
+    let mut env = make(
+        task,
+        DmcOptions {
+            obs: ObsMode::Proprio,
+            action_repeat: repeat,
+            seed,
+            ..Default::default()
+        },
+    )?;
+    let want_spec = field(&fx, "observation_spec")?;
+    let got_spec: Vec<(String, Vec<usize>)> = env.observation_fields();
+    assert_eq!(got_spec.len(), 1, "{task}: one flat field");
+    assert_eq!(got_spec[0].0, want_spec[0][0].as_str().unwrap());
+    assert_eq!(
+        got_spec[0].1[0] as u64,
+        want_spec[0][1][0].as_u64().unwrap(),
+        "{task}: flat size"
+    );
+    let observations = field(&fx, "observations")?.as_array().unwrap();
+    let rewards = field(&fx, "rewards")?.as_array().unwrap();
+    let discounts = field(&fx, "discounts")?.as_array().unwrap();
+    let kinds = field(&fx, "step_types")?.as_array().unwrap();
+    let flat_obs = |ts: &TimeStep| ts.observation.fields[0].1.data.clone();
+    let ts = env.reset_to_state(&state, &model_fields)?;
+    let d = max_abs(&flat_obs(&ts), &floats(&observations[0])?);
+    assert!(
+        within_tolerance(d),
+        "{task}: reset observation differs by {d:e}"
+    );
+    let mut compared = 0;
+    for (i, a) in actions.iter().enumerate() {
+        let step = i + 1;
+        let ts = env.step(&floats(a)?)?;
+        let kind = match ts.step_type {
+            drive::env::StepType::First => "first",
+            drive::env::StepType::Mid => "mid",
+            drive::env::StepType::Last => "last",
+        };
+        assert_eq!(
+            kind,
+            kinds[i].as_str().unwrap(),
+            "{task}: agent step {step}: step type"
+        );
+        if kind == "first" {
+            assert_eq!(
+                ts.reward, None,
+                "{task}: a new episode's first step has no reward"
+            );
+            assert_eq!(ts.discount, 1.0, "{task}: first step discount");
+            continue;
+        }
+        assert_eq!(
+            Some(ts.discount),
+            discounts[i].as_f64(),
+            "{task}: agent step {step}: discount"
+        );
+        if let Some(want) = observations.get(step) {
+            let r = ts.reward.expect("a reward");
+            let want_r = rewards[i].as_f64().unwrap();
+            assert!(
+                within_tolerance((r - want_r).abs()),
+                "{task}: agent step {step}: reward {r} vs dm_control {want_r} (summed over {repeat})"
+            );
+            let d = max_abs(&flat_obs(&ts), &floats(want)?);
+            assert!(
+                within_tolerance(d),
+                "{task}: agent step {step}: flat observation differs by {d:e}"
+            );
+            compared += 1;
+        }
+    }
+    assert_eq!(
+        kinds.last().and_then(Value::as_str),
+        Some("first"),
+        "{task}: past the end"
+    );
+    assert!(compared >= 100, "{task}: {compared} steps compared");
+
+    // Pixel observations, from the same reset state.
+    let mut env = make(
+        task,
+        DmcOptions {
+            obs: ObsMode::Pixels,
+            size: 64,
+            action_repeat: repeat,
+            seed,
+            ..Default::default()
+        },
+    )?;
+    assert_eq!(
+        env.pixel_camera(),
+        field(&fx, "pixel_camera")?.as_i64().unwrap()
+    );
+    let frames = field(&fx, "frames")?;
+    let mut maxima = Maxima::default();
+    let mut ts = env.reset_to_state(&state, &model_fields)?;
+    let last_frame = frames
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(|k| k.parse::<usize>().unwrap())
+        .max()
+        .unwrap();
+    for (i, a) in actions.iter().enumerate().take(last_frame + 1) {
+        if let Some(file) = frames.get(i.to_string()).and_then(Value::as_str) {
+            let frame = ts.observation.pixels.as_ref().expect("pixel observations");
+            compare_frame(
+                i,
+                frame,
+                &fixture_dir().join("modes").join(file),
+                &mut maxima,
+            )?;
+        }
+        ts = env.step(&floats(a)?)?;
+    }
+    assert_eq!(
+        maxima.frames,
+        frames.as_object().unwrap().len(),
+        "{task}: frames compared"
+    );
+    println!(
+        "{task}: flat observations and rewards at {compared} agent steps of {repeat}, the episode's end and the reset after it, {} pixel frames",
+        maxima.frames
+    );
+    Ok(())
+}
+
+macro_rules! modes_parity {
+    ($($test:ident => $task:literal),* $(,)?) => {
+        $(
+            #[test]
+            fn $test() {
+                replay_modes($task).unwrap();
+            }
+        )*
+    };
+}
+
+modes_parity! {
+    modes_cartpole_swingup => "cartpole-swingup",
+    modes_walker_walk => "walker-walk",
+    modes_quadruped_run => "quadruped-run",
+}

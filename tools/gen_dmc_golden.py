@@ -12,6 +12,13 @@ Run with the pinned venv laid out by tools/setup.sh:
 `--resets` writes only `resets/<task>.json`: the raw qpos, qvel and drawn
 model fields of RESET_SAMPLES dm_control resets (the stream the statistics
 come from), for the two-sample tests of tests/dmc_reset.rs.
+
+`--modes` writes only `modes/<task>.json` (for MODE_TASKS): the modes the
+agent sees end to end, from dm_control's own wrappers and its reset state:
+flat observations (`flat_observation=True`) under an action repeat of
+MODE_REPEAT (rewards summed, stopping at the episode's end, as Dreamer's
+wrapper), through the whole episode and one step past it (dm_env resets
+then: a FIRST step without reward), and 64x64 frames of `pixels.Wrapper`.
 """
 import json
 import os
@@ -51,6 +58,10 @@ RANDOM_MODEL_FIELDS = {
 STAT_MODEL_FIELDS = RANDOM_MODEL_FIELDS
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "tests/fixtures/dmc"
+MODE_TASKS = ["cartpole-swingup", "walker-walk", "quadruped-run"]
+MODE_REPEAT = 2
+MODE_OBS_STEPS = 120        # agent steps whose observations and rewards are recorded
+MODE_FRAME_STEPS = (0, 60, 120)
 
 
 def write_png(path, rgb):
@@ -170,6 +181,71 @@ def generate(name):
     print(f"{name}: {STEPS} steps, reward sum {sum(rewards):.3f}")
 
 
+def repeat_step(env, action):
+    """One agent step: MODE_REPEAT control steps, rewards summed, stopping at
+    the episode's end; after the end, dm_env's step is the new episode's FIRST
+    step (the action unused), which ends the agent step too."""
+    reward, ts = 0.0, None
+    for _ in range(MODE_REPEAT):
+        ts = env.step(action)
+        reward += ts.reward or 0.0
+        if ts.last() or ts.first():
+            break
+    return ts, reward
+
+
+def write_modes(name):
+    from dm_control.suite.wrappers import pixels
+    domain, task = name.split("-", 1)
+    seed = TASK_SEED.get(name, SEED)
+    camera = PIXEL_CAMERA.get(domain, 0)
+    fields = RANDOM_MODEL_FIELDS.get(domain, [])
+    env = suite.load(domain, task, task_kwargs={"random": seed},
+                     environment_kwargs={"flat_observation": True})
+    ts = env.reset()
+    spec = env.action_spec()
+    agent_steps = int(env._step_limit) // MODE_REPEAT
+    lo, hi = spec.minimum, spec.maximum
+    span = hi - lo
+    rng = np.random.RandomState(seed)
+    actions = np.round(rng.uniform(lo - 0.15 * span, hi + 0.15 * span,
+                                   size=(agent_steps + 1, len(lo))), 3)
+    out = {
+        "task": name, "dm_control": "1.0.50", "seed": seed, "action_repeat": MODE_REPEAT,
+        "observation_spec": [[k, list(v.shape)] for k, v in env.observation_spec().items()],
+        "pixel_camera": camera,
+        "state": state_of(env.physics),
+        "model_fields": [[f, n, model_field(env.physics, f, n)] for f, n in fields],
+        "actions": [[float(x) for x in a] for a in actions],
+        "observations": [flat(ts.observation["observations"])],
+        "rewards": [], "discounts": [], "step_types": [],
+    }
+    for i, a in enumerate(actions):
+        ts, reward = repeat_step(env, a)
+        kind = "first" if ts.first() else "last" if ts.last() else "mid"
+        out["step_types"].append(kind)
+        out["discounts"].append(None if ts.discount is None else float(ts.discount))
+        out["rewards"].append(None if kind == "first" else float(reward))
+        if i < MODE_OBS_STEPS:
+            out["observations"].append(flat(ts.observation["observations"]))
+    # Pixels, from the same seed and so the same reset state.
+    penv = pixels.Wrapper(suite.load(domain, task, task_kwargs={"random": seed}), pixels_only=True,
+                          render_kwargs={"height": 64, "width": 64, "camera_id": camera})
+    ts = penv.reset()
+    assert np.array_equal(penv.physics.data.qpos, np.asarray(out["state"]["qpos"]))
+    frame_dir = OUT / "modes" / name
+    frame_dir.mkdir(parents=True, exist_ok=True)
+    out["frames"] = {}
+    for i in range(MODE_FRAME_STEPS[-1] + 1):
+        if i in MODE_FRAME_STEPS:
+            fname = f"pixels_{i:03d}.png"
+            write_png(frame_dir / fname, ts.observation["pixels"])
+            out["frames"][str(i)] = f"{name}/{fname}"
+        ts, _ = repeat_step(penv, actions[i])
+    (OUT / "modes" / f"{name}.json").write_text(json.dumps(out, separators=(",", ":")))
+    print(f"{name}: {len(actions)} agent steps x {MODE_REPEAT}, step types end {out['step_types'][-3:]}")
+
+
 def write_reset_samples(name):
     domain, task = name.split("-", 1)
     rows = reset_rows(domain, task, STAT_MODEL_FIELDS.get(domain, []))
@@ -186,10 +262,15 @@ if __name__ == "__main__":
     OUT.mkdir(parents=True, exist_ok=True)
     args = sys.argv[1:]
     resets_only = "--resets" in args
-    names = [a for a in args if a != "--resets"] or TASKS
-    for name in names:
+    modes_only = "--modes" in args
+    names = [a for a in args if not a.startswith("--")]
+    for name in names or (MODE_TASKS if modes_only else TASKS):
         if resets_only:
             write_reset_samples(name)
+        elif modes_only:
+            write_modes(name)
         else:
             generate(name)
             write_reset_samples(name)
+            if name in MODE_TASKS:
+                write_modes(name)
