@@ -163,6 +163,10 @@ pub struct RuntimeOptions {
     /// The script's file name stem, for the default run dir.
     pub script_stem: Option<String>,
     pub output: Output,
+    /// The files scripts may touch; `None` is unrestricted (the library
+    /// default: the command line passes its own, see
+    /// [`crate::script::permissions`]).
+    pub permissions: Option<crate::script::permissions::Permissions>,
 }
 
 // ---- errors ---------------------------------------------------------------
@@ -254,8 +258,10 @@ struct Resolver {
 }
 
 impl Resolver {
-    /// The display name and text of module `path` imported from `importer`.
-    fn find(&self, importer: Option<&str>, path: &str) -> Option<(String, String)> {
+    /// The display name and text of module `path` imported from `importer`;
+    /// an error when the file found may not be read (see
+    /// [`crate::script::permissions`]).
+    fn find(&self, importer: Option<&str>, path: &str) -> Result<Option<(String, String)>, String> {
         let file = if path.ends_with(".rhai") {
             path.to_string()
         } else {
@@ -275,15 +281,22 @@ impl Resolver {
         dirs.extend(self.override_dir.clone());
         for dir in dirs {
             let candidate = dir.join(&file);
+            if !candidate.is_file() {
+                continue;
+            }
+            let what = format!("import \"{path}\"");
+            if let Some(refusal) = crate::script::permissions::read_refusal(&what, &candidate) {
+                return Err(refusal);
+            }
             if let Ok(text) = std::fs::read_to_string(&candidate) {
-                return Some((candidate.display().to_string(), text));
+                return Ok(Some((candidate.display().to_string(), text)));
             }
         }
         let name = file.trim_end_matches(".rhai");
-        EMBEDDED_STDLIB
+        Ok(EMBEDDED_STDLIB
             .iter()
             .find(|(n, _)| *n == name)
-            .map(|(n, text)| (format!("{EMBEDDED_PREFIX}{n}.rhai"), text.to_string()))
+            .map(|(n, text)| (format!("{EMBEDDED_PREFIX}{n}.rhai"), text.to_string())))
     }
 
     fn searched(&self, importer: Option<&str>) -> String {
@@ -316,7 +329,7 @@ impl ModuleResolver for Resolver {
         path: &str,
         pos: Position,
     ) -> Result<SharedModule, Box<EvalAltResult>> {
-        let Some((name, text)) = self.find(source, path) else {
+        let Some((name, text)) = self.find(source, path)? else {
             return Err(format!(
                 "module `{path}` not found (looked in {})",
                 self.searched(source)
@@ -416,6 +429,7 @@ impl Runtime {
             &stem,
         ));
         crate::script::context::register(&mut engine, context.clone());
+        crate::script::permissions::install(options.permissions, context.clone());
         Runtime {
             engine,
             sources,
@@ -550,7 +564,10 @@ impl Runtime {
         };
         while let Some((ast, file)) = pending.pop() {
             for (import, pos) in literal_imports(&ast) {
-                let Some((name, text)) = resolver.find(Some(&file), &import) else {
+                let found = resolver.find(Some(&file), &import).map_err(|refusal| {
+                    self.located(ErrorKind::Syntax, refusal, &file, pos, Vec::new())
+                })?;
+                let Some((name, text)) = found else {
                     return Err(self.located(
                         ErrorKind::Syntax,
                         format!(

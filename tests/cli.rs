@@ -646,3 +646,113 @@ fn progress_ticks_during_update_phases() {
         );
     }
 }
+
+/// The permission model: a script writes only inside its run folder and
+/// reads only its own folder, its run folder and the paths named on the
+/// command line; `--allow-read`, `--allow-write` and `--allow-all` widen it.
+/// Every refusal names the path and the flag. The REPL has the same model.
+#[test]
+fn scripts_touch_only_the_files_they_were_given() {
+    let dir = scratch("permissions");
+    let outside = dir.join("outside");
+    std::fs::create_dir_all(&outside).unwrap();
+    std::fs::write(outside.join("x.rhai"), "let leaked = 1;\n").unwrap();
+    std::fs::write(outside.join("metrics.jsonl"), "{\"a\": 1}\n").unwrap();
+    let given = dir.join("given");
+    std::fs::create_dir_all(&given).unwrap();
+    std::fs::write(given.join("metrics.jsonl"), "{\"a\": 2}\n").unwrap();
+    let run = dir.join("scripts/run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::os::unix::fs::symlink(&outside, run.join("link")).unwrap();
+    let o = outside.display();
+    let probes = format!(
+        r#"
+let frame = zeros([2, 2, 3], "uint8");
+save_frame(frame, run_dir() + "/inside.png");
+let m = assert_err(|| save_frame(frame, "{o}/f.png"), "save_frame: writing {o}/f.png is not allowed");
+assert(m.contains("--allow-write {o}"), m);
+assert_err(|| save_frame(frame, run_dir() + "/link/f.png"), "writing {o}/f.png is not allowed");
+assert_err(|| read_metrics("{o}/metrics.jsonl"), "--allow-read {o}");
+assert_err(|| open_run("{o}/run", #{{}}), "open_run: writing");
+assert_err(|| replay(#{{ disk: "{o}/store" }}), "replay: writing");
+let r = open_run(run_dir(), #{{ a: 1 }});
+assert_err(|| r.plot_path("../../x.png"), "must be a relative file name");
+assert_err(|| plot_learning_curve(r.metrics_path, "{o}/c.png", "a", "a", "t"), "plot_learning_curve: writing");
+assert(read_metrics(setting("given") + "/metrics.jsonl")[0].a == 2, "a path given with --set is readable");
+print("probes ok");
+"#
+    );
+    let script = write(&dir.join("scripts"), "probes.rhai", &probes);
+    let run_arg = run.display().to_string();
+    let given_arg = format!("given={}", given.display());
+    let base = [
+        "run",
+        &script,
+        "--device",
+        "cpu",
+        "--run-dir",
+        &run_arg,
+        "--set",
+        &given_arg,
+    ];
+    let out = drive(&base);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(text(&out.stdout).contains("probes ok"));
+
+    // An import that leads out of the script's folder.
+    let importer = write(
+        &dir.join("scripts"),
+        "importer.rhai",
+        "import \"../outside/x\" as x;\n",
+    );
+    let out = drive(&["run", &importer, "--run-dir", &run_arg]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("import \"../outside/x\": reading") && stderr.contains("--allow-read"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("leaked"),
+        "the file's text must not be quoted: {stderr}"
+    );
+    let out = drive(&["check", &importer, "--allow-read", &o.to_string()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+
+    // The flags widen it.
+    let writer = write(
+        &dir.join("scripts"),
+        "writer.rhai",
+        &format!("save_frame(zeros([2, 2, 3], \"uint8\"), \"{o}/w.png\");\n"),
+    );
+    let out_arg = o.to_string();
+    for flags in [vec!["--allow-write", &out_arg], vec!["--allow-all"]] {
+        let mut args = vec!["run", &writer, "--device", "cpu", "--run-dir", &run_arg];
+        args.extend(flags.iter().copied());
+        let out = drive(&args);
+        assert!(out.status.success(), "{flags:?}: {}", text(&out.stderr));
+    }
+    assert!(outside.join("w.png").exists());
+
+    // The REPL has the same model.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_drive"))
+        .args(["repl", "--run-dir", &run_arg])
+        .current_dir(dir.join("scripts"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(
+        child.stdin.as_mut().unwrap(),
+        format!("read_metrics(\"{o}/metrics.jsonl\")\n").as_bytes(),
+    )
+    .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let all = format!("{}{}", text(&out.stdout), text(&out.stderr));
+    assert!(
+        all.contains("read_metrics: reading") && all.contains("--allow-read"),
+        "{all}"
+    );
+}

@@ -112,6 +112,7 @@ fn run_case(path: PathBuf, run_dir: PathBuf) -> Result<(), String> {
         run_dir: Some(run_dir),
         script_stem: None,
         output: Output::Capture(output.clone()),
+        permissions: None,
     });
     let result = rt.run_file(&path);
     let captured = output.borrow().clone();

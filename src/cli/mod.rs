@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! drive run SCRIPT [--set k=v]... [--seed N] [--device cpu|cuda|auto] [--run-dir DIR]
+//!                  [--allow-read DIR]... [--allow-write DIR]... [--allow-all]
 //! drive repl [--script FILE]
 //! drive check SCRIPT
 //! drive doc [--json] [FILTER]
@@ -16,6 +17,7 @@
 
 use crate::runtime::{Limits, Runtime, RuntimeOptions};
 use crate::script::context::Settings;
+use crate::script::permissions::Permissions;
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -111,6 +113,18 @@ pub struct ScriptOpts {
     /// a bigger one is an error naming the function and the shape.
     #[arg(long, default_value_t = Limits::default().max_tensor_elements, value_name = "N")]
     pub max_tensor_elements: u64,
+    /// Let the script read DIR (a folder or a file) and what is below it.
+    /// By default it reads only its own folder, the module folder, its run
+    /// folder and the paths given as --set values.
+    #[arg(long, value_name = "DIR")]
+    pub allow_read: Vec<PathBuf>,
+    /// Let the script write (and read) inside DIR. By default it writes
+    /// only inside its run folder.
+    #[arg(long, value_name = "DIR")]
+    pub allow_write: Vec<PathBuf>,
+    /// Let the script read and write any file.
+    #[arg(long)]
+    pub allow_all: bool,
 }
 
 impl ScriptOpts {
@@ -132,6 +146,7 @@ impl ScriptOpts {
     /// The runtime options (built on the script thread: they are not `Send`).
     pub fn runtime_options(&self, script: Option<&Path>) -> anyhow::Result<RuntimeOptions> {
         let settings = Settings::parse(&self.set)?;
+        let permissions = self.permissions(script, &settings);
         Ok(RuntimeOptions {
             limits: Limits {
                 max_operations: self.max_operations,
@@ -147,7 +162,42 @@ impl ScriptOpts {
                 .and_then(|p| p.file_stem())
                 .map(|s| s.to_string_lossy().into_owned()),
             output: Default::default(),
+            permissions: Some(permissions),
         })
+    }
+
+    /// What the script may read and write (see `script::permissions`): its
+    /// run folder (the policy adds it), its own folder (the current one for
+    /// a REPL without a script), the module folder, every `--set` value that
+    /// names an existing path, and the `--allow-*` paths.
+    pub fn permissions(&self, script: Option<&Path>, settings: &Settings) -> Permissions {
+        if self.allow_all {
+            return Permissions::all();
+        }
+        let own = script
+            .and_then(|s| s.parent())
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        let mut read = vec![own];
+        read.extend(
+            self.stdlib
+                .clone()
+                .or_else(|| std::env::var_os("DRIVE_STDLIB").map(PathBuf::from)),
+        );
+        read.extend(
+            settings
+                .keys()
+                .filter_map(|k| settings.get(k))
+                .filter(|v| v.is_string())
+                .map(|v| PathBuf::from(v.to_string()))
+                .filter(|p| p.exists()),
+        );
+        read.extend(self.allow_read.iter().cloned());
+        Permissions {
+            all: false,
+            read,
+            write: self.allow_write.clone(),
+        }
     }
 }
 

@@ -361,11 +361,13 @@ pub mod agent_module {
     /// counters to `path`.
     #[rhai_fn(return_raw)]
     pub fn save(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        crate::script::permissions::check_write("ag.save", Path::new(path))?;
         ag.borrow()?.save(Path::new(path)).map_err(anyhow_err)
     }
     /// Restores what `save` wrote (same sizes required).
     #[rhai_fn(return_raw)]
     pub fn load(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        crate::script::permissions::check_read("ag.load", Path::new(path))?;
         ag.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
     }
     /// Every parameter as a map from name (`policy.*`, `posterior.*`, `value.*`) to a detached copy.

@@ -139,6 +139,7 @@ pub mod bandit_module {
                     })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        crate::script::permissions::check_write("bandit_plot", std::path::Path::new(path))?;
         match plot::plot(&curves, std::path::Path::new(path)).map_err(anyhow_err)? {
             Rendering::WithText => Ok("with_text".into()),
             Rendering::WithoutText => Ok("without_text".into()),

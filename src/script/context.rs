@@ -175,16 +175,22 @@ impl RunContext {
         .into())
     }
 
-    /// The run directory, created on first use.
-    fn run_dir(&self) -> Result<String, Box<EvalAltResult>> {
-        let mut slot = self.run_dir.borrow_mut();
-        let dir = slot
+    /// The run directory (chosen on first use: `--run-dir`, else
+    /// `runs/<script>/<utc time>`), not created.
+    pub fn run_dir_path(&self) -> PathBuf {
+        self.run_dir
+            .borrow_mut()
             .get_or_insert_with(|| {
                 PathBuf::from("runs")
                     .join(&self.script_stem)
                     .join(utc_stamp())
             })
-            .clone();
+            .clone()
+    }
+
+    /// The run directory, created on first use.
+    fn run_dir(&self) -> Result<String, Box<EvalAltResult>> {
+        let dir = self.run_dir_path();
         std::fs::create_dir_all(&dir).map_err(|e| -> Box<EvalAltResult> {
             format!("run_dir: cannot create {}: {e}", dir.display()).into()
         })?;

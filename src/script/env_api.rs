@@ -638,6 +638,7 @@ pub mod env_module {
     /// Writes the pixel-observation view of the current state as a PNG file.
     #[rhai_fn(name = "save_frame", return_raw, pure)]
     pub fn env_save_frame(e: &mut ScriptEnv, path: &str) -> ApiResult<()> {
+        crate::script::permissions::check_write("save_frame", Path::new(path))?;
         e.0.borrow_mut()
             .env
             .save_frame(Path::new(path))
@@ -648,6 +649,7 @@ pub mod env_module {
     /// observations are) as a PNG file.
     #[rhai_fn(return_raw)]
     pub fn save_frame(frame: Tensor, path: &str) -> ApiResult<()> {
+        crate::script::permissions::check_write("save_frame", Path::new(path))?;
         frame_of_tensor(&frame)?
             .save_png(Path::new(path))
             .map_err(native)

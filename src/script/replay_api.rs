@@ -267,6 +267,7 @@ pub mod replay_module {
         let rb = if disk.is_empty() {
             ReplayBuffer::new(capacity as usize, seed)
         } else {
+            crate::script::permissions::check_write("replay", Path::new(&disk))?;
             ReplayBuffer::with_disk(capacity as usize, seed, Path::new(&disk))
         }
         .map_err(|e| err(format!("replay: {e:#}")))?;
@@ -371,6 +372,7 @@ pub mod replay_module {
     /// Saves the whole buffer (steps, RNG state, counters) into the new folder `dir`.
     #[rhai_fn(return_raw, pure)]
     pub fn save(rb: &mut Replay, dir: &str) -> ApiResult<()> {
+        crate::script::permissions::check_write("rb.save", Path::new(dir))?;
         rb.0.borrow()
             .save(Path::new(dir))
             .map(|_| ())
@@ -380,6 +382,7 @@ pub mod replay_module {
     /// Loads a buffer saved with `rb.save(dir)` into memory; every file's checksum is verified.
     #[rhai_fn(return_raw)]
     pub fn replay_load(dir: &str) -> ApiResult<Replay> {
+        crate::script::permissions::check_read("replay_load", Path::new(dir))?;
         ReplayBuffer::load(Path::new(dir), None, true)
             .map(Replay::new)
             .map_err(|e| err(format!("replay_load: {e:#}")))

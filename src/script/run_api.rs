@@ -367,6 +367,7 @@ pub mod run_module {
                 crate::script::testing::bare_message(&e)
             ))
         })?;
+        crate::script::permissions::check_write("open_run", Path::new(dir))?;
         RunDir::open(dir, &settings, &versions())
             .map(|r| Run(Rc::new(RefCell::new(r))))
             .map_err(ctx_err("open_run"))
@@ -387,15 +388,17 @@ pub mod run_module {
     pub fn metrics_path(run: &mut Run) -> String {
         run.0.borrow_mut().metrics().path().display().to_string()
     }
-    /// `plots/<name>` inside the run folder.
-    #[rhai_fn(pure)]
-    pub fn plot_path(run: &mut Run, name: &str) -> String {
-        run.0.borrow().plot_path(name).display().to_string()
+    /// `plots/<name>` inside the run folder (`name` a relative path without `..`).
+    #[rhai_fn(pure, return_raw)]
+    pub fn plot_path(run: &mut Run, name: &str) -> ApiResult<String> {
+        crate::script::permissions::check_name("run.plot_path", name)?;
+        Ok(run.0.borrow().plot_path(name).display().to_string())
     }
-    /// `videos/<name>` inside the run folder.
-    #[rhai_fn(pure)]
-    pub fn video_path(run: &mut Run, name: &str) -> String {
-        run.0.borrow().video_path(name).display().to_string()
+    /// `videos/<name>` inside the run folder (`name` a relative path without `..`).
+    #[rhai_fn(pure, return_raw)]
+    pub fn video_path(run: &mut Run, name: &str) -> ApiResult<String> {
+        crate::script::permissions::check_name("run.video_path", name)?;
+        Ok(run.0.borrow().video_path(name).display().to_string())
     }
 
     /// Appends `record` (a map of numbers, strings, bools, arrays, one-element tensors)
@@ -603,6 +606,7 @@ pub mod run_module {
     /// every file against its manifest (a corrupted one is a clear error).
     #[rhai_fn(return_raw)]
     pub fn open_checkpoint(path: &str) -> ApiResult<CheckpointHandle> {
+        crate::script::permissions::check_read("open_checkpoint", Path::new(path))?;
         open_checkpoint_at(Path::new(path))
             .map(|c| CheckpointHandle(Rc::new(c)))
             .map_err(ctx_err("open_checkpoint"))
@@ -652,6 +656,9 @@ pub mod run_module {
     #[rhai_fn(name = "replay", return_raw, pure)]
     pub fn ck_replay_disk(c: &mut CheckpointHandle, disk: &str) -> ApiResult<Replay> {
         let dir = (!disk.is_empty()).then(|| PathBuf::from(disk));
+        if let Some(d) = &dir {
+            crate::script::permissions::check_write("checkpoint.replay", d)?;
+        }
         c.0.replay(dir.as_deref())
             .map(Replay::new)
             .map_err(ctx_err("checkpoint.replay"))
@@ -680,6 +687,7 @@ pub mod run_module {
     /// Every complete record of a `metrics.jsonl` file, as maps.
     #[rhai_fn(return_raw)]
     pub fn read_metrics(path: &str) -> ApiResult<Array> {
+        crate::script::permissions::check_read("read_metrics", Path::new(path))?;
         let records = crate::run::read_metrics(Path::new(path)).map_err(ctx_err("read_metrics"))?;
         Ok(records
             .into_iter()
@@ -695,6 +703,8 @@ pub mod run_module {
         y_key: &str,
         title: &str,
     ) -> ApiResult<()> {
+        crate::script::permissions::check_read("plot_learning_curve", Path::new(metrics))?;
+        crate::script::permissions::check_write("plot_learning_curve", Path::new(out))?;
         plot::plot_learning_curve(Path::new(metrics), Path::new(out), x_key, y_key, title)
             .map_err(ctx_err("plot_learning_curve"))
     }
@@ -702,6 +712,8 @@ pub mod run_module {
     #[rhai_fn(return_raw)]
     pub fn plot_terms(metrics: &str, out: &str, x_key: &str, keys: Array) -> ApiResult<()> {
         let keys: Vec<String> = keys.into_iter().map(|k| k.to_string()).collect();
+        crate::script::permissions::check_read("plot_terms", Path::new(metrics))?;
+        crate::script::permissions::check_write("plot_terms", Path::new(out))?;
         plot::plot_terms(Path::new(metrics), Path::new(out), x_key, &keys)
             .map_err(ctx_err("plot_terms"))
     }
@@ -710,6 +722,7 @@ pub mod run_module {
     #[rhai_fn(return_raw)]
     pub fn plot_return_dist(out: &str, dist: Map, title: &str) -> ApiResult<()> {
         let (mu, sigma) = dist_arg(&dist, "plot_return_dist")?;
+        crate::script::permissions::check_write("plot_return_dist", Path::new(out))?;
         plot::plot_return_dist(Path::new(out), &mu, &sigma, title)
             .map_err(ctx_err("plot_return_dist"))
     }
@@ -740,6 +753,7 @@ pub mod run_module {
         let (a, t, h, w) = frames_arg(&env_frames, "write_video")?;
         let (b, t2, h2, w2) = frames_arg(&recon_frames, "write_video")?;
         let scale = if h <= 128 { 4 } else { 1 };
+        crate::script::permissions::check_write("write_video", Path::new(out))?;
         video::write_comparison_gif(
             Path::new(out),
             video::Frames {

@@ -546,11 +546,13 @@ pub mod world_model_module {
     /// Writes the parameters, Adam's state and the step counters to `path`.
     #[rhai_fn(return_raw)]
     pub fn save(wm: &mut WorldModelHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        crate::script::permissions::check_write("wm.save", Path::new(path))?;
         wm.borrow()?.save(Path::new(path)).map_err(anyhow_err)
     }
     /// Restores what `save` wrote (same sizes required; on error the model is unchanged).
     #[rhai_fn(return_raw)]
     pub fn load(wm: &mut WorldModelHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+        crate::script::permissions::check_read("wm.load", Path::new(path))?;
         wm.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
     }
     /// Updates taken so far.

@@ -45,6 +45,7 @@ pub fn run_script(
         output: Output::Capture(out.clone()),
         // The stdlib sources themselves (the binary embeds the same files).
         stdlib_dir: Some(repo().join("stdlib")),
+        permissions: None,
     });
     let result = rt
         .run_file(script)
