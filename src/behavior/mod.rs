@@ -4,6 +4,7 @@
 //! interface the imagination runs on.
 
 pub mod bandit;
+pub mod criterion_analysis;
 pub mod distributions;
 pub mod dynamics;
 pub mod objective;

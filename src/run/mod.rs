@@ -15,6 +15,7 @@
 //! writes the same lines an uninterrupted one would.
 
 pub mod checkpoint;
+pub mod figure;
 pub mod hist;
 pub mod plot;
 pub mod video;
@@ -107,6 +108,19 @@ impl MetricsWriter {
     pub fn path(&self) -> &Path {
         &self.path
     }
+}
+
+/// Writes `text` to `path` atomically (a synced temporary file renamed into
+/// place), so a reader never sees half a table.
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
+    let name = path
+        .file_name()
+        .ok_or_else(|| anyhow::anyhow!("write_text: {} has no file name", path.display()))?;
+    let tmp = path.with_file_name(format!(".{}.tmp", name.to_string_lossy()));
+    crate::replay::persist::write_synced(&tmp, &name.to_string_lossy(), text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
 }
 
 /// Reads every record of a metrics file (blank lines skipped; a final

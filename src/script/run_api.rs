@@ -644,6 +644,21 @@ pub mod run_module {
         plot::plot_return_dist(Path::new(out), &mu, &sigma, title)
             .map_err(ctx_err("plot_return_dist"))
     }
+    /// A PNG figure of line panels from plain numbers (the figure scripts use it):
+    /// `#{title, columns, panels: [#{title, x_label, y_label, series: [#{name, x: [..], y: [..],
+    /// lo: [..], hi: [..], points: false}]}]}`. `lo`/`hi` shade a band (a confidence interval)
+    /// and are optional, as are the titles, labels, `columns` (1) and `points` (a scatter).
+    #[rhai_fn(return_raw)]
+    pub fn plot_figure(out: &str, figure: Map) -> ApiResult<()> {
+        let fig: crate::run::figure::Figure = rhai::serde::from_dynamic(&Dynamic::from_map(figure))
+            .map_err(|e| err(format!("plot_figure: {e}")))?;
+        crate::run::figure::plot_figure(Path::new(out), &fig).map_err(ctx_err("plot_figure"))
+    }
+    /// Writes `text` to the file `path` atomically (e.g. a Markdown or CSV table of results).
+    #[rhai_fn(return_raw)]
+    pub fn write_text(path: &str, text: &str) -> ApiResult<()> {
+        crate::run::write_text(Path::new(path), text).map_err(ctx_err("write_text"))
+    }
     /// A terminal histogram of a return distribution `#{mean, std}`: the density of the
     /// mixture of the states' Normals in `bins` rows.
     #[rhai_fn(return_raw)]

@@ -302,6 +302,54 @@ pub mod utility_module {
         .map_err(|e| err(format!("{e:#}")))?;
         Ok(scalar_or_tensor(out))
     }
+    /// The criterion analysis of Fig. 2 (App. C.1) on return distributions `dist = #{mean, std}`
+    /// (Tensors of the points of a batch): `E_p[exp U]` from `opts.samples` (1000) draws per
+    /// point against the transformed mean `exp E_p[U]`, both normalised by `exp U_max`, sorted by
+    /// the transformed mean, and the correlation of the std with each in bins of `opts.bin` (100)
+    /// points of that order. `opts.seed` (0) seeds the draws. Returns plain arrays:
+    /// `#{transformed_mean, criterion, std, r_std_criterion, r_std_mean}` (the last two per bin).
+    #[rhai_fn(name = "criterion_analysis", return_raw)]
+    pub fn criterion_analysis(dist: Map, opts: Map) -> Result<Map, Box<EvalAltResult>> {
+        for k in opts.keys() {
+            if !["samples", "bin", "seed"].contains(&k.as_str()) {
+                return Err(err(format!(
+                    "criterion_analysis: unknown option `{k}` (valid: samples, bin, seed)"
+                )));
+            }
+        }
+        let int = |k: &str, d: INT| -> Result<INT, Box<EvalAltResult>> {
+            match opts.get(k) {
+                None => Ok(d),
+                Some(v) => v
+                    .as_int()
+                    .map_err(|_| err(format!("criterion_analysis: `{k}` must be an integer"))),
+            }
+        };
+        let (samples, bin, seed) = (int("samples", 1000)?, int("bin", 100)?, int("seed", 0)?);
+        if bin < 3 {
+            return Err(err(format!(
+                "criterion_analysis: `bin` must be at least 3, got {bin}"
+            )));
+        }
+        let normal = normal_arg(&dist, "criterion_analysis")?;
+        tch::manual_seed(seed);
+        let a = crate::behavior::criterion_analysis::analyse(
+            &normal.mean,
+            &normal.std,
+            samples,
+            bin as usize,
+        )
+        .map_err(|e| err(format!("{e:#}")))?;
+        let arr =
+            |v: Vec<f64>| Dynamic::from_array(v.into_iter().map(Dynamic::from_float).collect());
+        let mut out = Map::new();
+        out.insert("transformed_mean".into(), arr(a.transformed_mean));
+        out.insert("criterion".into(), arr(a.criterion));
+        out.insert("std".into(), arr(a.std));
+        out.insert("r_std_criterion".into(), arr(a.r_std_criterion));
+        out.insert("r_std_mean".into(), arr(a.r_std_mean));
+        Ok(out)
+    }
     /// The entropic risk `(1/beta) log E_p[exp(beta U)]` of `dist = #{mean, std}` (a Normal):
     /// a **risk functional**, closed form `mu + beta sigma^2 / 2`. `beta > 0` seeks risk,
     /// `beta < 0` avoids it, `beta = 0` is the mean.
