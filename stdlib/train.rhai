@@ -75,6 +75,7 @@ fn defaults() {
         utility: "exp",           // the paper's u = exp
         utility_opts: #{},
         behavior: (),             // () uses ag.behavior_step
+        after_phase: (),          // a closure |wm, ag, starts| -> map, run after each training phase; its map is logged (kind "analysis")
         wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: 0.0, lr: 6e-4, clip: 150.0 },
         agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
         quiet: false,             // no per-episode lines
@@ -376,10 +377,12 @@ fn train_phase() {
     if this.c.phase == () { this.c.phase = #{ sums: #{}, done: 0, secs: 0.0 }; }
     let t0 = timestamp();
     let batch = ();
+    let starts = ();
     while this.c.pending_updates > 0 {
         if interrupted() { break; }
         let u = this.world_model_update();
         batch = u.batch;
+        starts = u.starts;
         let b = if cfg.behavior == () {
             this.ag.behavior_step(this.wm, u.starts)
         } else {
@@ -396,6 +399,16 @@ fn train_phase() {
     this.c.phase.secs += t0.elapsed;
     if this.c.pending_updates > 0 { return; }
     this.log_phase("train", batch);
+    if cfg.after_phase != () && starts != () {
+        let f = cfg.after_phase;
+        let rec = f.call(this.wm, this.ag, starts);
+        if type_of(rec) == "map" {
+            if !("kind" in rec) { rec.kind = "analysis"; }
+            rec.env_steps = this.c.env_steps;
+            rec.updates = this.c.updates;
+            this.run.log(rec);
+        }
+    }
 }
 
 /// `n` episodes of `m.ag` acting with its policy mean on `e` (episode seeds
