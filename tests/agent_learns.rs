@@ -1,9 +1,10 @@
 //! Behavior learning (Algorithm 1) must improve the policy on dynamics whose
 //! optimum is known: a point on a line, pushed by the action, rewarded for
 //! staying near the origin. Catches sign errors and broken gradient paths
-//! that the unit tests of each term cannot see.
+//! that the unit tests of each term cannot see. The Dreamer v1 control
+//! must learn it too.
 
-use drive::agent::{ActMode, Agent, AgentConfig};
+use drive::agent::{ActMode, Agent, AgentConfig, DreamerAgent, DreamerConfig};
 use drive::behavior::{Latent, LatentDynamics};
 use tch::{Device, Kind, Tensor};
 
@@ -52,13 +53,22 @@ fn starts(batch: i64) -> Latent {
 
 /// Mean return of `steps` real steps under the policy mean from fixed starts.
 fn rollout_return(agent: &mut Agent, world: &PointOnALine, steps: usize) -> f64 {
+    rollout_return_of(|x| agent.act(x, ActMode::Mean).unwrap(), world, steps)
+}
+
+/// [`rollout_return`] for any policy `act` on features.
+fn rollout_return_of(
+    mut act: impl FnMut(&Tensor) -> Tensor,
+    world: &PointOnALine,
+    steps: usize,
+) -> f64 {
     let mut state = Latent {
         belief: Tensor::linspace(-2.0, 2.0, 21, (Kind::Float, Device::Cpu)).unsqueeze(1),
         stoch: Tensor::zeros([21, 1], (Kind::Float, Device::Cpu)),
     };
     let mut total = 0.0;
     for _ in 0..steps {
-        let a = agent.act(&state.features(), ActMode::Mean).unwrap();
+        let a = act(&state.features());
         state = world.img_step(&state, &a);
         total += world
             .reward(&state.features())
@@ -120,4 +130,42 @@ fn drive_without_branching_or_regularizer_learns_too() {
         regularizer: false,
         ..AgentConfig::default()
     }));
+}
+
+/// Dreamer v1's actor-critic, the control, at the same small sizes and
+/// learning rates: the actor's mean (tanh of the Normal's mean) must point
+/// back to the origin and the return rise as for DRIVE.
+#[test]
+fn dreamer_learns_a_known_optimum() {
+    tch::manual_seed(7);
+    let world = PointOnALine;
+    let cfg = DreamerConfig {
+        feature_size: 2,
+        action_size: 1,
+        units: 32,
+        layers: 2,
+        horizon: 8,
+        gamma: 0.95,
+        actor_lr: 1e-3,
+        value_lr: 1e-3,
+        ..DreamerConfig::default()
+    };
+    let mut agent = DreamerAgent::new_seeded(cfg, 7).unwrap();
+    let before = rollout_return_of(|x| agent.act(x, ActMode::Mean).unwrap(), &world, 20);
+    for _ in 0..200 {
+        agent.behavior_step(&world, &starts(32)).unwrap();
+    }
+    let after = rollout_return_of(|x| agent.act(x, ActMode::Mean).unwrap(), &world, 20);
+    let probe = Tensor::from_slice(&[1.5f32, 0.0, -1.5, 0.0]).reshape([2, 2]);
+    let a: Vec<f32> =
+        Vec::try_from(agent.act(&probe, ActMode::Mean).unwrap().flatten(0, -1)).unwrap();
+    eprintln!("dreamer: return before {before:.2}, after {after:.2}; actions at +1.5, -1.5: {a:?}");
+    assert!(
+        a[0] < -0.3 && a[1] > 0.3,
+        "policy means {a:?} do not point to the origin"
+    );
+    assert!(
+        after > before + 5.0 && after > -15.0,
+        "return {before} -> {after}"
+    );
 }

@@ -2,9 +2,13 @@
 //! pi_theta(a|x) and value distribution p_psi(U|x,a), with behavior learning
 //! as in Algorithm 1 of the paper.
 
+pub mod behavior_agent;
 pub mod config;
+pub mod dreamer;
 
+pub use behavior_agent::BehaviorAgent;
 pub use config::{parse_device, AgentConfig, ValueLoss};
+pub use dreamer::{DreamerAgent, DreamerConfig, DreamerStats};
 
 use crate::behavior::distributions::{Beta, Normal};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};

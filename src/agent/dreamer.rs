@@ -1,0 +1,460 @@
+//! The Dreamer v1 agent (Hafner et al. 2020), the control experiment of
+//! DRIVE: a tanh-Normal actor and a value network, learned in imagination
+//! on the same world model. The actor maximises the λ-return (eq. 6) by
+//! backpropagating it through the frozen dynamics (eq. 7); the value
+//! regresses on the stop-gradient λ-returns (eq. 8). Everything outside the
+//! behavior (world model, replay, schedule, evaluation) is shared with DRIVE,
+//! so a comparison of the two isolates behavior learning.
+
+use super::config::AgentConfig;
+use super::ActMode;
+use crate::behavior::dreamer::{self as terms, mean_value, TanhNormal};
+use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
+use crate::nn::checkpoint;
+use crate::nn::{Adam, AdamConfig, LayerNormAt, Mlp, MlpConfig, StepCounters};
+use anyhow::{bail, Context, Result};
+use std::path::Path;
+use tch::nn::{Module, VarStore};
+use tch::{Device, Kind, Tensor};
+
+/// Everything that shapes a Dreamer agent. Defaults are Dreamer v1's
+/// (its `define_config`), with the network sizes of this project's DRIVE
+/// agent ([`AgentConfig`]'s `layers` x `units`) so both behaviors get the
+/// same capacity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DreamerConfig {
+    /// Width of the latent features `x = [h, s]` the networks read.
+    pub feature_size: i64,
+    /// Width of the action.
+    pub action_size: i64,
+    /// Hidden ELU layers of the actor and of the value (AgentConfig's, 3).
+    pub layers: usize,
+    /// Units of each hidden layer (AgentConfig's, 300).
+    pub units: i64,
+    /// Imagination horizon H (15); at least 2, as H - 1 states get a target.
+    pub horizon: i64,
+    /// Discount gamma (0.99).
+    pub gamma: f64,
+    /// λ of the λ-return (0.95, `disclam`).
+    pub lambda: f64,
+    /// Learning rate of the actor (8e-5).
+    pub actor_lr: f64,
+    /// Learning rate of the value (8e-5).
+    pub value_lr: f64,
+    /// Gradient-norm clip of the actor (100, `grad_clip`).
+    pub actor_clip: f64,
+    /// Gradient-norm clip of the value (100).
+    pub value_clip: f64,
+    /// Adam epsilon (1e-7).
+    pub adam_eps: f64,
+    /// The actor's std at a raw output of 0, before the tanh (5, `action_init_std`).
+    pub init_std: f64,
+    /// Added to the actor's std (1e-4).
+    pub min_std: f64,
+    /// Bound of the actor's pre-tanh mean, `mean_scale * tanh(mu / mean_scale)` (5).
+    pub mean_scale: f64,
+    /// Where the networks live.
+    pub device: Device,
+}
+
+impl Default for DreamerConfig {
+    fn default() -> Self {
+        let sizes = AgentConfig::default();
+        DreamerConfig {
+            feature_size: sizes.feature_size,
+            action_size: sizes.action_size,
+            layers: sizes.layers,
+            units: sizes.units,
+            horizon: 15,
+            gamma: 0.99,
+            lambda: 0.95,
+            actor_lr: 8e-5,
+            value_lr: 8e-5,
+            actor_clip: 100.0,
+            value_clip: 100.0,
+            adam_eps: 1e-7,
+            init_std: 5.0,
+            min_std: 1e-4,
+            mean_scale: 5.0,
+            device: Device::Cpu,
+        }
+    }
+}
+
+impl DreamerConfig {
+    /// Rejects settings that cannot work, naming the key.
+    pub fn validate(&self) -> Result<()> {
+        for (key, v) in [
+            ("feature_size", self.feature_size),
+            ("action_size", self.action_size),
+            ("units", self.units),
+        ] {
+            if v < 1 {
+                bail!("dreamer agent config: {key} must be at least 1, got {v}");
+            }
+        }
+        if self.layers < 1 {
+            bail!(
+                "dreamer agent config: layers must be at least 1, got {}",
+                self.layers
+            );
+        }
+        if self.horizon < 2 {
+            bail!(
+                "dreamer agent config: horizon must be at least 2 (the last imagined state only bootstraps), got {}",
+                self.horizon
+            );
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            bail!(
+                "dreamer agent config: gamma must be in (0, 1], got {}",
+                self.gamma
+            );
+        }
+        if !(0.0..=1.0).contains(&self.lambda) {
+            bail!(
+                "dreamer agent config: lambda must be in [0, 1], got {}",
+                self.lambda
+            );
+        }
+        for (key, v) in [
+            ("actor_lr", self.actor_lr),
+            ("value_lr", self.value_lr),
+            ("actor_clip", self.actor_clip),
+            ("value_clip", self.value_clip),
+            ("adam_eps", self.adam_eps),
+            ("init_std", self.init_std),
+            ("min_std", self.min_std),
+            ("mean_scale", self.mean_scale),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("dreamer agent config: {key} must be a positive finite number, got {v}");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one Dreamer update measured (means over the imagined states).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DreamerStats {
+    /// The actor loss, `-mean(w V_λ)` (eq. 7).
+    pub policy_loss: f64,
+    /// The value loss, `mean(w (v - sg(V_λ))^2 / 2)` (eq. 8).
+    pub value_loss: f64,
+    /// A one-sample estimate of the actor's entropy (summed over action
+    /// dimensions) at the imagined states where it acts: `-log p(a)` of the
+    /// actions taken, in the same units as DRIVE's `policy_entropy`.
+    pub policy_entropy: f64,
+    /// Mean λ-return V_λ over the H - 1 target states.
+    pub lambda_return: f64,
+    /// Mean value v(s) over the H imagined states.
+    pub value_mean: f64,
+    /// Mean imagined reward (the reward head's mean) over the H states.
+    pub imagined_reward: f64,
+    /// Global gradient norm of the actor before clipping.
+    pub actor_grad_norm: f64,
+    /// Global gradient norm of the value before clipping.
+    pub value_grad_norm: f64,
+}
+
+impl DreamerStats {
+    /// The statistics as `(name, value)` pairs, in a fixed order. Names that
+    /// mean the same as DRIVE's (`BehaviorStats`) are shared.
+    pub fn entries(&self) -> [(&'static str, f64); 8] {
+        [
+            ("policy_loss", self.policy_loss),
+            ("value_loss", self.value_loss),
+            ("policy_entropy", self.policy_entropy),
+            ("lambda_return", self.lambda_return),
+            ("value_mean", self.value_mean),
+            ("imagined_reward", self.imagined_reward),
+            ("actor_grad_norm", self.actor_grad_norm),
+            ("value_grad_norm", self.value_grad_norm),
+        ]
+    }
+}
+
+/// The checkpoint tag of Dreamer agent files (DRIVE's is `drive_agent`).
+pub const CHECKPOINT_WHAT: &str = "dreamer_agent";
+/// The sampling steps the agent counts, each reseeding libtorch first (see
+/// [`crate::nn::seeding`]), as the DRIVE agent does.
+const STEP_KINDS: [&str; 2] = ["behavior", "act"];
+
+/// The Dreamer v1 agent.
+pub struct DreamerAgent {
+    /// The settings it was built with; `horizon`, `gamma` and `lambda` may
+    /// be changed between updates.
+    pub cfg: DreamerConfig,
+    actor_vars: VarStore,
+    value_vars: VarStore,
+    actor: Mlp,
+    value: Mlp,
+    actor_opt: Adam,
+    value_opt: Adam,
+    counters: StepCounters,
+}
+
+impl std::fmt::Debug for DreamerAgent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DreamerAgent")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl DreamerAgent {
+    /// Builds the actor (features -> 2A: the tanh-Normal's mean and std) and
+    /// the value (features -> 1), `layers` x `units` ELU MLPs without
+    /// LayerNorm as in Dreamer v1, each with its own Adam.
+    pub fn new(cfg: DreamerConfig) -> Result<Self> {
+        Self::build(cfg, crate::device::seed())
+    }
+
+    /// Like [`DreamerAgent::new`], with the initial weights and every later
+    /// sampling step derived from `seed` alone (bitwise reproducible on the CPU).
+    pub fn new_seeded(cfg: DreamerConfig, seed: u64) -> Result<Self> {
+        crate::nn::seeding::seed_step(seed, "dreamer_init", 0);
+        Self::build(cfg, seed)
+    }
+
+    /// The seed and step counters behind every sampling step.
+    pub fn counters(&self) -> &StepCounters {
+        &self.counters
+    }
+
+    fn build(cfg: DreamerConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let actor_vars = VarStore::new(cfg.device);
+        let value_vars = VarStore::new(cfg.device);
+        let mlp = MlpConfig {
+            layers: cfg.layers,
+            units: cfg.units,
+            layer_norm: LayerNormAt::None,
+        };
+        let actor = Mlp::new(
+            actor_vars.root() / "actor",
+            cfg.feature_size,
+            2 * cfg.action_size,
+            &mlp,
+        );
+        let value = Mlp::new(value_vars.root() / "value", cfg.feature_size, 1, &mlp);
+        let adam = |lr, clip| AdamConfig {
+            lr,
+            eps: cfg.adam_eps,
+            clip_norm: Some(clip),
+            ..Default::default()
+        };
+        let actor_opt = Adam::new(&actor_vars, adam(cfg.actor_lr, cfg.actor_clip));
+        let value_opt = Adam::new(&value_vars, adam(cfg.value_lr, cfg.value_clip));
+        Ok(DreamerAgent {
+            cfg,
+            actor_vars,
+            value_vars,
+            actor,
+            value,
+            actor_opt,
+            value_opt,
+            counters: StepCounters::new(seed, &STEP_KINDS),
+        })
+    }
+
+    /// The actor's tanh-Normal on features `[.., feature_size]`.
+    pub fn actor_dist(&self, features: &Tensor) -> TanhNormal {
+        let c = &self.cfg;
+        TanhNormal::from_raw(
+            &self.actor.forward(features),
+            c.mean_scale,
+            c.init_std,
+            c.min_std,
+        )
+    }
+
+    /// The value v(x) on features `[.., feature_size]`, last dimension squeezed.
+    pub fn value(&self, features: &Tensor) -> Tensor {
+        self.value.forward(features).squeeze_dim(-1)
+    }
+
+    fn check_features(&self, features: &Tensor, what: &str) -> Result<()> {
+        let size = features.size();
+        if size.len() < 2 || size[size.len() - 1] != self.cfg.feature_size {
+            bail!(
+                "{what}: expected features of shape [batch, {}], got {size:?}",
+                self.cfg.feature_size
+            );
+        }
+        if features.device() != self.cfg.device {
+            bail!(
+                "{what}: features are on {:?}, the agent on {:?}",
+                features.device(),
+                self.cfg.device
+            );
+        }
+        Ok(())
+    }
+
+    /// An action for each row of `features`, in [-1, 1], without gradients:
+    /// `Sample` draws from the tanh-Normal (reseeding libtorch from the
+    /// agent's `act` counter first), `Mean` takes `tanh(mean)`.
+    pub fn act(&mut self, features: &Tensor, mode: ActMode) -> Result<Tensor> {
+        self.check_features(features, "dreamer agent.act")?;
+        let features = features.to_kind(Kind::Float);
+        if mode == ActMode::Sample {
+            self.counters.seed_next("act");
+        }
+        Ok(tch::no_grad(|| {
+            let dist = self.actor_dist(&features);
+            match mode {
+                ActMode::Sample => dist.rsample().1,
+                ActMode::Mean => dist.mean_action(),
+            }
+        }))
+    }
+
+    /// One behavior update of Dreamer v1 from the start states `starts`:
+    /// imagine H steps with actions drawn from the actor (on stop-gradient
+    /// features, as Dreamer v1 does), read the reward head's mean and the
+    /// value at the imagined states s_{t+1..t+H}, form the λ-returns of
+    /// s_{t+1..t+H-1} bootstrapped with v(s_{t+H}), step the actor on the
+    /// discount-weighted λ-return (gradients through the frozen world model
+    /// and the frozen value into the actions), then the value on the
+    /// stop-gradient λ-returns.
+    pub fn behavior_step(
+        &mut self,
+        world: &dyn LatentDynamics,
+        starts: &Latent,
+    ) -> Result<DreamerStats> {
+        let cfg = self.cfg.clone();
+        cfg.validate()?;
+        if world.feature_size() != cfg.feature_size || world.action_size() != cfg.action_size {
+            bail!(
+                "dreamer agent: the agent expects features {} and actions {}, the world model has {} and {}",
+                cfg.feature_size,
+                cfg.action_size,
+                world.feature_size(),
+                world.action_size()
+            );
+        }
+        if world.device() != cfg.device {
+            bail!(
+                "dreamer agent: the world model is on {:?}, the agent on {:?}",
+                world.device(),
+                cfg.device
+            );
+        }
+        let starts = starts.detach();
+        self.check_features(&starts.features(), "dreamer agent: start states")?;
+        self.counters.seed_next("behavior");
+        let frozen_world = FrozenParameters::new(world.parameters());
+
+        let horizon = cfg.horizon;
+        let mut state = starts;
+        let mut features = Vec::with_capacity(horizon as usize);
+        let mut rewards = Vec::with_capacity(horizon as usize);
+        // Pre-squash draws and their distributions, detached, for the entropy report.
+        let (mut pres, mut means, mut stds) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..horizon {
+            let dist = self.actor_dist(&state.features().detach());
+            let (pre, action) = dist.rsample();
+            pres.push(pre.detach());
+            means.push(dist.mean.detach());
+            stds.push(dist.std.detach());
+            state = world.img_step(&state, &action);
+            let next = state.features();
+            rewards.push(world.reward(&next).0); // r(s_{k+1}), the head's mean
+            features.push(next);
+        }
+        let features = Tensor::stack(&features, 0); // [H, B, F]: s_{t+1..t+H}
+        let rewards = Tensor::stack(&rewards, 0); // [H, B]
+
+        // The value's parameters are frozen for the actor's loss: gradients
+        // pass through v into the imagined states.
+        let frozen_value = FrozenParameters::new(self.value_vars.trainable_variables());
+        let values = self.value(&features); // [H, B]
+        let targets = horizon - 1;
+        let returns = terms::lambda_return(
+            &rewards.narrow(0, 0, targets),
+            &values.narrow(0, 1, targets),
+            cfg.gamma,
+            cfg.lambda,
+        ); // eq. 6
+        let weights = terms::discount_weights(targets, cfg.gamma, &returns);
+        let policy_loss = terms::actor_loss(&returns, &weights); // eq. 7
+        let actor_grad_norm = self.actor_opt.backward_step(&policy_loss);
+        drop(frozen_value);
+        drop(frozen_world);
+
+        let predicted = self.value(&features.narrow(0, 0, targets).detach());
+        let value_loss = terms::value_loss(&predicted, &returns, &weights); // eq. 8
+        let value_grad_norm = self.value_opt.backward_step(&value_loss);
+
+        let policy_entropy = tch::no_grad(|| {
+            let dist = TanhNormal::new(Tensor::stack(&means, 0), Tensor::stack(&stds, 0));
+            -dist
+                .log_prob_pre(&Tensor::stack(&pres, 0))
+                .sum_dim_intlist(-1, false, None)
+        });
+        let stats = DreamerStats {
+            policy_loss: mean_value(&policy_loss),
+            value_loss: mean_value(&value_loss),
+            policy_entropy: mean_value(&policy_entropy),
+            lambda_return: mean_value(&returns),
+            value_mean: mean_value(&values),
+            imagined_reward: mean_value(&rewards),
+            actor_grad_norm,
+            value_grad_norm,
+        };
+        for (name, value) in stats.entries() {
+            if !value.is_finite() {
+                bail!(
+                    "dreamer agent.behavior_step: {name} is not finite ({value}); the update diverged"
+                );
+            }
+        }
+        Ok(stats)
+    }
+
+    /// All parameters, both optimisers' states and the step counters as named tensors.
+    fn state_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "actor.");
+        out.extend(checkpoint::var_store_tensors(&self.value_vars, "value."));
+        out.extend(self.actor_opt.state_tensors("actor_opt"));
+        out.extend(self.value_opt.state_tensors("value_opt"));
+        out.extend(self.counters.state_tensors("counter"));
+        out
+    }
+
+    /// Writes parameters, optimiser states and counters to `path` (tag
+    /// `dreamer_agent`, so a DRIVE agent refuses the file).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        checkpoint::save_tensors(path, CHECKPOINT_WHAT, &self.state_tensors())
+            .with_context(|| format!("saving the Dreamer agent to {}", path.display()))
+    }
+
+    /// Restores what [`DreamerAgent::save`] wrote for an agent of the same
+    /// sizes. A DRIVE agent's file is an error naming both kinds.
+    pub fn load(&mut self, path: &Path) -> Result<()> {
+        let ctx = || format!("loading the Dreamer agent from {}", path.display());
+        let tensors =
+            checkpoint::load_tensors(path, CHECKPOINT_WHAT, self.cfg.device).with_context(ctx)?;
+        let mut counters = self.counters.clone();
+        counters.load_state(&tensors, "counter").with_context(ctx)?;
+        checkpoint::copy_into_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
+        checkpoint::copy_into_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
+        self.actor_opt
+            .load_state(&tensors, "actor_opt")
+            .with_context(ctx)?;
+        self.value_opt
+            .load_state(&tensors, "value_opt")
+            .with_context(ctx)?;
+        self.counters = counters;
+        Ok(())
+    }
+
+    /// The trainable parameters of the actor (`actor.*`) and the value (`value.*`).
+    pub fn named_parameters(&self) -> Vec<(String, Tensor)> {
+        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "");
+        out.extend(checkpoint::var_store_tensors(&self.value_vars, ""));
+        out
+    }
+}
