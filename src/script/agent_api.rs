@@ -1,54 +1,77 @@
-//! The DRIVE agent (Algorithm 1) for scripts.
+//! The behavior learners for scripts: the DRIVE agent (Algorithm 1) and the
+//! Dreamer v1 control, behind one `Agent` type that the training loop calls
+//! the same way for both.
 //!
 //! ```rhai
 //! let ag = agent(wm, #{utility: utility("exp"), horizon: 15, n: 1});
 //! let stats = ag.behavior_step(wm, out.starts);   // kl1, j_u, kl2, value_loss, ...
 //! let a = ag.act(x, #{mode: "sample"});            // [n, A] in [-1, 1]
+//! let dr = agent(wm, #{kind: "dreamer"});          // or dreamer_agent(wm, #{})
+//! let t = dr.behavior_step(wm, out.starts);       // policy_loss, value_loss, lambda_return, ...
 //! ```
 
 use super::tensor::{from_dynamic, Tensor};
 use super::utility_api::{builtin, UtilityHandle};
 use super::world_model_api::{anyhow_err, err, LatentHandle, Options, WorldModelHandle};
-use crate::agent::{ActMode, Agent, AgentConfig, ValueLoss};
+use crate::agent::{
+    ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig, ValueLoss,
+};
 use rhai::plugin::*;
 use rhai::{CustomType, Dynamic, EvalAltResult, Map, NativeCallContext, TypeBuilder};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
 
-/// A script handle to a DRIVE agent and the likelihood model it optimises.
+/// A script handle to an agent (DRIVE or the Dreamer control) and, for
+/// DRIVE, the likelihood model it optimises.
 #[derive(Clone)]
 pub struct AgentHandle {
     /// The agent.
-    pub agent: Rc<RefCell<Agent>>,
-    /// The likelihood model `p(O=1|U) ∝ u(U)` of J_U.
+    pub agent: Rc<RefCell<BehaviorAgent>>,
+    /// The likelihood model `p(O=1|U) ∝ u(U)` of J_U (unused by a Dreamer agent).
     pub utility: Rc<RefCell<UtilityHandle>>,
 }
 
 impl CustomType for AgentHandle {
     fn build(mut builder: TypeBuilder<Self>) {
         builder.with_name("Agent").with_comments(&[
-            "/// The DRIVE agent: Beta posterior q_phi(a|O=1,x) and policy pi_theta(a|x), Normal value",
-            "/// distribution p_psi(U|x,a), their Adams, and the likelihood model of J_U. Made by `agent(wm, cfg)`.",
+            "/// A behavior learner on a world model, `kind` \"drive\" or \"dreamer\". DRIVE: Beta posterior",
+            "/// q_phi(a|O=1,x) and policy pi_theta(a|x), Normal value distribution p_psi(U|x,a), their Adams,",
+            "/// and the likelihood model of J_U (`agent(wm, cfg)`). Dreamer v1, the control: tanh-Normal",
+            "/// actor and value learned on λ-returns (`agent(wm, #{kind: \"dreamer\"})`, `dreamer_agent`).",
+            "/// Both take `act`, `behavior_step`, `imagine`, `save`, `load`, `parameters`, `horizon`, `gamma`.",
         ]);
     }
 }
 
 impl AgentHandle {
-    fn borrow(&self) -> Result<std::cell::Ref<'_, Agent>, Box<EvalAltResult>> {
+    fn borrow(&self) -> Result<std::cell::Ref<'_, BehaviorAgent>, Box<EvalAltResult>> {
         self.agent
             .try_borrow()
             .map_err(|_| err("the agent is busy (used from inside its own behavior step)"))
     }
 
-    fn borrow_mut(&self) -> Result<std::cell::RefMut<'_, Agent>, Box<EvalAltResult>> {
+    fn borrow_mut(&self) -> Result<std::cell::RefMut<'_, BehaviorAgent>, Box<EvalAltResult>> {
         self.agent
             .try_borrow_mut()
             .map_err(|_| err("the agent is busy (used from inside its own behavior step)"))
     }
+
+    fn new(agent: BehaviorAgent, utility: UtilityHandle) -> Self {
+        AgentHandle {
+            agent: Rc::new(RefCell::new(agent)),
+            utility: Rc::new(RefCell::new(utility)),
+        }
+    }
+
+    /// Errors unless this is a DRIVE agent: `what` is DRIVE's.
+    fn require_drive(&self, what: &str) -> Result<(), Box<EvalAltResult>> {
+        self.borrow()?.drive(what).map(|_| ()).map_err(anyhow_err)
+    }
 }
 
-const AGENT_KEYS: [&str; 20] = [
+const AGENT_KEYS: [&str; 21] = [
+    "kind",
     "utility",
     "horizon",
     "n",
@@ -71,6 +94,98 @@ const AGENT_KEYS: [&str; 20] = [
     "action_size",
 ];
 
+/// The keys of `dreamer_agent` (Dreamer v1's settings, defaults in [`DreamerConfig`]).
+const DREAMER_KEYS: [&str; 16] = [
+    "horizon",
+    "gamma",
+    "lambda",
+    "layers",
+    "units",
+    "actor_lr",
+    "value_lr",
+    "actor_clip",
+    "value_clip",
+    "adam_eps",
+    "init_std",
+    "min_std",
+    "mean_scale",
+    "seed",
+    "feature_size",
+    "action_size",
+];
+
+/// The feature and action sizes of `wm`, checked against `feature_size` and
+/// `action_size` when the options give them.
+fn world_sizes(
+    wm: &WorldModelHandle,
+    o: &Options,
+    what: &str,
+) -> Result<(i64, i64), Box<EvalAltResult>> {
+    let (features, actions) = {
+        let model = wm.borrow()?;
+        (model.feature_size(), model.config().action_dim)
+    };
+    if o.has("feature_size") && o.int("feature_size", 0)? != features {
+        return Err(err(format!(
+            "{what}: feature_size must match the world model's {features}"
+        )));
+    }
+    if o.has("action_size") && o.int("action_size", 0)? != actions {
+        return Err(err(format!(
+            "{what}: action_size must match the world model's {actions}"
+        )));
+    }
+    Ok((features, actions))
+}
+
+/// A Dreamer v1 agent for `wm` from the keys of [`DREAMER_KEYS`]; a DRIVE-only
+/// key is an error saying so.
+fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> Result<AgentHandle, Box<EvalAltResult>> {
+    const WHAT: &str = "dreamer_agent";
+    for key in cfg.keys() {
+        let key = key.as_str();
+        if !DREAMER_KEYS.contains(&key) && AGENT_KEYS.contains(&key) && key != "kind" {
+            return Err(err(format!(
+                "{WHAT}: `{key}` is a DRIVE setting; the Dreamer agent takes {}",
+                DREAMER_KEYS.join(", ")
+            )));
+        }
+    }
+    let o = Options::new(cfg, WHAT, &DREAMER_KEYS)?;
+    let (features, actions) = world_sizes(wm, &o, WHAT)?;
+    let d = DreamerConfig::default();
+    let layers = o.int("layers", d.layers as i64)?;
+    if layers < 1 {
+        return Err(err(format!(
+            "{WHAT}: `layers` must be at least 1, got {layers}"
+        )));
+    }
+    let cfg = DreamerConfig {
+        feature_size: features,
+        action_size: actions,
+        layers: layers as usize,
+        units: o.int("units", d.units)?,
+        horizon: o.int("horizon", d.horizon)?,
+        gamma: o.float("gamma", d.gamma)?,
+        lambda: o.float("lambda", d.lambda)?,
+        actor_lr: o.float("actor_lr", d.actor_lr)?,
+        value_lr: o.float("value_lr", d.value_lr)?,
+        actor_clip: o.float("actor_clip", d.actor_clip)?,
+        value_clip: o.float("value_clip", d.value_clip)?,
+        adam_eps: o.float("adam_eps", d.adam_eps)?,
+        init_std: o.float("init_std", d.init_std)?,
+        min_std: o.float("min_std", d.min_std)?,
+        mean_scale: o.float("mean_scale", d.mean_scale)?,
+        device: crate::device::default_device(),
+    };
+    let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+    let agent = DreamerAgent::new_seeded(cfg, seed).map_err(anyhow_err)?;
+    Ok(AgentHandle::new(
+        BehaviorAgent::Dreamer(agent),
+        UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
+    ))
+}
+
 fn utility_arg(value: &Dynamic) -> Result<UtilityHandle, Box<EvalAltResult>> {
     if let Some(u) = value.clone().try_cast::<UtilityHandle>() {
         return Ok(u);
@@ -88,9 +203,8 @@ fn utility_arg(value: &Dynamic) -> Result<UtilityHandle, Box<EvalAltResult>> {
     )))
 }
 
-fn stats_map(stats: &crate::agent::BehaviorStats) -> Map {
-    stats
-        .entries()
+fn stats_map(entries: &[(&'static str, f64)]) -> Map {
+    entries
         .iter()
         .map(|(k, v)| ((*k).into(), Dynamic::from_float(*v)))
         .collect()
@@ -114,8 +228,9 @@ pub mod agent_module {
     use super::*;
     use rhai::{FLOAT, INT};
 
-    /// A DRIVE agent for the world model `wm` (feature and action sizes come from it).
-    /// Keys (paper values by default): `utility` (a Utility, a built-in name, or a function
+    /// An agent for the world model `wm` (feature and action sizes come from it): DRIVE, or with
+    /// `kind: "dreamer"` the Dreamer v1 control (the keys of `dreamer_agent`). DRIVE's keys (paper
+    /// values by default): `utility` (a Utility, a built-in name, or a function
     /// returning log u; default "exp"), `horizon` H 15, `n` trajectories per start N 1,
     /// `gamma` 0.99, `branching` true (false: the posterior = policy ablation, first action from
     /// pi_theta and KL1 = 0), `regularizer` true (false: KL2 = 0), `kappa` (the reward-noise std;
@@ -126,22 +241,29 @@ pub mod agent_module {
     /// `seed` (default: the run's seed).
     #[rhai_fn(return_raw)]
     pub fn agent(wm: WorldModelHandle, cfg: Map) -> Result<AgentHandle, Box<EvalAltResult>> {
-        let o = Options::new(&cfg, "agent", &AGENT_KEYS)?;
-        let (features, actions) = {
-            let model = wm.borrow()?;
-            (model.feature_size(), model.config().action_dim)
+        let kind = match cfg.get("kind") {
+            None => "drive".to_string(),
+            Some(v) => v
+                .clone()
+                .into_string()
+                .map_err(|t| err(format!("agent: `kind` must be a string, got {t}")))?,
         };
+        match kind.as_str() {
+            "drive" => {}
+            "dreamer" => {
+                let mut rest = cfg.clone();
+                rest.remove("kind");
+                return dreamer_from_map(&wm, &rest);
+            }
+            other => {
+                return Err(err(format!(
+                    "agent: unknown kind \"{other}\" (expected \"drive\" or \"dreamer\")"
+                )))
+            }
+        }
+        let o = Options::new(&cfg, "agent", &AGENT_KEYS)?;
+        let (features, actions) = world_sizes(&wm, &o, "agent")?;
         let d = AgentConfig::default();
-        if o.has("feature_size") && o.int("feature_size", 0)? != features {
-            return Err(err(format!(
-                "agent: feature_size must match the world model's {features}"
-            )));
-        }
-        if o.has("action_size") && o.int("action_size", 0)? != actions {
-            return Err(err(format!(
-                "agent: action_size must match the world model's {actions}"
-            )));
-        }
         let layers = o.int("layers", d.layers as i64)?;
         if layers < 1 {
             return Err(err(format!(
@@ -181,19 +303,42 @@ pub mod agent_module {
         }
         let seed = o.int("seed", crate::device::seed() as i64)? as u64;
         let agent = Agent::new_seeded(cfg, seed).map_err(anyhow_err)?;
-        Ok(AgentHandle {
-            agent: Rc::new(RefCell::new(agent)),
-            utility: Rc::new(RefCell::new(utility)),
-        })
+        Ok(AgentHandle::new(BehaviorAgent::Drive(agent), utility))
     }
-    /// One behavior update (Algorithm 1) from the start states `starts` (a Latent, e.g.
-    /// `wm.train_step(batch).starts`): imagine H steps (N trajectories per start) through the
+    /// A Dreamer v1 agent (Hafner et al. 2020), the control beside DRIVE on the same world model
+    /// `wm`: a tanh-Normal actor (mean `5 tanh(mu / 5)`, std `softplus(raw + c) + 1e-4` starting at
+    /// 5, squashed by tanh) and a value, `layers` x `units` ELU MLPs, trained in imagination on the
+    /// λ-return. Keys (Dreamer v1's values by default, the project's network sizes): `horizon` H 15
+    /// (>= 2), `gamma` 0.99, `lambda` 0.95, `layers` 3, `units` 300, `actor_lr` and `value_lr` 8e-5,
+    /// `actor_clip` and `value_clip` 100, `adam_eps` 1e-7, `init_std` 5, `min_std` 1e-4,
+    /// `mean_scale` 5, `seed` (default: the run's seed). DRIVE's keys (`utility`, `n`, ...) are an
+    /// error. Same as `agent(wm, #{kind: "dreamer", ...})`.
+    #[rhai_fn(return_raw)]
+    pub fn dreamer_agent(
+        wm: WorldModelHandle,
+        cfg: Map,
+    ) -> Result<AgentHandle, Box<EvalAltResult>> {
+        dreamer_from_map(&wm, &cfg)
+    }
+    /// `"drive"` or `"dreamer"`: which behavior learner this agent is.
+    #[rhai_fn(get = "kind", pure, return_raw)]
+    pub fn kind(ag: &mut AgentHandle) -> Result<String, Box<EvalAltResult>> {
+        Ok(ag.borrow()?.kind().to_string())
+    }
+    /// One behavior update from the start states `starts` (a Latent, e.g.
+    /// `wm.train_step(batch).starts`), returning its terms as a map.
+    /// DRIVE (Algorithm 1): imagine H steps (N trajectories per start) through the
     /// frozen world model, first action from q_phi (pi_theta without branching), then update
     /// posterior and policy by eq. 14 and the value distribution by eq. 13. Gradients pass through
     /// the world model into the actions and never into its parameters. Returns `kl1` (J_KL1),
     /// `j_u` (J_U = E[log u(U_hat)]), `kl2` (J_KL2), `policy_loss` (eq. 14), `value_loss` (eq. 13),
     /// `policy_entropy`, `posterior_entropy`, `u_mean` and `u_std` (the moments of q(U|x,a),
     /// eq. 12), `actor_grad_norm`, `value_grad_norm`.
+    /// Dreamer v1: imagine H steps with the actor, form the λ-returns (λ 0.95) of the imagined
+    /// states s_{t+1..t+H-1} bootstrapped with v(s_{t+H}), step the actor on their discount-weighted
+    /// mean through the frozen world model (eq. 7) and the value on 0.5 MSE to them (eq. 8).
+    /// Returns `policy_loss`, `value_loss`, `policy_entropy`, `actor_grad_norm`, `value_grad_norm`
+    /// (the names DRIVE shares), `lambda_return`, `value_mean` and `imagined_reward` (means).
     #[rhai_fn(return_raw)]
     pub fn behavior_step(
         context: NativeCallContext,
@@ -204,15 +349,26 @@ pub mod agent_module {
         let utility = ag.utility.borrow().clone();
         let model = wm.borrow()?;
         model.check_latent(&starts.0).map_err(anyhow_err)?;
-        let bound = utility.bind(&context);
-        let stats = ag
-            .borrow_mut()?
-            .behavior_step_with(&*model, &starts.0, &bound)
-            .map_err(anyhow_err)?;
-        Ok(stats_map(&stats))
+        let mut agent = ag.borrow_mut()?;
+        match &mut *agent {
+            BehaviorAgent::Drive(drive) => {
+                let bound = utility.bind(&context);
+                let stats = drive
+                    .behavior_step_with(&*model, &starts.0, &bound)
+                    .map_err(anyhow_err)?;
+                Ok(stats_map(&stats.entries()))
+            }
+            BehaviorAgent::Dreamer(dreamer) => {
+                let stats = dreamer
+                    .behavior_step(&*model, &starts.0)
+                    .map_err(anyhow_err)?;
+                Ok(stats_map(&stats.entries()))
+            }
+        }
     }
     /// A prior rollout ("dreaming") of `horizon` steps from latent states `starts` under the
-    /// agent's policy pi_theta, without gradients (the world model's `imagine`, for inspection):
+    /// agent's policy (DRIVE's pi_theta, or the Dreamer actor), without gradients (the world
+    /// model's `imagine`, for inspection):
     /// `#{states, actions, reward_mean, reward_std}` with `states` a Latent of H*n rows (step-major),
     /// `actions` [H, n, A] and the reward head's mean and std [H, n]. `#{mode: "mean"}` (default)
     /// takes the policy mean, `"sample"` draws.
@@ -230,7 +386,9 @@ pub mod agent_module {
         model.check_latent(&starts.0).map_err(anyhow_err)?;
         let mut agent = ag.borrow_mut()?;
         let (states, actions) = tch::no_grad(|| {
-            model.imagine(&starts.0, horizon, |features| agent.act(features, mode))
+            model.imagine(&starts.0, horizon, |features| {
+                agent.act(features, mode, 0.0)
+            })
         })
         .map_err(anyhow_err)?;
         let (h, n) = (states.belief.size()[0], states.belief.size()[1]);
@@ -262,20 +420,23 @@ pub mod agent_module {
     ) -> Result<Map, Box<EvalAltResult>> {
         imagine(ag, wm, starts, horizon, Map::new())
     }
-    /// An action per latent state, [n, A] in [-1, 1], from pi_theta without gradients:
-    /// `#{mode: "sample"}` draws (collection: the paper adds no other noise), `"mean"` takes the
-    /// mean (evaluation).
+    /// An action per latent state, [n, A] in [-1, 1], from the policy without gradients:
+    /// `#{mode: "sample"}` draws (collection: DRIVE's paper adds no other noise), `"mean"` takes the
+    /// mean (evaluation; DRIVE's Beta mean, the Dreamer actor's `tanh(mean)`). `noise: s` (mode
+    /// "sample" only, default 0) adds Normal(0, s) exploration noise to the draw and clips to
+    /// [-1, 1], as Dreamer v1 collects (s = 0.3); it is seeded with the draw, so reproducible.
     #[rhai_fn(return_raw)]
     pub fn act(
         ag: &mut AgentHandle,
         latent: Dynamic,
         opts: Map,
     ) -> Result<Tensor, Box<EvalAltResult>> {
-        let o = Options::new(&opts, "agent.act", &["mode"])?;
+        let o = Options::new(&opts, "agent.act", &["mode", "noise"])?;
         let mode = ActMode::parse(&o.string("mode", "sample")?).map_err(anyhow_err)?;
+        let noise = o.float("noise", 0.0)?;
         let features = features_of(&latent, "agent.act")?;
         ag.borrow_mut()?
-            .act(&features, mode)
+            .act(&features, mode, noise)
             .map(Tensor)
             .map_err(anyhow_err)
     }
@@ -286,6 +447,7 @@ pub mod agent_module {
     }
     /// The value distribution p_psi(U|x,a) at latent states and actions ([n, A]):
     /// `#{mean, std}` Tensors [n] (no gradients). Feed it to `criterion` or `entropic_risk`.
+    /// DRIVE only: a Dreamer agent has no return distribution (an error says so).
     #[rhai_fn(return_raw)]
     pub fn return_dist(
         ag: &mut AgentHandle,
@@ -296,44 +458,50 @@ pub mod agent_module {
         let action = from_dynamic(&action)?.to_kind(tch::Kind::Float);
         let dist = ag
             .borrow()?
-            .return_dist(&features, &action)
+            .drive("agent.return_dist")
+            .and_then(|drive| drive.return_dist(&features, &action))
             .map_err(anyhow_err)?;
         let mut map = Map::new();
         map.insert("mean".into(), Dynamic::from(Tensor(dist.mean)));
         map.insert("std".into(), Dynamic::from(Tensor(dist.std)));
         Ok(map)
     }
-    /// Replaces the likelihood model of J_U (a Utility, a built-in name or a function).
+    /// Replaces the likelihood model of J_U (a Utility, a built-in name or a function). DRIVE only.
     #[rhai_fn(return_raw)]
     pub fn set_utility(ag: &mut AgentHandle, u: Dynamic) -> Result<(), Box<EvalAltResult>> {
+        ag.require_drive("agent.set_utility")?;
         let u = utility_arg(&u)?;
         *ag.utility
             .try_borrow_mut()
             .map_err(|_| err("the agent's utility is in use"))? = u;
         Ok(())
     }
-    /// The likelihood model of J_U.
-    #[rhai_fn(get = "utility", pure)]
-    pub fn utility(ag: &mut AgentHandle) -> UtilityHandle {
-        ag.utility.borrow().clone()
+    /// The likelihood model of J_U. DRIVE only.
+    #[rhai_fn(get = "utility", pure, return_raw)]
+    pub fn utility(ag: &mut AgentHandle) -> Result<UtilityHandle, Box<EvalAltResult>> {
+        ag.require_drive("agent.utility")?;
+        Ok(ag.utility.borrow().clone())
     }
-    /// The name of the likelihood model of J_U.
-    #[rhai_fn(get = "utility_name", pure)]
-    pub fn utility_name(ag: &mut AgentHandle) -> String {
-        ag.utility.borrow().name()
+    /// The name of the likelihood model of J_U. DRIVE only.
+    #[rhai_fn(get = "utility_name", pure, return_raw)]
+    pub fn utility_name(ag: &mut AgentHandle) -> Result<String, Box<EvalAltResult>> {
+        ag.require_drive("agent.utility_name")?;
+        Ok(ag.utility.borrow().name())
     }
-    /// Writes the parameters of q_phi, pi_theta, p_psi, both Adams' states and the step
-    /// counters to `path`.
+    /// Writes the parameters (DRIVE: q_phi, pi_theta, p_psi; Dreamer: actor and value), both
+    /// Adams' states and the step counters to `path`, tagged with the agent's kind.
     #[rhai_fn(return_raw)]
     pub fn save(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
         ag.borrow()?.save(Path::new(path)).map_err(anyhow_err)
     }
-    /// Restores what `save` wrote (same sizes required).
+    /// Restores what `save` wrote (same kind and sizes required: a DRIVE file into a Dreamer agent,
+    /// or the reverse, is an error naming both).
     #[rhai_fn(return_raw)]
     pub fn load(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
         ag.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
     }
-    /// Every parameter as a map from name (`policy.*`, `posterior.*`, `value.*`) to a detached copy.
+    /// Every parameter as a map from name (DRIVE: `policy.*`, `posterior.*`, `value.*`; Dreamer:
+    /// `actor.*`, `value.*`) to a detached copy.
     #[rhai_fn(return_raw)]
     pub fn parameters(ag: &mut AgentHandle) -> Result<Map, Box<EvalAltResult>> {
         Ok(ag
@@ -346,61 +514,81 @@ pub mod agent_module {
     /// The imagination horizon H.
     #[rhai_fn(get = "horizon", pure, return_raw)]
     pub fn horizon(ag: &mut AgentHandle) -> Result<INT, Box<EvalAltResult>> {
-        Ok(ag.borrow()?.cfg.horizon)
+        Ok(ag.borrow()?.horizon())
     }
-    /// Sets the horizon H (>= 1; an ablation of Fig. 5b).
+    /// Sets the horizon H (an ablation of Fig. 5b; DRIVE >= 1, Dreamer >= 2).
     #[rhai_fn(set = "horizon", return_raw)]
     pub fn set_horizon(ag: &mut AgentHandle, h: INT) -> Result<(), Box<EvalAltResult>> {
-        if h < 1 {
-            return Err(err(format!("agent.horizon must be at least 1, got {h}")));
-        }
-        ag.borrow_mut()?.cfg.horizon = h;
-        Ok(())
+        ag.borrow_mut()?.set_horizon(h).map_err(anyhow_err)
     }
-    /// Trajectories per start state N.
+    /// Trajectories per start state N. DRIVE only.
     #[rhai_fn(get = "n", pure, return_raw)]
     pub fn n(ag: &mut AgentHandle) -> Result<INT, Box<EvalAltResult>> {
-        Ok(ag.borrow()?.cfg.trajectories)
+        let agent = ag.borrow()?;
+        Ok(agent.drive("agent.n").map_err(anyhow_err)?.cfg.trajectories)
     }
-    /// Sets N (>= 1; the ablation of Fig. 4b).
+    /// Sets N (>= 1; the ablation of Fig. 4b). DRIVE only.
     #[rhai_fn(set = "n", return_raw)]
     pub fn set_n(ag: &mut AgentHandle, n: INT) -> Result<(), Box<EvalAltResult>> {
+        let mut agent = ag.borrow_mut()?;
+        let drive = agent.drive_mut("agent.n").map_err(anyhow_err)?;
         if n < 1 {
             return Err(err(format!("agent.n must be at least 1, got {n}")));
         }
-        ag.borrow_mut()?.cfg.trajectories = n;
+        drive.cfg.trajectories = n;
         Ok(())
     }
     /// The discount gamma.
     #[rhai_fn(get = "gamma", pure, return_raw)]
     pub fn gamma(ag: &mut AgentHandle) -> Result<FLOAT, Box<EvalAltResult>> {
-        Ok(ag.borrow()?.cfg.gamma)
+        Ok(ag.borrow()?.gamma())
     }
-    /// Whether the first action branches off through the posterior q_phi (false: posterior = policy, KL1 = 0).
+    /// Whether the first action branches off through the posterior q_phi (false: posterior = policy,
+    /// KL1 = 0). DRIVE only.
     #[rhai_fn(get = "branching", pure, return_raw)]
     pub fn branching(ag: &mut AgentHandle) -> Result<bool, Box<EvalAltResult>> {
-        Ok(!ag.borrow()?.cfg.posterior_is_policy)
+        let agent = ag.borrow()?;
+        Ok(!agent
+            .drive("agent.branching")
+            .map_err(anyhow_err)?
+            .cfg
+            .posterior_is_policy)
     }
-    /// Switches branching on or off (the posterior = policy ablation of Fig. 4a).
+    /// Switches branching on or off (the posterior = policy ablation of Fig. 4a). DRIVE only.
     #[rhai_fn(set = "branching", return_raw)]
     pub fn set_branching(ag: &mut AgentHandle, on: bool) -> Result<(), Box<EvalAltResult>> {
-        ag.borrow_mut()?.cfg.posterior_is_policy = !on;
+        let mut agent = ag.borrow_mut()?;
+        agent
+            .drive_mut("agent.branching")
+            .map_err(anyhow_err)?
+            .cfg
+            .posterior_is_policy = !on;
         Ok(())
     }
-    /// Whether the regularizer J_KL2 is in the loss.
+    /// Whether the regularizer J_KL2 is in the loss. DRIVE only.
     #[rhai_fn(get = "regularizer", pure, return_raw)]
     pub fn regularizer(ag: &mut AgentHandle) -> Result<bool, Box<EvalAltResult>> {
-        Ok(ag.borrow()?.cfg.regularizer)
+        let agent = ag.borrow()?;
+        Ok(agent
+            .drive("agent.regularizer")
+            .map_err(anyhow_err)?
+            .cfg
+            .regularizer)
     }
-    /// Switches the regularizer on or off (off: KL2 = 0, the ablation of Fig. 4a).
+    /// Switches the regularizer on or off (off: KL2 = 0, the ablation of Fig. 4a). DRIVE only.
     #[rhai_fn(set = "regularizer", return_raw)]
     pub fn set_regularizer(ag: &mut AgentHandle, on: bool) -> Result<(), Box<EvalAltResult>> {
-        ag.borrow_mut()?.cfg.regularizer = on;
+        let mut agent = ag.borrow_mut()?;
+        agent
+            .drive_mut("agent.regularizer")
+            .map_err(anyhow_err)?
+            .cfg
+            .regularizer = on;
         Ok(())
     }
 }
 
-/// Registers `agent(...)` and the `Agent` type.
+/// Registers `agent(...)`, `dreamer_agent(...)` and the `Agent` type.
 pub fn register(engine: &mut rhai::Engine) {
     engine.build_type::<AgentHandle>();
     engine.register_global_module(rhai::exported_module!(agent_module).into());
