@@ -1,5 +1,6 @@
-// Evaluates a saved agent and writes a video of the pixels beside the world
-// model's reconstruction, and its return distribution:
+// Evaluates a saved agent (DRIVE or the Dreamer control) and writes a video
+// of the pixels beside the world model's reconstruction, and for DRIVE its
+// return distribution:
 //
 //   drive run scripts/eval.rhai --set checkpoint=runs/walker/20261213-101500
 //
@@ -13,5 +14,9 @@ let m = train::load_agent(path);
 let out = run_dir();
 let report = train::evaluate_agent(m, episodes, out);
 print(`evaluated ${path}: return ${report.mean} +- ${report.std} over ${episodes} episode(s)`);
-print(return_histogram(report.dist, 15));
+if report.dist == () {
+    print("a Dreamer agent has no return distribution p(U|x,a)");
+} else {
+    print(return_histogram(report.dist, 15));
+}
 print(`wrote ${report.files}`);

@@ -18,8 +18,18 @@
 //! nested maps). The script can also swap, in the map it passes:
 //! - `utility`: a name (`"exp"`, `"logistic"`, ...) with `utility_opts`, a
 //!   `utility(...)` handle, or a closure `|u| log_u` over a Tensor;
-//! - `behavior`: a closure `|wm, ag, starts| terms_map` replacing
-//!   `ag.behavior_step(wm, starts)` (the behavior objective);
+//! - `behavior`: `()` or `"drive"` (DRIVE's agent), `"dreamer"` (the
+//!   Dreamer v1 control: `dreamer_agent`, with `agent.lambda` and the
+//!   other Dreamer keys; `--set behavior=dreamer` works too), or a closure
+//!   `|wm, ag, starts| terms_map` replacing `ag.behavior_step(wm, starts)`
+//!   of a DRIVE agent (the behavior objective). World model, replay,
+//!   schedule and evaluation are the same for all, so a comparison isolates
+//!   behavior learning;
+//! - `expl_noise`: the std of Normal exploration noise added to the
+//!   collected actions and clipped to [-1, 1]. Not in `defaults()`: when
+//!   the script does not give it, `config()` sets the behavior's own, 0.3
+//!   for "dreamer" (Dreamer v1's `expl_amount`) and 0 for DRIVE (the paper
+//!   adds none); `--set expl_noise=...` changes it;
 //! - the ablation switches in `agent` (`branching`, `regularizer`, `n`, `horizon`).
 //!
 //! Run folder: `config.json`, `metrics.jsonl` (records with `kind` =
@@ -100,6 +110,10 @@ fn config(overrides) {
             cfg[k] = overrides[k];
         }
     }
+    // `behavior` defaults to (), which the plain-value loop below skips.
+    if has_setting("behavior") { cfg.behavior = setting("behavior", "drive"); }
+    let kind = behavior_kind(cfg);
+    if !("expl_noise" in cfg) { cfg.expl_noise = if kind == "dreamer" { 0.3 } else { 0.0 }; }
     for k in cfg.keys() {
         let v = cfg[k];
         if type_of(v) == "map" {
@@ -140,6 +154,56 @@ fn resolved(cfg) {
         }
     }
     out
+}
+
+/// The behavior learner `cfg.behavior` selects: "drive" (for `()`,
+/// `"drive"` and a closure, which replaces DRIVE's update) or "dreamer".
+fn behavior_kind(cfg) {
+    let b = cfg.behavior;
+    switch type_of(b) {
+        "()" => "drive",
+        "Fn" => "drive",
+        "string" => {
+            if b != "drive" && b != "dreamer" {
+                throw `train: behavior "${b}" is neither "drive" nor "dreamer" (nor () or a closure |wm, ag, starts|)`;
+            }
+            b
+        }
+        _ => {
+            throw `train: behavior must be (), "drive", "dreamer" or a closure |wm, ag, starts|, got ${type_of(b)}`;
+        }
+    }
+}
+
+/// The `agent` settings the Dreamer control takes (`dreamer_agent`'s keys
+/// other than the seed and sizes).
+private fn dreamer_agent_keys() {
+    ["horizon", "gamma", "lambda", "layers", "units", "actor_lr", "value_lr",
+     "actor_clip", "value_clip", "adam_eps", "init_std", "min_std", "mean_scale"]
+}
+
+/// The options of `dreamer_agent` from `cfg.agent`: the Dreamer keys pass;
+/// DRIVE's own settings (`n`, `branching`, ...) are dropped at their
+/// defaults and an error otherwise, as is a utility other than "exp".
+private fn dreamer_options(cfg) {
+    let d = defaults().agent;
+    let opts = #{};
+    let known = dreamer_agent_keys();
+    for k in cfg.agent.keys() {
+        let v = cfg.agent[k];
+        if k in known {
+            opts[k] = v;
+        } else if !(k in d) || v != d[k] {
+            let names = "";
+            for n in known { names += if names == "" { n } else { ", " + n }; }
+            throw `train: agent.${k} = ${v} is not a setting of behavior "dreamer" (DRIVE's, or unknown); it takes ${names}`;
+        }
+    }
+    if type_of(cfg.utility) != "string" || cfg.utility != "exp" {
+        throw `train: utility is DRIVE's likelihood model; behavior "dreamer" maximises the λ-return (leave utility at "exp")`;
+    }
+    opts.seed = cfg.seed;
+    opts
 }
 
 /// An environment of the run's task (training and evaluation each get one).
@@ -186,6 +250,9 @@ fn make_models(cfg, e) {
         wm_opts.obs_dim = e.obs_shape[0];
     }
     let wm = world_model(wm_opts);
+    if behavior_kind(cfg) == "dreamer" {
+        return #{ wm: wm, ag: dreamer_agent(wm, dreamer_options(cfg)) };
+    }
     let ag_opts = #{};
     ag_opts.mixin(cfg.agent);
     ag_opts.utility = make_utility(cfg);
@@ -224,6 +291,7 @@ fn save_checkpoint() {
         task: this.cfg.task,
         pixels: this.cfg.pixels,
         seed: this.cfg.seed,
+        behavior: behavior_kind(this.cfg),
     });
     this.wm.save(w.path("world_model.ckpt"));
     this.ag.save(w.path("agent.ckpt"));
@@ -239,7 +307,11 @@ fn save_checkpoint() {
 
 /// Restores the loop from checkpoint `ck` (made by `save_checkpoint`).
 fn restore(ck) {
-    ck.check_meta(#{ task: this.cfg.task, pixels: this.cfg.pixels, seed: this.cfg.seed });
+    let expect = #{ task: this.cfg.task, pixels: this.cfg.pixels, seed: this.cfg.seed };
+    // Checkpoints from before the Dreamer control hold no `behavior`: they are DRIVE's.
+    let kind = behavior_kind(this.cfg);
+    if "behavior" in ck.meta || kind != "drive" { expect.behavior = kind; }
+    ck.check_meta(expect);
     this.wm.load(ck.file("world_model.ckpt"));
     this.ag.load(ck.file("agent.ckpt"));
     this.rb = if this.cfg.replay_disk { ck.replay(this.run.path + "/replay") } else { ck.replay() };
@@ -251,7 +323,8 @@ fn restore(ck) {
 }
 
 /// One episode of collection: random actions during prefill, then the
-/// policy's samples (no exploration noise). Every step goes to the replay.
+/// policy's samples with `cfg.expl_noise` exploration noise (none for
+/// DRIVE). Every step goes to the replay.
 fn collect_episode() {
     let cfg = this.cfg;
     let e = this.env;
@@ -268,7 +341,7 @@ fn collect_episode() {
             this.rng.uniform([1, a_dim], -1.0, 1.0)
         } else {
             latent = this.wm.filter(latent, prev, ts.obs);
-            this.ag.act(latent, #{ mode: "sample" })
+            this.ag.act(latent, #{ mode: "sample", noise: cfg.expl_noise })
         };
         ts = e.step(a.reshape([a_dim]));
         steps += cfg.action_repeat;
@@ -380,11 +453,11 @@ fn train_phase() {
         if interrupted() { break; }
         let u = this.world_model_update();
         batch = u.batch;
-        let b = if cfg.behavior == () {
-            this.ag.behavior_step(this.wm, u.starts)
-        } else {
+        let b = if type_of(cfg.behavior) == "Fn" {
             let f = cfg.behavior;
             f.call(this.wm, this.ag, u.starts)
+        } else {
+            this.ag.behavior_step(this.wm, u.starts)
         };
         this.run.check_finite(b, "behavior");
         this.add_to_phase("wm_", u.terms);
@@ -402,11 +475,13 @@ fn train_phase() {
 /// `first`, `first + 1`, ... of the eval stream). The first episode's return
 /// distribution goes to the PNG `dist_png` and, with pixels, its frames beside
 /// the world model's reconstruction to the GIF `video` ("" skips either).
-/// Returns `#{returns, mean, std, dist}`.
+/// Returns `#{returns, mean, std, dist}`; `dist` is () for a Dreamer agent,
+/// which has no return distribution.
 fn eval_episodes(m, e, first, n, video, dist_png) {
     let cfg = m.cfg;
     let returns = [];
     let dist = ();
+    let has_dist = m.ag.kind == "drive";
     for i in 0..n {
         let a_dim = e.action_dim;
         let ts = reset_episode(e, cfg, first + i, true);
@@ -422,7 +497,7 @@ fn eval_episodes(m, e, first, n, video, dist_png) {
             latent = m.wm.filter(latent, prev, ts.obs);
             let a = m.ag.act(latent, #{ mode: "mean" });
             if i == 0 {
-                if mus.len() < cfg.dist_states {
+                if has_dist && mus.len() < cfg.dist_states {
                     let d = m.ag.return_dist(latent, a);
                     mus.push(d.mean.reshape([-1]));
                     sigmas.push(d.std.reshape([-1]));
@@ -440,12 +515,14 @@ fn eval_episodes(m, e, first, n, video, dist_png) {
         }
         returns.push(total);
         if i == 0 {
-            dist = #{ mean: cat(mus, 0), std: cat(sigmas, 0) };
             if !frames.is_empty() {
                 write_video(video, stack(frames, 0), stack(recons, 0), 15);
             }
-            if dist_png != "" {
-                plot_return_dist(dist_png, dist, `p(U|x,a) along an eval episode of ${cfg.task}`);
+            if has_dist {
+                dist = #{ mean: cat(mus, 0), std: cat(sigmas, 0) };
+                if dist_png != "" {
+                    plot_return_dist(dist_png, dist, `p(U|x,a) along an eval episode of ${cfg.task}`);
+                }
             }
         }
     }
@@ -458,7 +535,8 @@ fn eval_episodes(m, e, first, n, video, dist_png) {
 }
 
 /// `cfg.eval_episodes` episodes with the policy mean, logged as an "eval"
-/// record; the return distribution and the video go to plots/ and videos/.
+/// record; the return distribution (DRIVE's) and the video go to plots/ and
+/// videos/.
 fn evaluate() {
     let cfg = this.cfg;
     let t0 = timestamp();
@@ -474,11 +552,13 @@ fn evaluate() {
         eval_return: r.mean,
         eval_return_std: r.std,
         eval_returns: r.returns,
-        return_mean: r.dist.mean.mean().item(),
-        return_std: r.dist.std.mean().item(),
         eval_s: t0.elapsed,
         wall_s: this.wall_before + this.started.elapsed,
     };
+    if type_of(r.dist) == "map" {
+        rec.return_mean = r.dist.mean.mean().item();
+        rec.return_std = r.dist.std.mean().item();
+    }
     this.c.last_eval = r.mean;
     this.run.log(rec);
     if !cfg.quiet {
@@ -533,8 +613,13 @@ fn plots() {
         plot_learning_curve(m, this.run.plot_path("learning_curve.png"), "env_steps", "train_return", `${this.cfg.task}: train return (no eval yet)`);
     }
     if has_train {
+        let behavior = if this.ag.kind == "dreamer" {
+            ["lambda_return", "value_mean", "imagined_reward", "value_loss", "policy_loss", "policy_entropy"]
+        } else {
+            ["j_u", "kl1", "kl2", "value_loss", "policy_loss", "policy_entropy", "u_mean", "u_std"]
+        };
         plot_terms(m, this.run.plot_path("terms.png"), "env_steps",
-            ["wm_loss", "wm_kl", "wm_openl_reward_mse", "j_u", "kl1", "kl2", "value_loss", "policy_loss", "policy_entropy", "u_mean", "u_std"]);
+            ["wm_loss", "wm_kl", "wm_openl_reward_mse"] + behavior);
     }
 }
 
@@ -599,6 +684,8 @@ fn load_agent(path) {
     let saved = ck.json("config.json");
     for k in saved.keys() { cfg[k] = saved[k]; }
     if type_of(cfg.utility) != "string" || cfg.utility.starts_with("custom") { cfg.utility = "exp"; }
+    // A script's closure behavior (recorded as "custom Fn") trained a DRIVE agent.
+    if type_of(cfg.behavior) == "string" && cfg.behavior.starts_with("custom") { cfg.behavior = (); }
     let models = make_models(cfg, make_env(cfg));
     models.wm.load(ck.file("world_model.ckpt"));
     models.ag.load(ck.file("agent.ckpt"));
@@ -630,12 +717,15 @@ fn return_dist_at(m, n) {
 }
 
 /// Evaluates a loaded agent (`load_agent(path)`) for `n` episodes with its
-/// policy mean, writing `eval.gif` (pixels beside the reconstruction) and
-/// `return_dist.png` into the folder `out`: `#{mean, std, returns, dist, files}`.
+/// policy mean, writing `eval.gif` (pixels beside the reconstruction) and,
+/// for DRIVE, `return_dist.png` into the folder `out`:
+/// `#{mean, std, returns, dist, files}` (`dist` is () for Dreamer).
 fn evaluate_agent(m, n, out) {
     let e = make_env(m.cfg);
     let video = if m.cfg.pixels { out + "/eval.gif" } else { "" };
-    let r = eval_episodes(m, e, 0, n, video, out + "/return_dist.png");
-    r.files = if video == "" { [out + "/return_dist.png"] } else { [video, out + "/return_dist.png"] };
+    let dist_png = if m.ag.kind == "drive" { out + "/return_dist.png" } else { "" };
+    let r = eval_episodes(m, e, 0, n, video, dist_png);
+    r.files = [];
+    for f in [video, dist_png] { if f != "" { r.files.push(f); } }
     r
 }
