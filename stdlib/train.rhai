@@ -23,7 +23,8 @@
 //! - the ablation switches in `agent` (`branching`, `regularizer`, `n`, `horizon`).
 //!
 //! Run folder: `config.json`, `metrics.jsonl` (records with `kind` =
-//! "train", "episode" or "eval"), `checkpoints/`, `plots/`, `videos/`.
+//! "train", "episode" or "eval"), `checkpoints/`, `plots/`, `videos/`, and
+//! `done.json` once training completed (not after an interrupt).
 //! Running the same script on an existing run folder resumes it from its last
 //! good checkpoint; Ctrl-C / SIGTERM finishes the current episode (or update),
 //! saves a checkpoint and stops. On the CPU a resumed run is bitwise identical
@@ -585,6 +586,9 @@ fn run(cfg) {
     s.plots();
     if stopped {
         info(`interrupted: saved at ${s.c.env_steps} env steps; run the same command again to resume`);
+    } else {
+        // The completion mark `drive sweep` reads (an interrupted run has none).
+        s.run.mark_done(#{ env_steps: s.c.env_steps, steps: cfg.steps, episodes: s.c.episodes, updates: s.c.updates });
     }
     s.c.stopped = stopped;
     s.c.run_dir = s.run.path;

@@ -7,6 +7,8 @@
 //!   checkpoints/     ckpt-<n>/ with MANIFEST.json (see `checkpoint`)
 //!   plots/           PNG figures
 //!   videos/          eval GIFs
+//!   done.json        written last, only when the run finished (not when it
+//!                    was interrupted): what `drive sweep` counts as finished
 //! ```
 //!
 //! Opening an existing run folder resumes it: the settings must agree with
@@ -40,6 +42,43 @@ pub const RESUME_MAY_CHANGE: &[&str] = &[
 /// The key under which checkpoints written through a [`RunDir`] record the
 /// length of `metrics.jsonl`.
 pub const METRICS_BYTES: &str = "metrics_bytes";
+
+/// The file that marks a run folder finished (see [`RunDir::mark_done`]).
+pub const DONE_FILE: &str = "done.json";
+
+/// Writes `bytes` to `path` atomically: a synced temporary file beside it,
+/// renamed over `path`, then the folder synced, so a crash leaves the old
+/// file or the new one, never a part.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .with_context(|| format!("cannot write {}: no file name", path.display()))?;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(".{}.tmp", name.to_string_lossy()));
+    crate::replay::persist::write_synced(&tmp, &name.to_string_lossy(), bytes)?;
+    fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+/// The record of a finished run folder (`done.json`), or `None` while it is
+/// not finished.
+pub fn read_done(root: &Path) -> Result<Option<Value>> {
+    let path = root.join(DONE_FILE);
+    match fs::read(&path) {
+        Ok(bytes) => serde_json::from_slice(&bytes)
+            .map(Some)
+            .with_context(|| format!("parsing {}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
 
 /// An append-only JSON-lines writer; every line is flushed as written.
 #[derive(Debug)]
@@ -180,6 +219,14 @@ impl RunDir {
             )?;
             fs::rename(&tmp, &config_path)?;
         }
+        // A reopened folder trains on: it is not finished until it says so again.
+        match fs::remove_file(root.join(DONE_FILE)) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e)
+                    .with_context(|| format!("removing {}", root.join(DONE_FILE).display()))
+            }
+            _ => {}
+        }
         let metrics = MetricsWriter::open(root.join("metrics.jsonl"))?;
         let checkpoints = Checkpoints::new(root.join("checkpoints"), 2)?;
         Ok(Self {
@@ -198,6 +245,20 @@ impl RunDir {
     /// True when the folder existed (this run continues an earlier one).
     pub fn resumed(&self) -> bool {
         self.resumed
+    }
+
+    /// Marks the run finished: `done.json` holding `record` (a map), written
+    /// atomically after the metrics are synced. Only a run that completed
+    /// its training should call this; an interrupted one must not.
+    pub fn mark_done(&mut self, record: &Value) -> Result<PathBuf> {
+        ensure!(
+            record.is_object(),
+            "the done record must be a map, got {record}"
+        );
+        self.metrics.sync()?;
+        let path = self.root.join(DONE_FILE);
+        write_atomic(&path, &serde_json::to_vec_pretty(record)?)?;
+        Ok(path)
     }
 
     /// `plots/<name>`.

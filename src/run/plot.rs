@@ -14,15 +14,15 @@ use serde_json::{Map, Value};
 use super::hist::{mixture_density, mixture_span};
 use super::read_metrics;
 
-const SIZE: (u32, u32) = (900, 600);
-const FONT: &str = "sans-serif";
+pub(crate) const SIZE: (u32, u32) = (900, 600);
+pub(crate) const FONT: &str = "sans-serif";
 
-fn plot_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
+pub(crate) fn plot_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
     move |e| anyhow!("drawing {}: {e}", path.display())
 }
 
 /// `(min, max)` padded by 5% (and widened when flat).
-fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
         (lo.min(v), hi.max(v))
     });
@@ -38,7 +38,9 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 /// A short axis label: `15k` for 15000, `0.25` for 0.25.
-fn tick(v: f64) -> String {
+pub(crate) fn tick(v: f64) -> String {
+    // No "-0" for a tiny negative at the origin.
+    let v = if v.abs() < 1e-9 { 0.0 } else { v };
     if v.abs() >= 1e6 {
         format!("{:.3}M", v / 1e6)
             .trim_end_matches('0')
@@ -247,7 +249,7 @@ pub fn plot_return_dist(out: &Path, mu: &[f64], sigma: &[f64], title: &str) -> R
 }
 
 /// Checks that a PNG path's folder exists, for a clear error before drawing.
-fn check_out(out: &Path) -> Result<()> {
+pub(crate) fn check_out(out: &Path) -> Result<()> {
     let parent = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())

@@ -247,3 +247,32 @@ fn plots_are_written_as_png() {
     assert!(plot::plot_return_dist(&dir.join("no/such/dir.png"), &[0.0], &[1.0], "t").is_err());
     let _ = fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn done_marks_a_finished_run_until_it_is_reopened() {
+    let dir = tempdir("done").join("run");
+    let settings = json!({ "task": "walker-walk", "steps": 1000 });
+    let mut run = RunDir::open(&dir, &settings, &json!({})).unwrap();
+    assert_eq!(read_done(&dir).unwrap(), None);
+    let path = run
+        .mark_done(&json!({ "env_steps": 1000, "steps": 1000 }))
+        .unwrap();
+    assert_eq!(path, dir.join(DONE_FILE));
+    assert_eq!(read_done(&dir).unwrap().unwrap()["env_steps"], 1000);
+    assert!(run.mark_done(&json!(3)).is_err());
+    // No temporary file is left beside it.
+    let names: Vec<String> = fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+    drop(run);
+    // Reopened (to train on), the folder is unfinished again.
+    let longer = json!({ "task": "walker-walk", "steps": 2000 });
+    let _run = RunDir::open(&dir, &longer, &json!({})).unwrap();
+    assert_eq!(read_done(&dir).unwrap(), None);
+    fs::write(dir.join(DONE_FILE), b"{not json").unwrap();
+    let err = read_done(&dir).unwrap_err().to_string();
+    assert!(err.contains("done.json"), "{err}");
+    let _ = fs::remove_dir_all(dir.parent().unwrap());
+}

@@ -114,7 +114,21 @@ pub struct RunContext {
     /// Used when no `--run-dir` was given: `runs/<script>/<utc time>`.
     script_stem: String,
     rng: RefCell<rand::rngs::StdRng>,
+    /// A settings probe (`drive sweep` checking keys): `run_dir()` stops the
+    /// script instead of creating a folder, and records that it got there.
+    probe: std::cell::Cell<Probe>,
 }
+
+/// Where a settings probe is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Probe {
+    Off,
+    On,
+    Reached,
+}
+
+/// The message a probe's stop at `run_dir()` carries.
+pub const PROBE_STOP: &str = "settings probe: stopped where the run folder would open";
 
 impl RunContext {
     /// The context of a run of `script_stem` (for the default run dir).
@@ -126,7 +140,21 @@ impl RunContext {
             run_dir: RefCell::new(run_dir),
             script_stem: script_stem.to_string(),
             rng: RefCell::new(rand::rngs::StdRng::seed_from_u64(seed)),
+            probe: std::cell::Cell::new(Probe::Off),
         }
+    }
+
+    /// Makes this a settings probe: the script runs until it asks for its
+    /// run folder (`run_dir()`), which stops it (error [`PROBE_STOP`]) before
+    /// anything is written. Then [`RunContext::unread_settings`] holds the
+    /// `--set` keys the script never read on the way.
+    pub fn start_probe(&self) {
+        self.probe.set(Probe::On);
+    }
+
+    /// Whether a probe got as far as `run_dir()`.
+    pub fn probe_reached(&self) -> bool {
+        self.probe.get() == Probe::Reached
     }
 
     /// The `--set` values of this run.
@@ -177,6 +205,10 @@ impl RunContext {
 
     /// The run directory, created on first use.
     fn run_dir(&self) -> Result<String, Box<EvalAltResult>> {
+        if self.probe.get() != Probe::Off {
+            self.probe.set(Probe::Reached);
+            return Err(PROBE_STOP.into());
+        }
         let mut slot = self.run_dir.borrow_mut();
         let dir = slot
             .get_or_insert_with(|| {

@@ -415,6 +415,24 @@ pub mod run_module {
             .map_err(ctx_err("run.log"))
     }
 
+    /// Marks the run finished: writes `done.json` (atomically) holding `record`, a map of
+    /// plain values. `drive sweep` skips a finished run; reopening the folder with `open_run`
+    /// removes the mark. Call it only when training completed, not after an interrupt.
+    #[rhai_fn(return_raw, pure)]
+    pub fn mark_done(run: &mut Run, record: Map) -> ApiResult<String> {
+        let value = to_json(&Dynamic::from_map(record), "").map_err(|e| {
+            err(format!(
+                "run.mark_done: {}",
+                crate::script::testing::bare_message(&e)
+            ))
+        })?;
+        run.0
+            .borrow_mut()
+            .mark_done(&value)
+            .map(|p| p.display().to_string())
+            .map_err(ctx_err("run.mark_done"))
+    }
+
     /// Every record of `metrics.jsonl` so far, as maps.
     #[rhai_fn(return_raw, pure)]
     pub fn metrics(run: &mut Run) -> ApiResult<Array> {
