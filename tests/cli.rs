@@ -347,7 +347,7 @@ fn no_command_prints_help() {
     let out = drive(&[]);
     assert_eq!(out.status.code(), Some(2));
     let all = text(&out.stdout) + text(&out.stderr).as_str();
-    for command in ["run", "repl", "check", "doc", "bench"] {
+    for command in ["run", "repl", "check", "doc", "bench", "sweep", "report"] {
         assert!(all.contains(command), "{all}");
     }
 }
@@ -403,9 +403,11 @@ fn ctrl_c_stops_a_running_script_cleanly() {
     // Wherever it was when the signal came (line 2 or the loop on line 3).
     assert!(stderr.contains(&format!("--> {script}:")), "{stderr}");
 
-    // SIGTERM (a batch scheduler's stop) is handled the same way.
+    // SIGTERM (a batch scheduler's stop) is handled the same way; the exit
+    // status names it: 128 + 15.
     let (code, _, stderr) = interrupt(&script, "-TERM");
-    assert_eq!(code, Some(130), "{stderr}");
+    assert_eq!(code, Some(143), "{stderr}");
+    assert!(stderr.contains("drive: SIGTERM received"), "{stderr}");
 }
 
 #[test]
@@ -416,8 +418,13 @@ fn a_script_that_handles_interrupts_finishes_its_own_way() {
         "save.rhai",
         "handle_interrupts(true);\nprint(\"started\");\nwhile !interrupted() { }\nprint(\"saved\");\n",
     );
+    // It saved and stopped, but did not finish: 130 for SIGINT, 143 for
+    // SIGTERM, so a sweep or Slurm can tell "interrupted" from "finished".
     let (code, stdout, stderr) = interrupt(&script, "-INT");
-    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(code, Some(130), "{stderr}");
+    assert_eq!(stdout, "started\nsaved\n");
+    let (code, stdout, stderr) = interrupt(&script, "-TERM");
+    assert_eq!(code, Some(143), "{stderr}");
     assert_eq!(stdout, "started\nsaved\n");
 }
 

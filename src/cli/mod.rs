@@ -6,12 +6,16 @@
 //! drive check SCRIPT
 //! drive doc [--json] [FILTER]
 //! drive bench WHAT [ARGS]...
+//! drive sweep SCRIPT [--grid k=v1,v2]... [--seeds 0..5] [-j N | --slurm ...]
+//! drive sweep status DIR
+//! drive report DIR... [--at STEP] [--by KEY] [--out DIR]
 //! drive --version
 //! ```
 //!
 //! Exit status: 0 on success, 1 for a script error (reported with
-//! file:line:col and the source line), 2 for bad command-line input, 130
-//! when stopped by Ctrl-C.
+//! file:line:col and the source line), 2 for bad command-line input, and
+//! after an interrupt 128 + the signal's number: 130 for SIGINT (Ctrl-C),
+//! 143 for SIGTERM, also when the script saved and stopped on its own.
 
 use crate::runtime::{Limits, Runtime, RuntimeOptions};
 use crate::script::context::Settings;
@@ -77,6 +81,134 @@ pub enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Many runs of a script: a grid of settings times seeds, here (-j N) or on Slurm.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+    Sweep {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
+        #[command(flatten)]
+        args: SweepArgs,
+    },
+    /// Tables and learning curves of one or more sweeps (from their metrics.jsonl).
+    Report(ReportArgs),
+}
+
+/// `drive sweep status` and the array task runner.
+#[derive(Subcommand, Debug)]
+pub enum SweepAction {
+    /// Every run of a sweep: its folder's state, and what squeue/sacct say.
+    Status {
+        /// The sweep folder (runs/<name>).
+        dir: PathBuf,
+    },
+    /// One Slurm array task: run INDEX of the sweep in DIR (the sbatch script calls it).
+    #[command(hide = true)]
+    RunTask {
+        dir: PathBuf,
+        index: usize,
+        /// Requeue this task after a stop at the time limit (SIGUSR1).
+        #[arg(long)]
+        requeue: bool,
+    },
+}
+
+/// `drive sweep SCRIPT ...`.
+#[derive(Args, Debug, Clone)]
+pub struct SweepArgs {
+    /// The script every run runs (.rhai; it must train with train::run).
+    #[arg(required = true)]
+    pub script: Option<PathBuf>,
+    /// A grid key and its values, `key=v1,v2,...` (repeat for more keys).
+    #[arg(long = "grid", value_name = "KEY=V1,V2")]
+    pub grid: Vec<String>,
+    /// A setting every run gets, `key=value`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// The seeds: a range `A..B` (A to B-1) or a list `0,3,7`.
+    #[arg(long, default_value = "0")]
+    pub seeds: String,
+    /// The sweep's name: its folder is ROOT/NAME (default: the script's stem).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// The folder sweeps go in.
+    #[arg(long, default_value = "runs")]
+    pub root: PathBuf,
+    /// Where each run's tensors go: cpu, cuda, cuda:N or auto.
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+    /// Runs at a time (local executor).
+    #[arg(short = 'j', long, default_value_t = 1)]
+    pub jobs: usize,
+    /// libtorch threads per run (local; default: the cores shared among -j runs).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Submit to Slurm as one job array instead of running here.
+    #[arg(long)]
+    pub slurm: bool,
+    /// Print the sbatch script and submit nothing (with --slurm).
+    #[arg(long, requires = "slurm")]
+    pub dry_run: bool,
+    /// Slurm partition.
+    #[arg(long, requires = "slurm")]
+    pub partition: Option<String>,
+    /// Slurm time limit per task, e.g. 12:00:00.
+    #[arg(long, requires = "slurm")]
+    pub time: Option<String>,
+    /// CPUs per task (also each run's libtorch threads).
+    #[arg(long, default_value_t = 1)]
+    pub cpus: usize,
+    /// GPUs per task.
+    #[arg(long, requires = "slurm")]
+    pub gpus: Option<u32>,
+    /// Memory per task, e.g. 16G.
+    #[arg(long, requires = "slurm")]
+    pub mem: Option<String>,
+    /// Seconds before the time limit that a run saves and stops, then requeues.
+    #[arg(long, default_value_t = 300)]
+    pub signal_secs: u32,
+    /// Do not requeue (neither on preemption nor at the time limit).
+    #[arg(long)]
+    pub no_requeue: bool,
+    /// At most this many array tasks at once.
+    #[arg(long, requires = "slurm")]
+    pub max_parallel: Option<usize>,
+    /// Another #SBATCH option, verbatim (e.g. --sbatch=--account=lab).
+    #[arg(
+        long = "sbatch",
+        value_name = "OPTION",
+        allow_hyphen_values = true,
+        requires = "slurm"
+    )]
+    pub sbatch: Vec<String>,
+}
+
+/// `drive report DIR...`.
+#[derive(Args, Debug, Clone)]
+pub struct ReportArgs {
+    /// Sweep folders (or any folders holding run folders); several go side by side.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// The env step of the table's eval return (default: each run's last eval).
+    #[arg(long)]
+    pub at: Option<u64>,
+    /// A grid key that names the methods within a sweep (e.g. agent.branching).
+    #[arg(long)]
+    pub by: Option<String>,
+    /// The settings key that names the task.
+    #[arg(long, default_value = "task")]
+    pub task_key: String,
+    /// The metric of eval records.
+    #[arg(long, default_value = "eval_return")]
+    pub metric: String,
+    /// Bootstrap resamples.
+    #[arg(long, default_value_t = 10000)]
+    pub resamples: usize,
+    /// The bootstrap's seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Where the report goes (default: DIR/report for the first DIR).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// What shapes the engine for run, repl and check.
@@ -105,6 +237,10 @@ pub struct ScriptOpts {
     /// Deepest nesting of function calls.
     #[arg(long, default_value_t = Limits::default().max_call_depth, value_name = "N")]
     pub max_call_depth: usize,
+    /// libtorch CPU threads (0: libtorch's default). A script that sets its own
+    /// (train.rhai's `threads` setting) overrides it.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub threads: usize,
 }
 
 impl ScriptOpts {
@@ -114,6 +250,9 @@ impl ScriptOpts {
         let device = crate::device::parse_device(&self.device).context("--device")?;
         crate::device::set_default_device(device);
         crate::device::set_seed(self.seed);
+        if self.threads > 0 {
+            tch::set_num_threads(self.threads as i32);
+        }
         tracing::debug!(
             "device {}, seed {}",
             crate::device::device_name(device),
@@ -152,8 +291,11 @@ pub fn init_logging(verbose: u8) {
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    // Colours only on a terminal: a sweep's drive.log stays plain text.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(ansi)
         .with_writer(std::io::stderr)
         .with_target(verbose > 0)
         .try_init();
@@ -225,6 +367,8 @@ fn dispatch(command: Command) -> anyhow::Result<i32> {
             let result = rt.run_file(script);
             tracing::debug!("{} finished in {:.1?}", script.display(), started.elapsed());
             match result {
+                // A script that saved and stopped on an interrupt did not finish.
+                Ok(_) if crate::runtime::interrupted() => crate::runtime::interrupt_exit_code(),
                 Ok(_) => 0,
                 Err(e) => {
                     eprintln!("{e}");
@@ -270,6 +414,68 @@ fn dispatch(command: Command) -> anyhow::Result<i32> {
             crate::bench::run(&what, &args)?;
             Ok(0)
         }
+        Command::Sweep { action, args } => sweep(action, args),
+        Command::Report(args) => {
+            let out = crate::report::run(&crate::report::ReportOptions {
+                dirs: args.dirs,
+                at: args.at,
+                by: args.by,
+                task_key: args.task_key,
+                metric: args.metric,
+                resamples: args.resamples,
+                seed: args.seed,
+                out: args.out,
+            })?;
+            print!("{}", out.markdown);
+            println!("report written to {}", out.dir.display());
+            Ok(0)
+        }
+    }
+}
+
+/// `drive sweep ...`: plan the sweep, then run it here or submit it.
+fn sweep(action: Option<SweepAction>, args: SweepArgs) -> anyhow::Result<i32> {
+    use crate::sweep::{local, slurm};
+    match action {
+        Some(SweepAction::Status { dir }) => {
+            print!("{}", crate::sweep::status(&dir)?);
+            return Ok(0);
+        }
+        Some(SweepAction::RunTask {
+            dir,
+            index,
+            requeue,
+        }) => return slurm::run_task(&dir, index, requeue),
+        None => {}
+    }
+    let script = args.script.context("drive sweep: no script given")?;
+    let mut sweep = crate::sweep::plan(&crate::sweep::Request {
+        script,
+        name: args.name,
+        root: args.root,
+        set: args.set,
+        grid: args.grid,
+        seeds: args.seeds,
+        device: args.device,
+    })?;
+    if args.slurm {
+        let opts = slurm::SlurmOptions {
+            partition: args.partition,
+            time: args.time,
+            cpus: args.cpus,
+            gpus: args.gpus,
+            mem: args.mem,
+            signal_secs: args.signal_secs,
+            requeue: !args.no_requeue,
+            max_parallel: args.max_parallel,
+            extra: args.sbatch,
+        };
+        slurm::submit(&mut sweep, &opts, args.dry_run)
+    } else {
+        local::run(
+            &mut sweep,
+            local::LocalOptions::new(args.jobs, args.threads),
+        )
     }
 }
 

@@ -1,0 +1,484 @@
+//! The sweep folder's records: `sweep.json` (the definition, every run with
+//! its settings and last known state, the Slurm submissions), one
+//! `sweep-run.json` in each run folder saying which sweep it belongs to,
+//! and a lock so two `drive sweep` processes never drive one sweep.
+//!
+//! ```text
+//! runs/<sweep>/
+//!   sweep.json                    the manifest (written atomically)
+//!   sweep.lock                    held by the drive sweep at work
+//!   slurm/                        the job-array script and its logs
+//!   <key=value,...>/seed-<n>/     a run folder, as `drive run` makes it,
+//!     sweep-run.json              plus which sweep and run it is
+//!     done.json                   once its training completed
+//! ```
+
+use super::spec::{Definition, RunSpec};
+use crate::run::{read_done, read_metrics, write_atomic};
+use anyhow::{bail, ensure, Context as _, Result};
+use serde::{Deserialize, Serialize};
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+
+/// The manifest's file name in the sweep folder.
+pub const MANIFEST: &str = "sweep.json";
+/// The marker in each run folder.
+pub const RUN_MARKER: &str = "sweep-run.json";
+const LOCK: &str = "sweep.lock";
+const FORMAT: u32 = 1;
+
+/// A run's state as the last executor saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunState {
+    /// Not started by this sweep yet.
+    Pending,
+    /// A process is training it (local), or Slurm has it queued or running.
+    Running,
+    /// Queued on Slurm.
+    Submitted,
+    /// Its training completed (`done.json`).
+    Finished,
+    /// Stopped by a signal after saving; resumes on the next run.
+    Interrupted,
+    /// Ended with an error (see its log); resumes from its last checkpoint
+    /// on the next run.
+    Failed,
+}
+
+impl RunState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunState::Pending => "pending",
+            RunState::Running => "running",
+            RunState::Submitted => "submitted",
+            RunState::Finished => "finished",
+            RunState::Interrupted => "interrupted",
+            RunState::Failed => "failed",
+        }
+    }
+}
+
+/// One run in the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ManifestRun {
+    /// Its index (the Slurm array task id).
+    pub index: usize,
+    /// Its folder, relative to the sweep folder.
+    pub dir: String,
+    pub seed: u64,
+    /// Its grid point, `key=value` in grid order.
+    pub point: Vec<String>,
+    /// Every `--set` item it runs with (fixed ones, then the grid point).
+    pub settings: Vec<String>,
+    pub state: RunState,
+    /// The exit status of its last process, if one ended.
+    #[serde(default)]
+    pub exit: Option<i32>,
+    /// Processes started for it by local sweeps.
+    #[serde(default)]
+    pub attempts: u32,
+}
+
+/// One `sbatch` of the sweep.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Submission {
+    pub job_id: String,
+    /// The run indices (array task ids) it holds.
+    pub tasks: Vec<usize>,
+    pub script: String,
+    pub submitted: String,
+}
+
+/// `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: u32,
+    pub name: String,
+    /// [`Definition::id`]: also in every run folder's marker.
+    pub id: String,
+    pub definition: Definition,
+    /// `--device` for every run.
+    pub device: String,
+    pub runs: Vec<ManifestRun>,
+    #[serde(default)]
+    pub slurm: Vec<Submission>,
+    pub created: String,
+    pub updated: String,
+}
+
+impl Manifest {
+    /// A fresh manifest for `def` (every run pending).
+    pub fn new(name: &str, def: Definition, runs: &[RunSpec], device: &str) -> Self {
+        let now = crate::script::context::utc_stamp();
+        Manifest {
+            format: FORMAT,
+            name: name.to_string(),
+            id: def.id(),
+            runs: runs
+                .iter()
+                .enumerate()
+                .map(|(index, r)| ManifestRun {
+                    index,
+                    dir: r.dir.clone(),
+                    seed: r.seed,
+                    point: r.point.iter().map(|(k, v)| format!("{k}={v}")).collect(),
+                    settings: r.settings(&def),
+                    state: RunState::Pending,
+                    exit: None,
+                    attempts: 0,
+                })
+                .collect(),
+            definition: def,
+            device: device.to_string(),
+            slurm: Vec::new(),
+            created: now.clone(),
+            updated: now,
+        }
+    }
+
+    /// Reads `<dir>/sweep.json`; `None` when the folder has none.
+    pub fn load(dir: &Path) -> Result<Option<Self>> {
+        let path = dir.join(MANIFEST);
+        let bytes = match fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        };
+        let m: Manifest = serde_json::from_slice(&bytes)
+            .with_context(|| format!("parsing {} (not a drive sweep manifest?)", path.display()))?;
+        ensure!(
+            m.format == FORMAT,
+            "{}: manifest format {} (this drive reads {FORMAT})",
+            path.display(),
+            m.format
+        );
+        Ok(Some(m))
+    }
+
+    /// Reads the manifest of a sweep folder, an error when there is none.
+    pub fn open(dir: &Path) -> Result<Self> {
+        Self::load(dir)?.with_context(|| {
+            format!(
+                "{} is not a sweep folder (no {MANIFEST}; `drive sweep SCRIPT ...` makes one)",
+                dir.display()
+            )
+        })
+    }
+
+    /// Writes `<dir>/sweep.json` atomically.
+    pub fn save(&mut self, dir: &Path) -> Result<()> {
+        self.updated = crate::script::context::utc_stamp();
+        write_atomic(&dir.join(MANIFEST), &serde_json::to_vec_pretty(self)?)
+    }
+
+    /// What differs between this manifest's sweep and `other` (empty: the same).
+    pub fn differences(&self, other: &Manifest) -> Vec<String> {
+        let (a, b) = (&self.definition, &other.definition);
+        let mut out = Vec::new();
+        if a.script != b.script {
+            out.push(format!("script: {} -> {}", a.script, b.script));
+        }
+        if a.set != b.set {
+            out.push(format!("--set: {:?} -> {:?}", a.set, b.set));
+        }
+        if a.grid != b.grid {
+            let show = |d: &Definition| {
+                d.grid
+                    .iter()
+                    .map(|g| format!("{}={}", g.key, g.values.join(",")))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            out.push(format!("--grid: [{}] -> [{}]", show(a), show(b)));
+        }
+        if a.seeds != b.seeds {
+            out.push(format!("--seeds: {:?} -> {:?}", a.seeds, b.seeds));
+        }
+        out
+    }
+
+    /// The run with array index `index`.
+    pub fn run(&self, index: usize) -> Result<&ManifestRun> {
+        self.runs.get(index).with_context(|| {
+            format!(
+                "sweep {} has runs 0..{}, no run {index}",
+                self.name,
+                self.runs.len()
+            )
+        })
+    }
+}
+
+/// The marker a sweep leaves in each of its run folders.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunMarker {
+    pub sweep: String,
+    pub sweep_id: String,
+    pub index: usize,
+    pub seed: u64,
+    pub settings: Vec<String>,
+}
+
+impl RunMarker {
+    pub fn of(m: &Manifest, run: &ManifestRun) -> Self {
+        RunMarker {
+            sweep: m.name.clone(),
+            sweep_id: m.id.clone(),
+            index: run.index,
+            seed: run.seed,
+            settings: run.settings.clone(),
+        }
+    }
+}
+
+/// Checks that `root` (a run folder) is run `run` of sweep `m`, or does not
+/// exist yet. A folder from another sweep, or made by hand, is an error that
+/// names it; nothing is written.
+pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Result<()> {
+    let root = sweep_dir.join(&run.dir);
+    if !root.exists() {
+        return Ok(());
+    }
+    let path = root.join(RUN_MARKER);
+    let want = RunMarker::of(m, run);
+    let found: RunMarker = match fs::read(&path) {
+        Ok(bytes) => {
+            serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let empty = fs::read_dir(&root)
+                .map(|mut d| d.next().is_none())
+                .unwrap_or(false);
+            if empty {
+                return Ok(());
+            }
+            bail!(
+                "run folder {} exists but is not from sweep {} (it has no {RUN_MARKER}); nothing was changed: move it away or give the sweep another --name",
+                root.display(),
+                m.name
+            );
+        }
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    if found != want {
+        bail!(
+            "run folder {} belongs to another sweep ({} {}, run {} with seed {} and {:?}; this is {} {}, run {} with seed {} and {:?}); nothing was changed",
+            root.display(),
+            found.sweep,
+            found.sweep_id,
+            found.index,
+            found.seed,
+            found.settings,
+            want.sweep,
+            want.sweep_id,
+            want.index,
+            want.seed,
+            want.settings
+        );
+    }
+    Ok(())
+}
+
+/// Creates the run folder of `run` with its marker (kept when present).
+pub fn prepare_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Result<PathBuf> {
+    let root = sweep_dir.join(&run.dir);
+    fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
+    let path = root.join(RUN_MARKER);
+    if !path.exists() {
+        let marker = RunMarker::of(m, run);
+        write_atomic(&path, &serde_json::to_vec_pretty(&marker)?)?;
+    }
+    Ok(root)
+}
+
+/// What a run folder says about itself.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FolderState {
+    /// Nothing trained yet.
+    New,
+    /// Some training (`env_steps` of its last record), not finished.
+    Partial { env_steps: Option<u64> },
+    /// `done.json` is there.
+    Finished { env_steps: Option<u64> },
+}
+
+impl FolderState {
+    pub fn is_finished(&self) -> bool {
+        matches!(self, FolderState::Finished { .. })
+    }
+}
+
+impl std::fmt::Display for FolderState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let steps = |s: &Option<u64>| s.map_or(String::new(), |n| format!(" ({n} env steps)"));
+        match self {
+            FolderState::New => write!(f, "new"),
+            FolderState::Partial { env_steps } => write!(f, "partial{}", steps(env_steps)),
+            FolderState::Finished { env_steps } => write!(f, "finished{}", steps(env_steps)),
+        }
+    }
+}
+
+/// The state of run folder `root` from its own files.
+pub fn folder_state(root: &Path) -> Result<FolderState> {
+    if let Some(done) = read_done(root)? {
+        return Ok(FolderState::Finished {
+            env_steps: done.get("env_steps").and_then(|v| v.as_u64()),
+        });
+    }
+    let metrics = root.join("metrics.jsonl");
+    if !metrics.exists() {
+        return Ok(FolderState::New);
+    }
+    let records = read_metrics(&metrics)?;
+    Ok(FolderState::Partial {
+        env_steps: records
+            .iter()
+            .rev()
+            .find_map(|r| r.get("env_steps").and_then(|v| v.as_u64())),
+    })
+}
+
+/// An exclusive lock on a sweep folder, released when dropped.
+#[derive(Debug)]
+pub struct SweepLock {
+    _file: File,
+}
+
+impl SweepLock {
+    /// Takes the lock of sweep folder `dir`; an error naming the holder's
+    /// PID when another `drive sweep` holds it.
+    pub fn take(dir: &Path) -> Result<Self> {
+        use std::io::{Read, Seek, Write};
+        use std::os::fd::AsRawFd;
+        let path = dir.join(LOCK);
+        let mut file = fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        // SAFETY: flock on a descriptor we own.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let mut holder = String::new();
+            let _ = file.read_to_string(&mut holder);
+            bail!(
+                "sweep folder {} is in use by another drive sweep (pid {}); wait for it or stop it first",
+                dir.display(),
+                holder.trim()
+            );
+        }
+        file.set_len(0)?;
+        file.rewind()?;
+        write!(file, "{}", std::process::id())?;
+        Ok(SweepLock { _file: file })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::spec::{parse_seeds, GridAxis};
+    use super::*;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("drive-manifest-{tag}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn manifest(values: &str) -> Manifest {
+        let def = Definition {
+            script: "/x/quick.rhai".into(),
+            set: vec![],
+            grid: vec![GridAxis::parse(&format!("task={values}")).unwrap()],
+            seeds: parse_seeds("0..2").unwrap(),
+        };
+        let runs = def.runs().unwrap();
+        Manifest::new("s", def, &runs, "cpu")
+    }
+
+    #[test]
+    fn the_manifest_round_trips_and_names_what_differs() {
+        let dir = scratch("round");
+        let mut m = manifest("a,b");
+        m.save(&dir).unwrap();
+        assert_eq!(Manifest::load(&dir).unwrap().unwrap(), m);
+        let diff = m.differences(&manifest("a,c"));
+        assert_eq!(diff, ["--grid: [task=a,b] -> [task=a,c]"]);
+        assert!(m.differences(&manifest("a,b")).is_empty());
+        assert!(Manifest::load(&dir.join("none")).unwrap().is_none());
+        let err = Manifest::open(&dir.join("none")).unwrap_err().to_string();
+        assert!(err.contains("not a sweep folder"), "{err}");
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_run_folder_of_another_sweep_is_refused_untouched() {
+        let dir = scratch("foreign");
+        let ours = manifest("a,b");
+        let run = &ours.runs[0];
+        check_run_folder(&ours, &dir, run).unwrap();
+        let root = prepare_run_folder(&ours, &dir, run).unwrap();
+        check_run_folder(&ours, &dir, run).unwrap();
+        let theirs = manifest("a,c");
+        let err = check_run_folder(&theirs, &dir, &theirs.runs[0])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("belongs to another sweep"), "{err}");
+        // A folder made by hand (no marker).
+        let hand = dir.join(&ours.runs[1].dir);
+        fs::create_dir_all(&hand).unwrap();
+        fs::write(hand.join("metrics.jsonl"), "{}\n").unwrap();
+        let err = check_run_folder(&ours, &dir, &ours.runs[1])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("is not from sweep s"), "{err}");
+        assert_eq!(
+            fs::read_to_string(hand.join("metrics.jsonl")).unwrap(),
+            "{}\n"
+        );
+        assert!(root.join(RUN_MARKER).is_file());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn folder_state_reads_done_and_metrics() {
+        let dir = scratch("state");
+        assert_eq!(folder_state(&dir).unwrap(), FolderState::New);
+        fs::write(
+            dir.join("metrics.jsonl"),
+            "{\"kind\":\"episode\",\"env_steps\":100}\n{\"kind\":\"x\"}\n",
+        )
+        .unwrap();
+        assert_eq!(
+            folder_state(&dir).unwrap(),
+            FolderState::Partial {
+                env_steps: Some(100)
+            }
+        );
+        fs::write(dir.join("done.json"), "{\"env_steps\": 400}").unwrap();
+        assert!(folder_state(&dir).unwrap().is_finished());
+        assert_eq!(
+            folder_state(&dir).unwrap().to_string(),
+            "finished (400 env steps)"
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_lock_is_exclusive() {
+        let dir = scratch("lock");
+        let held = SweepLock::take(&dir).unwrap();
+        let err = SweepLock::take(&dir).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("pid {}", std::process::id())),
+            "{err}"
+        );
+        drop(held);
+        SweepLock::take(&dir).unwrap();
+        let _ = fs::remove_dir_all(&dir);
+    }
+}

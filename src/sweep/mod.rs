@@ -1,0 +1,350 @@
+//! Many runs of one script: `drive sweep`.
+//!
+//! A sweep is a grid of `--set` values times seeds ([`spec`]). Each run is
+//! one `drive run` process with its own run folder,
+//! `runs/<sweep>/<key=value,...>/seed-<n>`, and the sweep folder keeps a
+//! manifest of the runs and their state ([`manifest`]). Before anything is
+//! launched the settings are checked by running the script up to its run
+//! folder ([`probe`]). Two executors start the processes: [`local`] (`-j N`
+//! children of this binary) and [`slurm`] (one sbatch job array; Slurm's own
+//! tools do the scheduling).
+//!
+//! A run is finished when its folder holds `done.json` (train::run writes
+//! it when training completed, never after an interrupt). Rerunning a sweep
+//! skips finished runs; the others resume from their last checkpoint, as
+//! `drive run` on an existing run folder does.
+
+pub mod local;
+pub mod manifest;
+pub mod probe;
+pub mod slurm;
+pub mod spec;
+
+use anyhow::{bail, ensure, Context as _, Result};
+use manifest::{check_run_folder, folder_state, prepare_run_folder, Manifest, ManifestRun};
+use spec::{parse_seeds, Definition, GridAxis};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The grid points whose settings are probed (a huge grid checks its first ones).
+const MAX_PROBES: usize = 64;
+
+/// What `drive sweep SCRIPT ...` was asked for.
+#[derive(Debug, Clone)]
+pub struct Request {
+    pub script: PathBuf,
+    /// The sweep's name (default: the script's file stem).
+    pub name: Option<String>,
+    /// The folder sweeps go in (default `runs`).
+    pub root: PathBuf,
+    pub set: Vec<String>,
+    /// `key=v1,v2,...` items.
+    pub grid: Vec<String>,
+    /// `A..B` or `a,b,c`.
+    pub seeds: String,
+    pub device: String,
+}
+
+/// A checked sweep: its folder (absolute) and manifest, not yet written
+/// when `fresh`.
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+    pub fresh: bool,
+}
+
+/// Checks a request and finds (or plans) its sweep folder, writing nothing:
+/// the script exists, the grid and seeds are well formed, the keys are
+/// known to the script, an existing sweep folder holds this same sweep and
+/// every existing run folder belongs to it.
+pub fn plan(req: &Request) -> Result<Sweep> {
+    ensure!(
+        req.script.is_file(),
+        "script {}: no such file",
+        req.script.display()
+    );
+    let script = req
+        .script
+        .canonicalize()
+        .with_context(|| format!("script {}", req.script.display()))?;
+    let name = match &req.name {
+        Some(n) => n.clone(),
+        None => script
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "sweep".into()),
+    };
+    ensure!(
+        !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '.' | '-' | '+'))
+            && name != "."
+            && name != "..",
+        "--name `{name}`: a sweep name must be letters, digits, `_`, `.`, `-` or `+`"
+    );
+    let grid = req
+        .grid
+        .iter()
+        .map(|g| GridAxis::parse(g))
+        .collect::<Result<Vec<_>>>()?;
+    let def = Definition {
+        script: script.display().to_string(),
+        set: req.set.clone(),
+        grid,
+        seeds: parse_seeds(&req.seeds)?,
+    };
+    let runs = def.runs()?;
+    let root = if req.root.is_absolute() {
+        req.root.clone()
+    } else {
+        std::env::current_dir()?.join(&req.root)
+    };
+    let dir = root.join(&name);
+    let planned = Manifest::new(&name, def, &runs, &req.device);
+    let (manifest, fresh) = match Manifest::load(&dir)? {
+        Some(mut existing) => {
+            let diff = existing.differences(&planned);
+            if !diff.is_empty() {
+                bail!(
+                    "sweep folder {} holds another sweep ({}); nothing was changed: give this one another --name, or rerun the same sweep",
+                    dir.display(),
+                    diff.join("; ")
+                );
+            }
+            // Another device is allowed on a rerun, as on a resume.
+            existing.device = req.device.clone();
+            (existing, false)
+        }
+        None => {
+            if dir.is_dir() && std::fs::read_dir(&dir)?.next().is_some() {
+                bail!(
+                    "{} exists and is not a sweep folder (no {}); nothing was changed: give the sweep another --name",
+                    dir.display(),
+                    manifest::MANIFEST
+                );
+            }
+            (planned, true)
+        }
+    };
+    for run in &manifest.runs {
+        check_run_folder(&manifest, &dir, run)?;
+    }
+    // The first seed's run of each grid point, up to MAX_PROBES of them.
+    let first_seed = manifest.definition.seeds[0];
+    for run in manifest
+        .runs
+        .iter()
+        .filter(|r| r.seed == first_seed)
+        .take(MAX_PROBES)
+    {
+        probe::check_settings(&script, &run.settings, run.seed, &run.dir)?;
+    }
+    Ok(Sweep {
+        dir,
+        manifest,
+        fresh,
+    })
+}
+
+impl Sweep {
+    /// Writes the manifest and every run folder with its marker (kept when
+    /// they exist).
+    pub fn materialize(&mut self) -> Result<()> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        self.manifest.save(&self.dir)?;
+        self.fresh = false;
+        for run in &self.manifest.runs {
+            prepare_run_folder(&self.manifest, &self.dir, run)?;
+        }
+        Ok(())
+    }
+
+    /// A run's folder.
+    pub fn run_dir(&self, run: &ManifestRun) -> PathBuf {
+        self.dir.join(&run.dir)
+    }
+
+    /// The indices of the runs not finished yet (by their folders).
+    pub fn unfinished(&self) -> Result<Vec<usize>> {
+        let mut out = Vec::new();
+        for run in &self.manifest.runs {
+            if !folder_state(&self.run_dir(run))?.is_finished() {
+                out.push(run.index);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The `drive run` process of one run: `exe run SCRIPT --run-dir DIR --seed
+/// N --device D --threads T --set k=v...`.
+pub fn run_command(
+    exe: &Path,
+    sweep_dir: &Path,
+    m: &Manifest,
+    run: &ManifestRun,
+    threads: usize,
+) -> Command {
+    let mut c = Command::new(exe);
+    c.args(run_args(sweep_dir, m, run, threads));
+    c
+}
+
+pub fn run_args(sweep_dir: &Path, m: &Manifest, run: &ManifestRun, threads: usize) -> Vec<String> {
+    let mut args = vec![
+        "run".to_string(),
+        m.definition.script.clone(),
+        "--run-dir".into(),
+        sweep_dir.join(&run.dir).display().to_string(),
+        "--seed".into(),
+        run.seed.to_string(),
+        "--device".into(),
+        m.device.clone(),
+        "--threads".into(),
+        threads.to_string(),
+    ];
+    for s in &run.settings {
+        args.push("--set".into());
+        args.push(s.clone());
+    }
+    args
+}
+
+/// A command line as a shell would take it (for logs and the sbatch script).
+pub fn shell_line(exe: &Path, args: &[String]) -> String {
+    std::iter::once(exe.display().to_string())
+        .chain(args.iter().cloned())
+        .map(|a| shell_quote(&a))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// `a` quoted for a POSIX shell when it needs it.
+pub fn shell_quote(a: &str) -> String {
+    if !a.is_empty()
+        && a.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "/._-=,+:@%".contains(c))
+    {
+        a.to_string()
+    } else {
+        format!("'{}'", a.replace('\'', "'\\''"))
+    }
+}
+
+/// The last `eval_return` of a run folder's metrics, if any.
+pub fn last_eval(root: &Path) -> Option<f64> {
+    let records = crate::run::read_metrics(&root.join("metrics.jsonl")).ok()?;
+    records
+        .iter()
+        .rev()
+        .find(|r| r.get("kind").and_then(|k| k.as_str()) == Some("eval"))
+        .and_then(|r| r.get("eval_return")?.as_f64())
+}
+
+/// `drive sweep status DIR`: every run with its folder's state, the last
+/// executor's view and, for Slurm sweeps, what squeue/sacct say.
+pub fn status(dir: &Path) -> Result<String> {
+    let m = Manifest::open(dir)?;
+    let slurm = if m.slurm.is_empty() {
+        None
+    } else {
+        Some(slurm::query(&m))
+    };
+    let mut rows = vec![vec![
+        "#".to_string(),
+        "run".into(),
+        "folder".into(),
+        if slurm.is_some() {
+            "slurm".into()
+        } else {
+            "last state".into()
+        },
+        "last eval".into(),
+    ]];
+    let mut finished = 0;
+    for run in &m.runs {
+        let root = dir.join(&run.dir);
+        let state = folder_state(&root)?;
+        if state.is_finished() {
+            finished += 1;
+        }
+        let executor = match &slurm {
+            Some(view) => view.describe(run.index),
+            None => match run.exit {
+                Some(code) => format!("{} (exit {code})", run.state.as_str()),
+                None => run.state.as_str().to_string(),
+            },
+        };
+        rows.push(vec![
+            run.index.to_string(),
+            run.dir.clone(),
+            state.to_string(),
+            executor,
+            last_eval(&root).map_or("-".into(), |v| format!("{v:.1}")),
+        ]);
+    }
+    let mut out = format!(
+        "sweep {} ({}): {} run{}, {finished} finished\n",
+        m.name,
+        dir.display(),
+        m.runs.len(),
+        if m.runs.len() == 1 { "" } else { "s" }
+    );
+    if let Some(view) = &slurm {
+        for note in &view.notes {
+            out += &format!("note: {note}\n");
+        }
+    }
+    out += &text_table(&rows);
+    Ok(out)
+}
+
+/// Left-aligned columns, two spaces apart.
+pub fn text_table(rows: &[Vec<String>]) -> String {
+    let cols = rows.iter().map(Vec::len).max().unwrap_or(0);
+    let widths: Vec<usize> = (0..cols)
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c))
+                .map(|s| s.chars().count())
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut out = String::new();
+    for row in rows {
+        let line: Vec<String> = row
+            .iter()
+            .enumerate()
+            .map(|(c, s)| format!("{s:<w$}", w = widths[c]))
+            .collect();
+        out += line.join("  ").trim_end();
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shell_quoting() {
+        assert_eq!(shell_quote("task=walker-walk"), "task=walker-walk");
+        assert_eq!(shell_quote("a b"), "'a b'");
+        assert_eq!(shell_quote("it's"), "'it'\\''s'");
+        assert_eq!(shell_quote(""), "''");
+    }
+
+    #[test]
+    fn text_tables_align() {
+        let t = text_table(&[
+            vec!["a".into(), "bb".into()],
+            vec!["ccc".into(), "d".into()],
+        ]);
+        assert_eq!(t, "a    bb\nccc  d\n");
+    }
+}

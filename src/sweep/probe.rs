@@ -1,0 +1,70 @@
+//! Checking a sweep's settings before any run starts: the script runs in
+//! this process, with a run's `--set` values, up to the point where it asks
+//! for its run folder (`run_dir()`, which `train::run` calls once its config
+//! is built). Every key the script read on the way is known; a key it never
+//! read is a typo, an error before anything is launched or written.
+
+use crate::runtime::{Limits, Output, Runtime, RuntimeOptions};
+use crate::script::context::Settings;
+use anyhow::{bail, Result};
+use std::path::{Path, PathBuf};
+
+/// Operations a probe may take before `run_dir()` (config building takes a
+/// few thousand).
+const PROBE_OPERATIONS: u64 = 20_000_000;
+
+/// Runs `script` with `settings` and `seed` up to its `run_dir()`; errors
+/// name the run (`what`) and the unknown keys, or quote the script's error.
+pub fn check_settings(script: &Path, settings: &[String], seed: u64, what: &str) -> Result<()> {
+    let file: PathBuf = script.to_path_buf();
+    let items = settings.to_vec();
+    let outcome = crate::runtime::with_large_stack(move || -> Result<Vec<String>, String> {
+        let settings = Settings::parse(&items).map_err(|e| format!("{e:#}"))?;
+        let rt = Runtime::new(RuntimeOptions {
+            limits: Limits {
+                max_operations: PROBE_OPERATIONS,
+                ..Limits::default()
+            },
+            settings,
+            seed,
+            run_dir: None,
+            script_stem: Some("probe".into()),
+            output: Output::Capture(Default::default()),
+            stdlib_dir: None,
+        });
+        rt.context().start_probe();
+        let ast = rt.compile_file(&file).map_err(|e| e.to_string())?;
+        let result = rt.eval_ast(&mut rt.settings_scope(), &ast);
+        if !rt.context().probe_reached() {
+            return Err(match result {
+                Err(e) => format!("{e}"),
+                Ok(_) => "the script finished without asking for its run folder (run_dir()); a sweep's script must train into its --run-dir, as train::run does".into(),
+            });
+        }
+        Ok(rt.context().unread_settings())
+    });
+    match outcome {
+        Err(report) => bail!(
+            "checking the settings of run {what} with {}: the script stopped before its run folder opened:\n{report}",
+            script_name(script)
+        ),
+        Ok(unread) if !unread.is_empty() => {
+            let keys = unread
+                .iter()
+                .map(|k| format!("`{k}`"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            bail!(
+                "unknown key{} {keys}: {} never reads {} (run {what}); check the spelling (e.g. `agent.horizon`, see train::defaults() in stdlib/train.rhai)",
+                if unread.len() == 1 { "" } else { "s" },
+                script_name(script),
+                if unread.len() == 1 { "it" } else { "them" }
+            )
+        }
+        Ok(_) => Ok(()),
+    }
+}
+
+fn script_name(script: &Path) -> String {
+    script.display().to_string()
+}
