@@ -23,7 +23,7 @@
 //   and the value must reach returns of order 100 within a few thousand
 //   updates. Measured: with 8e-5, DRIVE on cartpole-balance stayed at the
 //   random policy's return (eval 359 at 50k env steps; random 146-412);
-// - 50k env steps on cartpole-balance (the target's budget), 30k on the
+// - 50k env steps on cartpole-balance (the target's budget), 20k on the
 //   others, 3 eval episodes every 5000 env steps instead of 10 every 10k.
 import "train" as train;
 
@@ -33,7 +33,7 @@ let cfg = train::config(#{
     task: task,
     behavior: behavior,
     pixels: false,
-    steps: if task == "cartpole-balance" { 50000 } else { 30000 },
+    steps: if task == "cartpole-balance" { 50000 } else { 20000 },
     prefill: 5000,
     pretrain: 1000,
     batch: 16,

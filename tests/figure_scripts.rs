@@ -70,3 +70,127 @@ fn fig2_refuses_an_unknown_preset() {
     .unwrap_err();
     assert!(e.contains("unknown preset 'huge'"), "{e}");
 }
+
+/// Runs a figure script through the `drive` binary (its sweeps start
+/// `drive run` children of that same binary) with tiny training settings.
+fn run_figure(script: &str, run: &std::path::Path) -> String {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_drive"));
+    cmd.arg("run")
+        .arg(repo().join("scripts").join(script))
+        .arg("--run-dir")
+        .arg(run)
+        .arg("--device")
+        .arg("cpu");
+    for item in tiny_with(&[]) {
+        cmd.arg("--set").arg(item);
+    }
+    let out = cmd.output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{script} failed:\n{text}");
+    text
+}
+
+/// The final eval return of every run folder under `dir` (found by `done.json`).
+fn finished_runs(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        if d.join("done.json").is_file() {
+            out.push(d);
+            continue;
+        }
+        if let Ok(entries) = std::fs::read_dir(&d) {
+            stack.extend(
+                entries
+                    .filter_map(|e| e.ok())
+                    .map(|e| e.path())
+                    .filter(|p| p.is_dir()),
+            );
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
+    let dir = scratch("fig4");
+    let run = dir.join("run");
+    run_figure("fig4_ablations.rhai", &run);
+    // (a) 3 variants x 1 task x 2 seeds, (b) N = 3 x 2 seeds (N = 1 is (a)'s DRIVE).
+    let runs = finished_runs(&run);
+    assert_eq!(runs.len(), 8, "{runs:?}");
+    let configs: Vec<serde_json::Value> = runs
+        .iter()
+        .map(|r| serde_json::from_slice(&std::fs::read(r.join("config.json")).unwrap()).unwrap())
+        .collect();
+    let count = |f: &dyn Fn(&Value) -> bool| configs.iter().filter(|c| f(&c["settings"])).count();
+    assert_eq!(count(&|s| s["agent"]["branching"] == false), 2);
+    assert_eq!(count(&|s| s["agent"]["regularizer"] == false), 2);
+    assert_eq!(count(&|s| s["agent"]["n"] == 3), 2);
+    // The tiny settings reached every run.
+    assert_eq!(count(&|s| s["steps"] == 400), 8);
+    let table = std::fs::read_to_string(run.join("fig4_ablations.md")).unwrap();
+    for row in [
+        "| DRIVE |",
+        "| posterior = policy |",
+        "| no regularizer |",
+        "| 1 |",
+        "| 3 |",
+    ] {
+        assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    assert!(
+        std::fs::metadata(run.join("fig4_ablations.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+    // A rerun starts nothing: every run is finished.
+    let again = run_figure("fig4_ablations.rhai", &run);
+    assert!(!again.contains("started"), "{again}");
+    assert_eq!(
+        std::fs::read_to_string(run.join("fig4_ablations.md")).unwrap(),
+        table
+    );
+}
+
+#[test]
+fn fig5_compares_drive_with_the_dreamer_control_and_the_horizon() {
+    let dir = scratch("fig5");
+    let run = dir.join("run");
+    run_figure("fig5_entropy.rhai", &run);
+    // (a) DRIVE and Dreamer x 2 seeds, (b) H = 5 and 30 x 2 seeds (H = 15 is (a)'s DRIVE).
+    let runs = finished_runs(&run);
+    assert_eq!(runs.len(), 8, "{runs:?}");
+    let table = std::fs::read_to_string(run.join("fig5_entropy.md")).unwrap();
+    for row in [
+        "| DRIVE |",
+        "| Dreamer (control) |",
+        "| 5 |",
+        "| 15 |",
+        "| 30 |",
+    ] {
+        assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    // Both methods log the policy entropy every phase, and it is a number in the table.
+    let dreamer_row = table.lines().find(|l| l.starts_with("| Dreamer")).unwrap();
+    let entropy: f64 = dreamer_row
+        .trim_end_matches(" |")
+        .rsplit("| ")
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(entropy.is_finite());
+    assert!(
+        std::fs::metadata(run.join("fig5_entropy.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+}

@@ -10,6 +10,7 @@ pub mod env_api;
 pub mod progress;
 pub mod replay_api;
 pub mod run_api;
+pub mod sweep_api;
 pub mod tensor;
 pub mod testing;
 pub mod utility_api;
@@ -27,4 +28,5 @@ pub fn register_all(engine: &mut rhai::Engine) {
     world_model_api::register(engine);
     agent_api::register(engine);
     bandit_api::register(engine);
+    sweep_api::register(engine);
 }

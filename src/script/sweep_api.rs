@@ -1,0 +1,261 @@
+//! Many runs from a script: `sweep(...)` runs a grid of `drive run`
+//! processes through the same local executor as `drive sweep -j N`, and
+//! `bootstrap_ci(...)` summarises their numbers. The figure scripts
+//! (`scripts/fig4_ablations.rhai`, `scripts/fig5_entropy.rhai`) are built on them.
+//!
+//! ```rhai
+//! let runs = sweep("scripts/mini.rhai", #{ dir: run_dir() + "/a",
+//!     grid: #{ task: ["cartpole-balance"], behavior: ["drive", "dreamer"] },
+//!     seeds: [0, 1], set: #{ steps: 20000 }, jobs: 2 });
+//! for r in runs { print(`${r.dir}: ${r.point}`); }
+//! let ci = bootstrap_ci([1.0, 2.0, 3.0], #{});   // #{mean, lo, hi}
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use rhai::plugin::*;
+use rhai::{Array, Dynamic, EvalAltResult, Map, FLOAT, INT};
+
+use crate::sweep::local::{self, LocalOptions};
+use crate::sweep::{self as sweeps, Request};
+
+type ApiResult<T> = Result<T, Box<EvalAltResult>>;
+
+fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
+    msg.into().into()
+}
+
+/// A plain script value as the text of a `--set` value.
+fn setting_text(v: &Dynamic, what: &str) -> ApiResult<String> {
+    if v.is_string() || v.is_bool() || v.is_int() || v.is_float() || v.is_char() {
+        Ok(v.to_string())
+    } else {
+        Err(err(format!(
+            "sweep: {what} must be a number, bool or string, got {}",
+            v.type_name()
+        )))
+    }
+}
+
+const SWEEP_KEYS: [&str; 6] = ["dir", "grid", "seeds", "set", "jobs", "threads"];
+
+/// Turns a `sweep(...)` option map into the request `drive sweep` builds from its flags.
+fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
+    for k in opts.keys() {
+        if !SWEEP_KEYS.contains(&k.as_str()) {
+            return Err(err(format!(
+                "sweep: unknown option `{k}` (valid: {})",
+                SWEEP_KEYS.join(", ")
+            )));
+        }
+    }
+    let dir = opts
+        .get("dir")
+        .and_then(|d| d.clone().into_string().ok())
+        .ok_or_else(|| err("sweep: `dir` (the sweep's folder, a string) is required"))?;
+    let dir = PathBuf::from(dir);
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| err(format!("sweep: `dir` {} has no folder name", dir.display())))?;
+    let root = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+        .to_path_buf();
+    let mut grid = Vec::new();
+    if let Some(g) = opts.get("grid") {
+        let g = g
+            .clone()
+            .try_cast::<Map>()
+            .ok_or_else(|| err("sweep: `grid` must be a map of key to array of values"))?;
+        for (k, values) in g {
+            let values = values
+                .try_cast::<Array>()
+                .ok_or_else(|| err(format!("sweep: grid key `{k}` needs an array of values")))?;
+            let texts = values
+                .iter()
+                .map(|v| setting_text(v, &format!("grid value of `{k}`")))
+                .collect::<ApiResult<Vec<_>>>()?;
+            grid.push(format!("{k}={}", texts.join(",")));
+        }
+    }
+    let mut set = Vec::new();
+    if let Some(s) = opts.get("set") {
+        let s = s
+            .clone()
+            .try_cast::<Map>()
+            .ok_or_else(|| err("sweep: `set` must be a map of key to value"))?;
+        for (k, v) in s {
+            set.push(format!("{k}={}", setting_text(&v, &format!("`set.{k}`"))?));
+        }
+    }
+    let seeds = match opts.get("seeds") {
+        None => "0".to_string(),
+        Some(s) => {
+            let s = s
+                .clone()
+                .try_cast::<Array>()
+                .ok_or_else(|| err("sweep: `seeds` must be an array of ints"))?;
+            let seeds = s
+                .iter()
+                .map(|v| {
+                    v.as_int()
+                        .ok()
+                        .filter(|i| *i >= 0)
+                        .map(|i| i.to_string())
+                        .ok_or_else(|| err("sweep: `seeds` must hold non-negative ints"))
+                })
+                .collect::<ApiResult<Vec<_>>>()?;
+            seeds.join(",")
+        }
+    };
+    let int = |k: &str| -> ApiResult<Option<usize>> {
+        match opts.get(k) {
+            None => Ok(None),
+            Some(v) => v
+                .as_int()
+                .ok()
+                .filter(|i| *i >= 1)
+                .map(|i| Some(i as usize))
+                .ok_or_else(|| err(format!("sweep: `{k}` must be a positive int"))),
+        }
+    };
+    let local = LocalOptions::new(int("jobs")?.unwrap_or(1), int("threads")?);
+    let req = Request {
+        script: PathBuf::from(script),
+        name: Some(name),
+        root,
+        set,
+        grid,
+        seeds,
+        device: crate::device::device_name(crate::device::default_device()),
+    };
+    Ok((req, local))
+}
+
+#[export_module]
+pub mod sweep_module {
+    use super::*;
+
+    /// Runs a sweep of `script` and waits for it: every point of `opts.grid` (a map of
+    /// setting key to an array of values) times every seed of `opts.seeds` ([0]) is one
+    /// `drive run` process with its own run folder under `opts.dir`, with the settings of
+    /// `opts.set` (a map) too; `opts.jobs` (1) at a time with `opts.threads` libtorch threads
+    /// each (the cores shared out). Exactly what `drive sweep` does: the same folders and
+    /// manifest, so a rerun skips finished runs and resumes the others. Returns one map per
+    /// run, `#{dir, seed, point, state}` (`point`: the run's grid values, as strings). An
+    /// interrupted or failed run is an error naming it.
+    #[rhai_fn(return_raw)]
+    pub fn sweep(script: &str, opts: Map) -> ApiResult<Array> {
+        let (req, local) = request(script, &opts)?;
+        let mut plan = sweeps::plan(&req).map_err(|e| err(format!("sweep: {e:#}")))?;
+        let code = local::run(&mut plan, local);
+        // The script goes on after the sweep: signals are its own again.
+        crate::runtime::set_supervising(false);
+        let code = code.map_err(|e| err(format!("sweep: {e:#}")))?;
+        if code != 0 {
+            return Err(err(format!(
+                "sweep {}: not every run finished (exit {code}); see its manifest and each run's drive.log; run the script again to resume",
+                plan.dir.display()
+            )));
+        }
+        Ok(plan
+            .manifest
+            .runs
+            .iter()
+            .map(|run| {
+                let mut point = Map::new();
+                for item in &run.point {
+                    if let Some((k, v)) = item.split_once('=') {
+                        point.insert(k.into(), Dynamic::from(v.to_string()));
+                    }
+                }
+                let mut m = Map::new();
+                m.insert(
+                    "dir".into(),
+                    Dynamic::from(plan.run_dir(run).display().to_string()),
+                );
+                m.insert("seed".into(), Dynamic::from_int(run.seed as INT));
+                m.insert("point".into(), Dynamic::from_map(point));
+                m.insert(
+                    "state".into(),
+                    Dynamic::from(run.state.as_str().to_string()),
+                );
+                Dynamic::from_map(m)
+            })
+            .collect())
+    }
+
+    /// The folder of the script file this call is written in (`"."` for the REPL), so that a
+    /// script can name the scripts beside it: `sweep(script_dir() + "/mini.rhai", ...)`.
+    pub fn script_dir(context: NativeCallContext) -> String {
+        context
+            .call_source()
+            .map(Path::new)
+            .filter(|p| p.is_file())
+            .and_then(|p| p.parent())
+            .map(|d| {
+                if d.as_os_str().is_empty() {
+                    ".".to_string()
+                } else {
+                    d.display().to_string()
+                }
+            })
+            .unwrap_or_else(|| ".".to_string())
+    }
+
+    /// The mean of `values` (numbers) with its 95% percentile-bootstrap confidence interval:
+    /// `#{mean, lo, hi}` from `opts.resamples` (10000) resamples drawn from `opts.seed` (0),
+    /// the statistics `drive report` uses.
+    #[rhai_fn(return_raw)]
+    pub fn bootstrap_ci(values: Array, opts: Map) -> ApiResult<Map> {
+        for k in opts.keys() {
+            if !["resamples", "seed"].contains(&k.as_str()) {
+                return Err(err(format!(
+                    "bootstrap_ci: unknown option `{k}` (valid: resamples, seed)"
+                )));
+            }
+        }
+        let xs = values
+            .iter()
+            .map(|v| {
+                v.as_float()
+                    .or_else(|_| v.as_int().map(|i| i as FLOAT))
+                    .map_err(|_| {
+                        err(format!(
+                            "bootstrap_ci: values must be numbers, got {}",
+                            v.type_name()
+                        ))
+                    })
+            })
+            .collect::<ApiResult<Vec<f64>>>()?;
+        let int =
+            |k: &str, d: INT| -> ApiResult<INT> {
+                match opts.get(k) {
+                    None => Ok(d),
+                    Some(v) => v.as_int().ok().filter(|i| *i >= 0).ok_or_else(|| {
+                        err(format!("bootstrap_ci: `{k}` must be a non-negative int"))
+                    }),
+                }
+            };
+        let (resamples, seed) = (int("resamples", 10_000)?, int("seed", 0)?);
+        let e = crate::report::stats::bootstrap(
+            &xs,
+            crate::report::stats::mean,
+            resamples as usize,
+            seed as u64,
+        )
+        .map_err(|e| err(format!("bootstrap_ci: {e:#}")))?;
+        let mut m = Map::new();
+        m.insert("mean".into(), Dynamic::from_float(e.value));
+        m.insert("lo".into(), Dynamic::from_float(e.ci.lo));
+        m.insert("hi".into(), Dynamic::from_float(e.ci.hi));
+        Ok(m)
+    }
+}
+
+/// Registers `sweep`, `bootstrap_ci` and `script_dir`.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.register_global_module(rhai::exported_module!(sweep_module).into());
+}

@@ -1,0 +1,91 @@
+//! Helpers of the paper's figure scripts (`scripts/fig*.rhai`):
+//! `import "figures" as figures;`
+//!
+//! They read the run folders a `sweep(...)` made and turn them into the
+//! numbers a figure shows: final eval returns, learning curves across seeds
+//! with 95% bootstrap confidence intervals (`bootstrap_ci`), and Markdown rows.
+
+/// The records of `kind` in the run folder `dir`.
+fn records(dir, kind) {
+    let out = [];
+    for r in read_metrics(`${dir}/metrics.jsonl`) {
+        if r.kind == kind { out.push(r); }
+    }
+    out
+}
+
+/// The last eval return of the run folder `dir`, or () before any eval.
+fn final_eval(dir) {
+    let evals = records(dir, "eval");
+    if evals.is_empty() { () } else { evals[evals.len() - 1].eval_return }
+}
+
+/// `key` of the records of `kind` across the run folders `dirs`, averaged
+/// over the runs at each `env_steps` that every run reached:
+/// `#{x, y, lo, hi}` (mean and its 95% bootstrap CI across runs).
+fn curve(dirs, kind, key) {
+    let per_step = #{};
+    let order = [];
+    for d in dirs {
+        for r in records(d, kind) {
+            if !(key in r) || r[key] == () { continue; }
+            let s = `${r.env_steps}`;
+            if !(s in per_step) { per_step[s] = []; order.push(r.env_steps); }
+            let vs = per_step[s];
+            vs.push(r[key]);
+            per_step[s] = vs;
+        }
+    }
+    order.sort();
+    let out = #{ x: [], y: [], lo: [], hi: [] };
+    for step in order {
+        let vs = per_step[`${step}`];
+        if vs.len() < dirs.len() { continue; }
+        let ci = bootstrap_ci(vs, #{ seed: step });
+        out.x.push(step.to_float());
+        out.y.push(ci.mean);
+        out.lo.push(ci.lo);
+        out.hi.push(ci.hi);
+    }
+    out
+}
+
+/// The final eval returns of `dirs` with their mean and 95% bootstrap CI:
+/// `#{values, mean, lo, hi}` (mean etc. () when no run has an eval).
+fn final_summary(dirs) {
+    let values = [];
+    for d in dirs {
+        let v = final_eval(d);
+        if v != () { values.push(v); }
+    }
+    if values.is_empty() { return #{ values: values, mean: (), lo: (), hi: () }; }
+    let ci = bootstrap_ci(values, #{ seed: 0 });
+    #{ values: values, mean: ci.mean, lo: ci.lo, hi: ci.hi }
+}
+
+/// `x` rounded to `digits` decimals, as text ("-" for ()).
+fn num(x, digits) {
+    if x == () { return "-"; }
+    let f = 10.0 ** digits;
+    `${(x * f).round() / f}`
+}
+
+/// `mean ± half-width [lo, hi]` of a `final_summary`.
+fn ci_text(s) {
+    if s.mean == () { return "-"; }
+    `${num(s.mean, 1)} [${num(s.lo, 1)}, ${num(s.hi, 1)}]`
+}
+
+/// The run folders of `runs` (from `sweep`) whose settings include every
+/// `key: value` of `point`.
+fn select(runs, point) {
+    let out = [];
+    for r in runs {
+        let ok = true;
+        for k in point.keys() {
+            if !(k in r.point) || `${r.point[k]}` != `${point[k]}` { ok = false; }
+        }
+        if ok { out.push(r.dir); }
+    }
+    out
+}
