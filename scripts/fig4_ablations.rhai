@@ -9,7 +9,8 @@
 //
 // Every run is one `drive run` process of a sweep (see `drive doc sweep`);
 // rerunning the script skips the finished runs and resumes the others.
-// Any other `--set` (e.g. `--set steps=20000`) is passed on to every run.
+// `--set task=T` runs it on T alone; any other `--set` (e.g. `--set steps=20000`)
+// is passed on to every run.
 // Writes fig4_ablations.png and fig4_ablations.md into the run folder.
 import "figures" as figures;
 
@@ -26,10 +27,12 @@ let p = switch preset {
     _ => { throw `unknown preset '${preset}' (cpu or paper)`; }
 };
 let jobs = setting("jobs", 2);
+// `--set task=...` runs the figure on that one task (the grid's, not passed on as a setting).
+if has_setting("task") { p.tasks = [setting("task", "")]; }
 // Everything else given with --set goes to every run (later keys win).
 let passed = p.set;
 for k in settings().keys() {
-    if !["preset", "jobs"].contains(k) { passed[k] = settings()[k]; }
+    if !["preset", "jobs", "task"].contains(k) { passed[k] = settings()[k]; }
 }
 let script = `${script_dir()}/${p.script}`;
 let out = run_dir();

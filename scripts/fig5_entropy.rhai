@@ -11,7 +11,7 @@
 // lambda-returns. The entropy is the one both agents log per update,
 // `policy_entropy` (the policy's, summed over action dimensions, at the
 // imagined states). Every run is one process of a sweep, so a rerun resumes;
-// any other `--set` goes to every run. Writes fig5_entropy.png and
+// `--set task=T` picks the task and any other `--set` goes to every run. Writes fig5_entropy.png and
 // fig5_entropy.md into the run folder.
 import "figures" as figures;
 
@@ -24,9 +24,11 @@ let p = switch preset {
     _ => { throw `unknown preset '${preset}' (cpu or paper)`; }
 };
 let jobs = setting("jobs", 2);
+// `--set task=...` runs the figure on that task (the grid's, not passed on as a setting).
+if has_setting("task") { p.task = setting("task", ""); }
 let passed = p.set;
 for k in settings().keys() {
-    if !["preset", "jobs"].contains(k) { passed[k] = settings()[k]; }
+    if !["preset", "jobs", "task", "behavior"].contains(k) { passed[k] = settings()[k]; }
 }
 let script = `${script_dir()}/${p.script}`;
 let out = run_dir();

@@ -73,7 +73,7 @@ fn fig2_refuses_an_unknown_preset() {
 
 /// Runs a figure script through the `drive` binary (its sweeps start
 /// `drive run` children of that same binary) with tiny training settings.
-fn run_figure(script: &str, run: &std::path::Path) -> String {
+fn run_figure(script: &str, run: &std::path::Path, drop: &[&str]) -> String {
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_drive"));
     cmd.arg("run")
         .arg(repo().join("scripts").join(script))
@@ -82,7 +82,9 @@ fn run_figure(script: &str, run: &std::path::Path) -> String {
         .arg("--device")
         .arg("cpu");
     for item in tiny_with(&[]) {
-        cmd.arg("--set").arg(item);
+        if !drop.iter().any(|d| item.starts_with(&format!("{d}="))) {
+            cmd.arg("--set").arg(item);
+        }
     }
     let out = cmd.output().unwrap();
     let text = format!(
@@ -120,7 +122,7 @@ fn finished_runs(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
 fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
     let dir = scratch("fig4");
     let run = dir.join("run");
-    run_figure("fig4_ablations.rhai", &run);
+    run_figure("fig4_ablations.rhai", &run, &[]);
     // (a) 3 variants x 1 task x 2 seeds, (b) N = 3 x 2 seeds (N = 1 is (a)'s DRIVE).
     let runs = finished_runs(&run);
     assert_eq!(runs.len(), 8, "{runs:?}");
@@ -151,8 +153,9 @@ fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
             > 1000
     );
     // A rerun starts nothing: every run is finished.
-    let again = run_figure("fig4_ablations.rhai", &run);
-    assert!(!again.contains("started"), "{again}");
+    let again = run_figure("fig4_ablations.rhai", &run, &[]);
+    assert!(!again.contains("] started"), "{again}");
+    assert!(again.contains("2 runs, 2 finished, 0 to run"), "{again}");
     assert_eq!(
         std::fs::read_to_string(run.join("fig4_ablations.md")).unwrap(),
         table
@@ -163,7 +166,8 @@ fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
 fn fig5_compares_drive_with_the_dreamer_control_and_the_horizon() {
     let dir = scratch("fig5");
     let run = dir.join("run");
-    run_figure("fig5_entropy.rhai", &run);
+    // The default horizon, so that (b)'s H = 15 reuses (a)'s DRIVE runs.
+    run_figure("fig5_entropy.rhai", &run, &["agent.horizon"]);
     // (a) DRIVE and Dreamer x 2 seeds, (b) H = 5 and 30 x 2 seeds (H = 15 is (a)'s DRIVE).
     let runs = finished_runs(&run);
     assert_eq!(runs.len(), 8, "{runs:?}");
