@@ -76,7 +76,7 @@ fn defaults() {
         utility_opts: #{},
         behavior: (),             // () uses ag.behavior_step
         wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: 0.0, lr: 6e-4, clip: 150.0 },
-        agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
+        agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, sample_rewards: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
     }

@@ -69,8 +69,10 @@ pub struct AgentConfig {
     pub posterior_is_policy: bool,
     /// Ablation: keep the regularizer J_KL2 in the loss (`false` sets it to 0).
     pub regularizer: bool,
-    /// Sample imagined rewards from the reward head's Normal (Algorithm 1's
-    /// wording) instead of using its mean (the reference code).
+    /// Sample imagined rewards from the reward head's Normal, `r ~ p(r|x)`
+    /// (Algorithm 1: "Sample rewards"; the default). `false` uses the head's
+    /// mean, as Dreamer and the base code's Dreamer-style learner do. The
+    /// reward noise kappa reaches imagination only through these samples.
     pub sample_rewards: bool,
     /// How the value distribution is fitted.
     pub value_loss: ValueLoss,
@@ -96,7 +98,7 @@ impl Default for AgentConfig {
             value_min_std: 1e-3,
             posterior_is_policy: false,
             regularizer: true,
-            sample_rewards: false,
+            sample_rewards: true,
             value_loss: ValueLoss::ClosedForm,
             device: Device::Cpu,
         }

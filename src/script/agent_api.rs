@@ -121,8 +121,8 @@ pub mod agent_module {
     /// pi_theta and KL1 = 0), `regularizer` true (false: KL2 = 0), `kappa` (the reward-noise std;
     /// it lives in the world model's reward targets, so this sets `wm.kappa`), `layers` 3,
     /// `units` 300, `actor_lr` and `value_lr` 8e-5, `actor_clip` and `value_clip` 100,
-    /// `adam_eps` 1e-7, `value_min_std` 1e-3, `sample_rewards` false (true: draw imagined rewards
-    /// from the reward head's Normal), `value_loss` "closed_form" (eq. 13) or "sample",
+    /// `adam_eps` 1e-7, `value_min_std` 1e-3, `sample_rewards` true (Algorithm 1: imagined rewards
+    /// are drawn from the reward head's Normal; false: its mean), `value_loss` "closed_form" (eq. 13) or "sample",
     /// `seed` (default: the run's seed).
     #[rhai_fn(return_raw)]
     pub fn agent(wm: WorldModelHandle, cfg: Map) -> Result<AgentHandle, Box<EvalAltResult>> {
