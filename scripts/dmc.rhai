@@ -2,7 +2,8 @@
 //
 //   drive run scripts/dmc.rhai --set task=cheetah-run
 //   drive run scripts/dmc.rhai --set task=cartpole-swingup --set pixels=false
-//   drive run scripts/dmc.rhai --set task=ball_in_cup-catch --set wm.kappa=0.3   # sparse reward
+//   drive run scripts/dmc.rhai --set task=ball_in_cup-catch   # sparse: kappa 0.3 by default (Table 2)
+//   drive run scripts/dmc.rhai --set task=finger-spin --set wm.kappa=0   # without the reward noise
 //
 // `tasks()` lists the names. Every key of train::config() can be --set.
 import "train" as train;

@@ -75,7 +75,9 @@ fn defaults() {
         utility: "exp",           // the paper's u = exp
         utility_opts: #{},
         behavior: (),             // () uses ag.behavior_step
-        wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: 0.0, lr: 6e-4, clip: 150.0 },
+        // kappa () takes Table 2's reward noise for the task (`task_kappa(task)`: 0.3 sparse,
+        // 0.1 walker-stand, 0 dense); a number given by the script or --set wins.
+        wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: (), lr: 6e-4, clip: 150.0 },
         agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, sample_rewards: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
@@ -107,6 +109,8 @@ fn config(overrides) {
             for j in v.keys() {
                 if is_plain(v[j]) {
                     sub[j] = setting(k + "." + j, v[j]);
+                } else if type_of(v[j]) == "()" && has_setting(k + "." + j) {
+                    sub[j] = setting(k + "." + j);   // a default left open takes --set as given
                 }
             }
             cfg[k] = sub;
@@ -117,6 +121,12 @@ fn config(overrides) {
             cfg[k] = setting("utility", "exp");
         }
     }
+    let kappa = cfg.wm.kappa;
+    cfg.wm.kappa = switch type_of(kappa) {
+        "()" => task_kappa(cfg.task),    // Table 2 by task
+        "i64" => kappa.to_float(),       // `--set wm.kappa=0`
+        _ => kappa,
+    };
     cfg
 }
 

@@ -367,3 +367,42 @@ fn vector_env_runs_episodes_through_their_end() {
     assert_eq!(frames.len(), 3);
     assert!(frames.iter().all(|f| (f.width, f.height) == (24, 16)));
 }
+
+/// The sparse/dense classification behind Table 2's kappa
+/// (`drive::env::dmc::sparsity`) checked against the reward code itself:
+/// under random actions a sparse task pays only 0 or 1 (an indicator, or a
+/// tolerance with margin 0) and mostly 0, a dense task pays graded rewards.
+#[test]
+fn sparse_tasks_pay_only_zero_or_one_and_dense_tasks_pay_graded_rewards() {
+    use drive::env::dmc::sparsity::{reward_density, RewardDensity};
+    for task in drive::env::dmc::tasks() {
+        let mut e = make(
+            task,
+            DmcOptions {
+                action_repeat: 1,
+                ..opts(ObsMode::Proprio, 3)
+            },
+        )
+        .unwrap();
+        let dim = e.action_spec().dim();
+        e.reset().unwrap();
+        let rewards: Vec<f64> = actions(dim, 400, 4)
+            .iter()
+            .map(|a| e.step(a).unwrap().reward.unwrap())
+            .collect();
+        let zeros = rewards.iter().filter(|r| **r == 0.0).count();
+        let graded = rewards.iter().filter(|r| **r > 0.0 && **r < 1.0).count();
+        match reward_density(task).unwrap().density {
+            RewardDensity::Sparse => assert!(
+                graded == 0 && zeros * 2 > rewards.len(),
+                "{task} is classified sparse but paid {graded} graded and {zeros} zero rewards of {}",
+                rewards.len()
+            ),
+            RewardDensity::Dense => assert!(
+                graded > 0,
+                "{task} is classified dense but paid no graded reward in {} random steps",
+                rewards.len()
+            ),
+        }
+    }
+}

@@ -379,3 +379,71 @@ fn world_model_and_behavior_steps_are_bitwise_reproducible() {
     let c = run(8);
     assert_ne!(a.0, c.0, "another seed gives another run");
 }
+
+/// Table 2's reward noise kappa reaches q(U|x,a) under the agent's defaults
+/// (N = 1, sampled rewards, closed-form eq. 13): App. B.1 adds N(0, kappa^2)
+/// to the reward targets, so the learned reward std grows to about
+/// sqrt(error^2 + kappa^2); imagination samples rewards with that std
+/// (Algorithm 1), the value distribution fitted to the noisy targets widens
+/// (eq. 13), and with it the variance gamma^2H E[sigma^2] of q (eq. 12).
+#[test]
+fn kappa_widens_the_reward_head_and_the_variance_of_q_under_the_defaults() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    tch::set_num_threads(1);
+    let batch = proprio_batch(16, 8);
+    let train = |kappa: f64| {
+        let cfg = WorldModelConfig {
+            reward_noise: kappa,
+            optimizer: drive::nn::AdamConfig {
+                lr: 3e-3,
+                ..proprio_config().optimizer
+            },
+            ..proprio_config()
+        };
+        let mut wm = WorldModel::new_seeded(cfg, Device::Cpu, 51).unwrap();
+        let mut starts = wm.train_step(&batch).unwrap().posterior;
+        for _ in 0..200 {
+            starts = wm.train_step(&batch).unwrap().posterior;
+        }
+        let reward_std = tch::no_grad(|| wm.reward_dist(&starts.features()).1)
+            .mean(Kind::Double)
+            .double_value(&[]);
+        (wm, starts, reward_std)
+    };
+    // The mean std of q over the last of `steps` behavior updates.
+    let q_std = |wm: &WorldModel, starts: &drive::behavior::Latent| {
+        let cfg = AgentConfig {
+            feature_size: 12,
+            action_size: ACTIONS,
+            units: 32,
+            layers: 2,
+            // A larger step than Table 2's 8e-5, only to converge in the test's budget.
+            value_lr: 3e-3,
+            ..AgentConfig::default()
+        };
+        let mut agent = Agent::new_seeded(cfg, 52).unwrap();
+        let (steps, tail) = (200, 50);
+        let mut sum = 0.0;
+        for i in 0..steps {
+            let stats = agent.behavior_step(wm, starts).unwrap();
+            if i >= steps - tail {
+                sum += stats.u_std;
+            }
+        }
+        sum / tail as f64
+    };
+    let (plain, plain_starts, plain_reward_std) = train(0.0);
+    let (noisy, noisy_starts, noisy_reward_std) = train(0.3);
+    let (plain_q, noisy_q) = (q_std(&plain, &plain_starts), q_std(&noisy, &noisy_starts));
+    eprintln!(
+        "reward std {plain_reward_std:.3} -> {noisy_reward_std:.3}; std of q {plain_q:.3} -> {noisy_q:.3}"
+    );
+    assert!(
+        noisy_reward_std > 0.27 && noisy_reward_std > plain_reward_std + 0.1,
+        "kappa 0.3 should widen the reward head: std {plain_reward_std} -> {noisy_reward_std}"
+    );
+    assert!(
+        noisy_q > 1.5 * plain_q,
+        "kappa 0.3 should widen q(U|x,a): std {plain_q} -> {noisy_q}"
+    );
+}

@@ -343,7 +343,8 @@ pub mod world_model_module {
     /// "vector" with MLPs; then `obs_dim` is required, `embed` defaults to `units`),
     /// `action_dim` (required), `stoch` 30, `belief` 200, `hidden` 200, `units` 300 and `layers` 3
     /// (reward head and vector codecs, ELU), `min_std` 0.1, `free_nats` 3, `kappa` (alias
-    /// `reward_noise`) 0 — the std of the Normal noise added to the reward targets (App. B.1),
+    /// `reward_noise`) 0 — the std of the Normal noise added to the reward targets (App. B.1;
+    /// `train::config` sets Table 2's value for the task, see `task_kappa`),
     /// `lr` 6e-4, `eps` 1e-7, `clip` 150 (0 disables), `reconstruction` "squared_error" (as the
     /// reference code) or "normal_log_lik", `seed` (default: the run's seed). Every sampling
     /// step reseeds from (seed, step counter), so runs are reproducible.

@@ -57,7 +57,9 @@ pub struct WorldModelConfig {
     pub reward_mlp: MlpConfig,
     /// Free nats: the mean KL is clamped below at this value (3).
     pub free_nats: f64,
-    /// Std kappa of the Normal noise added to the reward targets (0 dense, 0.3 sparse).
+    /// Std kappa of the Normal noise added to the reward targets (App. B.1).
+    /// `train::config` takes Table 2's value for the task unless given:
+    /// see `crate::env::dmc::sparsity::table2_kappa`.
     pub reward_noise: f64,
     /// Scoring of the reconstruction term.
     pub reconstruction: ReconstructionLoss,

@@ -9,6 +9,7 @@
 //!   Dreamer family uses: pixels, a flat proprioceptive vector, action
 //!   repeat.
 //! - [`make`] builds a task by name; [`tasks`] lists the names.
+//! - [`sparsity`] classifies each task's reward as sparse or dense (Table 2's kappa).
 
 pub mod ball_in_cup;
 pub mod cartpole;
@@ -21,6 +22,7 @@ pub mod randomizers;
 pub mod reacher;
 pub mod render;
 pub mod rewards;
+pub mod sparsity;
 pub mod walker;
 
 use std::path::{Path, PathBuf};
