@@ -8,7 +8,9 @@
 use drive::agent::{ActMode, Agent, AgentConfig};
 use drive::behavior::LatentDynamics;
 use drive::nn::MlpConfig;
-use drive::world_model::{Batch, ObservationConfig, WorldModel, WorldModelConfig};
+use drive::world_model::{
+    Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig,
+};
 use std::sync::Mutex;
 use tch::{Device, Kind, Tensor};
 
@@ -222,6 +224,47 @@ fn free_nats_clamp_the_kl_and_stop_its_gradient() {
     assert!(g_free > 0.0);
 }
 
+/// `0.5 ln(2 pi)`, the constant of a sigma-1 Normal log-density.
+const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
+
+/// The reconstruction term is the sigma-1 Normal log-likelihood summed over
+/// the observation, `-0.5 sum (x - mu)^2 - 0.5 ln(2 pi) D` per step, as the
+/// base code (denoised_mdp's ObservationLoss) and Dreamer score it, not the
+/// doubled `-sum (x - mu)^2`.
+#[test]
+fn reconstruction_is_the_sigma_one_normal_log_likelihood() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    assert_eq!(
+        WorldModelConfig::default().reconstruction,
+        ReconstructionLoss::NormalLogLik
+    );
+    let batch = proprio_batch(6, 3);
+    // Same seed, same weights, same posterior draws: only the scoring differs.
+    let score = |reconstruction| {
+        let cfg = WorldModelConfig {
+            reconstruction,
+            ..proprio_config()
+        };
+        WorldModel::new_seeded(cfg, Device::Cpu, 61)
+            .unwrap()
+            .evaluate(&batch)
+            .unwrap()
+    };
+    let default = score(proprio_config().reconstruction);
+    let squared = score(ReconstructionLoss::SquaredError);
+    let expect = 0.5 * squared.recon_log_lik - HALF_LOG_2PI * DIM as f64;
+    assert!(
+        (default.recon_log_lik - expect).abs() < 1e-4 * expect.abs(),
+        "default reconstruction term {} is not -0.5 SSE - 0.5 ln(2 pi) D = {expect}",
+        default.recon_log_lik
+    );
+    assert!(
+        (default.loss - (-(default.recon_log_lik + default.reward_log_lik) + default.kl_clamped))
+            .abs()
+            < 1e-3
+    );
+}
+
 #[test]
 fn rssm_overfits_a_fixed_tiny_batch() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
@@ -239,7 +282,9 @@ fn rssm_overfits_a_fixed_tiny_batch() {
     for _ in 0..200 {
         last = wm.train_step(&batch).unwrap().stats;
     }
-    let (rec0, rec1) = (-first.recon_log_lik, -last.recon_log_lik);
+    // The squared error from the sigma-1 log-likelihood -0.5 SSE - 0.5 ln(2 pi) D.
+    let sse = |log_lik: f64| 2.0 * (-log_lik - HALF_LOG_2PI * DIM as f64);
+    let (rec0, rec1) = (sse(first.recon_log_lik), sse(last.recon_log_lik));
     // Stated factor: the squared reconstruction error falls at least 10x, and
     // the reward likelihood rises.
     assert!(rec1 * 10.0 < rec0, "reconstruction {rec0} -> {rec1}");

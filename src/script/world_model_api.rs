@@ -227,15 +227,9 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
     } else {
         o.float("reward_noise", d.reward_noise)?
     };
-    let reconstruction = match o.string("reconstruction", "squared_error")?.as_str() {
-        "squared_error" => ReconstructionLoss::SquaredError,
-        "normal_log_lik" => ReconstructionLoss::NormalLogLik,
-        other => {
-            return Err(err(format!(
-                "world_model: `reconstruction` must be \"squared_error\" or \"normal_log_lik\", got \"{other}\""
-            )))
-        }
-    };
+    let reconstruction =
+        ReconstructionLoss::parse(&o.string("reconstruction", d.reconstruction.name())?)
+            .map_err(anyhow_err)?;
     let clip = o.float("clip", d.optimizer.clip_norm.unwrap_or(150.0))?;
     let cfg = WorldModelConfig {
         observation,
@@ -345,8 +339,9 @@ pub mod world_model_module {
     /// (reward head and vector codecs, ELU), `min_std` 0.1, `free_nats` 3, `kappa` (alias
     /// `reward_noise`) 0 — the std of the Normal noise added to the reward targets (App. B.1;
     /// `train::config` sets Table 2's value for the task, see `task_kappa`),
-    /// `lr` 6e-4, `eps` 1e-7, `clip` 150 (0 disables), `reconstruction` "squared_error" (as the
-    /// reference code) or "normal_log_lik", `seed` (default: the run's seed). Every sampling
+    /// `lr` 6e-4, `eps` 1e-7, `clip` 150 (0 disables), `reconstruction` "normal_log_lik" (the
+    /// sigma-1 Normal log-likelihood, as the base code and Dreamer) or "squared_error"
+    /// (`-sum (x - mu)^2`, twice it), `seed` (default: the run's seed). Every sampling
     /// step reseeds from (seed, step counter), so runs are reproducible.
     #[rhai_fn(return_raw)]
     pub fn world_model(cfg: Map) -> Result<WorldModelHandle, Box<EvalAltResult>> {

@@ -29,12 +29,37 @@ pub enum ObservationConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ReconstructionLoss {
-    /// `-sum (x - mu)^2`, as in the PyTorch code the paper built on (and
-    /// `ref_drive_torch.py`): the sigma-1 log-likelihood scaled by 2, no constant.
-    #[default]
+    /// `-sum (x - mu)^2`: twice the sigma-1 log-likelihood, without its
+    /// constant, which weights reconstruction double against the KL and
+    /// reward terms. The convention of the project's timing script
+    /// `ref_drive_torch.py`, not of the paper's base code.
     SquaredError,
-    /// The exact `sum log N(x; mu, 1)`.
+    /// The exact `sum log N(x; mu, 1) = -0.5 sum (x - mu)^2 - 0.5 log(2 pi)`
+    /// per dimension, as the base code (denoised_mdp's `ObservationLoss`,
+    /// `Normal(mean, 1).log_prob(x)` summed over pixels) and Dreamer score it.
+    #[default]
     NormalLogLik,
+}
+
+impl ReconstructionLoss {
+    /// Parses the script-facing names `"normal_log_lik"` and `"squared_error"`.
+    pub fn parse(name: &str) -> anyhow::Result<Self> {
+        match name {
+            "normal_log_lik" => Ok(ReconstructionLoss::NormalLogLik),
+            "squared_error" => Ok(ReconstructionLoss::SquaredError),
+            other => anyhow::bail!(
+                "world_model: `reconstruction` must be \"normal_log_lik\" or \"squared_error\", got \"{other}\""
+            ),
+        }
+    }
+
+    /// The script-facing name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ReconstructionLoss::NormalLogLik => "normal_log_lik",
+            ReconstructionLoss::SquaredError => "squared_error",
+        }
+    }
 }
 
 /// Every size and hyperparameter of [`crate::world_model::WorldModel`].

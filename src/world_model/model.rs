@@ -525,7 +525,8 @@ impl WorldModel {
         let obs = self.observe_preprocessed(&x, &actions, size);
         let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1);
         let per_step = 1.0 / (steps * size) as f64;
-        // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16).
+        // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16):
+        // by default the exact log-likelihood, as the base code and Dreamer.
         let squared = self.decode_sequence(&features).mse_loss(&x, Reduction::Sum) * per_step;
         let recon = match self.cfg.reconstruction {
             ReconstructionLoss::SquaredError => -squared,
