@@ -151,7 +151,7 @@ impl<'m> Options<'m> {
     }
 }
 
-const WM_KEYS: [&str; 19] = [
+const WM_KEYS: [&str; 20] = [
     "obs",
     "obs_dim",
     "size",
@@ -163,6 +163,7 @@ const WM_KEYS: [&str; 19] = [
     "layers",
     "embed",
     "min_std",
+    "reward_min_std",
     "free_nats",
     "kappa",
     "reward_noise",
@@ -238,6 +239,7 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
         belief: o.int("belief", d.belief)?,
         hidden: o.int("hidden", d.hidden)?,
         min_std: o.float("min_std", d.min_std)?,
+        reward_min_std: o.float("reward_min_std", d.reward_min_std)?,
         reward_mlp: mlp,
         free_nats: o.float("free_nats", d.free_nats)?,
         reward_noise: kappa,
@@ -336,7 +338,8 @@ pub mod world_model_module {
     /// Keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv decoder, or
     /// "vector" with MLPs; then `obs_dim` is required, `embed` defaults to `units`),
     /// `action_dim` (required), `stoch` 30, `belief` 200, `hidden` 200, `units` 300 and `layers` 3
-    /// (reward head and vector codecs, ELU), `min_std` 0.1, `free_nats` 3, `kappa` (alias
+    /// (reward head and vector codecs, ELU), `min_std` 0.1, `reward_min_std` 0.1 (the floor of the
+    /// reward head's learned std), `free_nats` 3, `kappa` (alias
     /// `reward_noise`) 0 — the std of the Normal noise added to the reward targets (App. B.1;
     /// `train::config` sets Table 2's value for the task, see `task_kappa`),
     /// `lr` 6e-4, `eps` 1e-7, `clip` 150 (0 disables), `reconstruction` "normal_log_lik" (the

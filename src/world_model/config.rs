@@ -82,6 +82,16 @@ pub struct WorldModelConfig {
     pub reward_mlp: MlpConfig,
     /// Free nats: the mean KL is clamped below at this value (3).
     pub free_nats: f64,
+    /// Floor of the reward head's learned std (0.1; its softplus output is
+    /// added to it). The std is learned, not fixed at 1 as in the base code,
+    /// because kappa reaches imagination through it: trained on targets with
+    /// N(0, kappa^2) noise it grows to about sqrt(error^2 + kappa^2), and the
+    /// imagined rewards are drawn with it (Algorithm 1). With a fixed std the
+    /// noise would leave the head unchanged, and sampling would add std-1
+    /// noise to every task, dense ones included. On a task the model fits
+    /// well, a kappa at or below this floor (walker-stand's 0.1) changes the
+    /// imagined noise little.
+    pub reward_min_std: f64,
     /// Std kappa of the Normal noise added to the reward targets (App. B.1).
     /// `train::config` takes Table 2's value for the task unless given:
     /// see `crate::env::dmc::sparsity::table2_kappa`.
@@ -102,6 +112,7 @@ impl Default for WorldModelConfig {
             hidden: 200,
             min_std: 0.1,
             reward_mlp: MlpConfig::default(),
+            reward_min_std: 0.1,
             free_nats: 3.0,
             reward_noise: 0.0,
             reconstruction: ReconstructionLoss::default(),
@@ -145,6 +156,10 @@ impl WorldModelConfig {
         anyhow::ensure!(
             self.min_std >= 0.0,
             "world model config: 'min_std' must be >= 0"
+        );
+        anyhow::ensure!(
+            self.reward_min_std > 0.0,
+            "world model config: 'reward_min_std' must be > 0"
         );
         anyhow::ensure!(
             self.reward_noise >= 0.0,

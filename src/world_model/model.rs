@@ -12,8 +12,6 @@ use tch::nn::{Module, VarStore};
 use tch::{Device, Kind, Reduction, Tensor};
 
 const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
-/// Minimum std of the reward head's Normal, as in the reference code.
-const REWARD_MIN_STD: f64 = 0.1;
 /// The `what` tag of world-model checkpoints.
 const CHECKPOINT_KIND: &str = "world_model";
 /// The sampling steps the model counts, each reseeding libtorch (see
@@ -405,13 +403,14 @@ impl WorldModel {
         self.rssm.observe(&embed, actions, &h0, &s0)
     }
 
-    /// The reward head's Normal on features `[.., F]`: mean and std `[..]`.
+    /// The reward head's Normal on features `[.., F]`: mean and std `[..]`,
+    /// the std learned above the floor `reward_min_std` (see its doc for why).
     pub fn reward_dist(&self, features: &Tensor) -> (Tensor, Tensor) {
         let out = self.reward_head.forward(features);
         let parts = out.chunk(2, -1);
         (
             parts[0].squeeze_dim(-1),
-            parts[1].squeeze_dim(-1).softplus() + REWARD_MIN_STD,
+            parts[1].squeeze_dim(-1).softplus() + self.cfg.reward_min_std,
         )
     }
 

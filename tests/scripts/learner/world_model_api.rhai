@@ -37,6 +37,9 @@ assert_eq(wm.kappa, 0.0);
 wm.kappa = 0.3;
 assert_eq(wm.kappa, 0.3);
 assert_err(|| wm.kappa = -1.0, "kappa");
+// The reward head's std is learned above a floor (it carries kappa into imagination).
+assert_eq(wm.config.reward_min_std, 0.1);
+assert_err(|| world_model(#{obs: "vector", obs_dim: 3, action_dim: 2, reward_min_std: 0.0}), "reward_min_std");
 
 // save / load: a fresh model with another seed becomes the same model.
 let path = `${run_dir()}/wm.ckpt`;
