@@ -115,3 +115,37 @@ fn the_default_imagination_samples_rewards_from_the_reward_head() {
         "standardised R_<H has mean {z_mean} and std {z_std}; expected about 0 and 1"
     );
 }
+
+#[test]
+fn the_reward_of_each_action_is_read_at_the_state_it_leads_to() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = small(AgentConfig {
+        horizon: 4,
+        gamma: 0.5,
+        sample_rewards: false,
+        ..AgentConfig::default()
+    });
+    let agent = Agent::new_seeded(cfg, 4).unwrap();
+    // The reward received on arriving at a state is its count k (plus a
+    // small id offset that tells the starts apart).
+    let world = Counting {
+        mean: |k, id| k + id * 0.01,
+        std: |k| k.zeros_like() + 1.0,
+    };
+    let rollout = agent.imagine(&world, &starts(3)).unwrap();
+    // a_t leads to x_{t+1} (count 1), ..., a_{t+H-1} to x_{t+H} (count H), so
+    // R_<H = sum_{k<H} gamma^k r(x_{t+k+1}) = 1 + 0.5 * 2 + 0.25 * 3 + 0.125 * 4,
+    // as Dreamer and the base code index imagined rewards. Reading r(x_t) ..
+    // r(x_{t+H-1}) instead gives 0 + 0.5 + 0.5 + 0.375.
+    let discounts = 1.0 + 0.5 + 0.25 + 0.125;
+    let expect: Vec<f64> = (0..3)
+        .map(|id| 1.0 + 0.5 * 2.0 + 0.25 * 3.0 + 0.125 * 4.0 + 0.01 * id as f64 * discounts)
+        .collect();
+    let got = values(&rollout.reward_sum);
+    for (g, e) in got.iter().zip(&expect) {
+        assert!((g - e).abs() < 1e-5, "R_<H {got:?}, expected {expect:?}");
+    }
+    // The bootstrap state is x_{t+H}: count H.
+    let last = values(&rollout.last_features.narrow(-1, 0, 1));
+    assert_eq!(last, vec![4.0; 3]);
+}

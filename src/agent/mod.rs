@@ -78,7 +78,8 @@ pub struct Imagination {
     pub first_entropy: Tensor,
     /// Entropy of pi_theta at each imagined state `[H, N * B]` (no graph).
     pub policy_entropy: Tensor,
-    /// R_<H per trajectory `[N, B]` (eq. 10).
+    /// R_<H = sum_{k<H} gamma^k r_{t+k} per trajectory `[N, B]` (eq. 10),
+    /// where r_{t+k}, the reward of action a_{t+k}, is read at x_{t+k+1}.
     pub reward_sum: Tensor,
     /// Features x_{t+H} `[N * B, F]`, trajectory-major.
     pub last_features: Tensor,
@@ -311,7 +312,9 @@ impl Agent {
     /// autograd graph: from every start state draw the first action from
     /// q_phi (or pi_theta under the posterior=policy ablation), then roll
     /// `N` trajectories of `H` steps through the world model with actions
-    /// from pi_theta, summing the rewards of the reward head.
+    /// from pi_theta, summing the rewards of the reward head at the states
+    /// x_{t+1} .. x_{t+H} that the actions lead to (sampled from it by
+    /// default, Algorithm 1).
     pub fn imagine(&self, world: &dyn LatentDynamics, starts: &Latent) -> Result<Imagination> {
         let cfg = &self.cfg;
         cfg.validate()?;
@@ -349,10 +352,14 @@ impl Agent {
 
         let mut state = starts.repeat(n);
         let mut action = first_action.repeat([n, 1]);
-        // Rewards r_{t+k} come from x_{t+k}, k < H (Algorithm 1). The reward
-        // head runs on each step's [N * B, F] features: measured faster than
-        // one pass over all H steps stacked, whose [H * N * B, 300]
-        // activations fall out of cache (and the stack is a copy).
+        // The reward of action a_{t+k} is the one received on arriving at
+        // x_{t+k+1}: the reward head is trained on rewards[t] beside obs[t],
+        // which came after actions[t - 1]. So R_<H sums r(x_{t+1}) ..
+        // r(x_{t+H}), as the base code and Dreamer index imagined rewards
+        // (the states after each action), and U_{t+H} starts where it ends.
+        // The reward head runs on each step's [N * B, F] features: measured
+        // faster than one pass over all H steps stacked, whose
+        // [H * N * B, 300] activations fall out of cache (and the stack is a copy).
         let mut reward_means = Vec::with_capacity(horizon as usize);
         let mut reward_stds = Vec::with_capacity(horizon as usize);
         let mut features = state.features();
@@ -364,13 +371,13 @@ impl Agent {
             Vec::with_capacity(horizon as usize),
         );
         for _ in 0..horizon {
+            state = world.img_step(&state, &action);
+            features = state.features();
             let (reward_mean, reward_std) = world.reward(&features);
             reward_means.push(reward_mean);
             if cfg.sample_rewards {
                 reward_stds.push(reward_std);
             }
-            state = world.img_step(&state, &action);
-            features = state.features();
             let policy = self.policy_dist(&features);
             alphas.push(policy.alpha.detach());
             betas.push(policy.beta.detach());
