@@ -87,6 +87,31 @@ pub struct Imagination {
     pub last_action: Tensor,
 }
 
+/// The terms of one behavior update (Algorithm 1), graph attached, as
+/// [`Agent::behavior_terms`] assembles them. `B` start states, `N`
+/// trajectories each.
+#[derive(Debug)]
+pub struct BehaviorTerms {
+    /// The imagination they come from.
+    pub rollout: Imagination,
+    /// p_psi(U|x_{t+H}, a_{t+H}) per trajectory `[N, B]`.
+    pub end_value: Normal,
+    /// The bootstrap `U_{t+H}` drawn from `end_value` `[N, B]` (eq. 10).
+    pub bootstrap: Tensor,
+    /// The H-step targets `U_hat = R_<H + gamma^H U_{t+H}` `[N, B]` (eq. 10).
+    pub targets: Tensor,
+    /// q(U|x_t, a_t) from the N trajectories `[B]` (eq. 12).
+    pub bootstrapped: Normal,
+    /// p_psi(U|x_t, a_t) at the start states and first actions `[B]`.
+    pub start_value: Normal,
+    /// J_U per start `[B]` (eqs. 9-10).
+    pub j_u: Tensor,
+    /// J_KL2 = KL(q || p_psi) per start `[B]` (zeros without the regularizer).
+    pub kl2: Tensor,
+    /// The posterior-and-policy loss of eq. 14 (a scalar).
+    pub policy_loss: Tensor,
+}
+
 /// How `act` picks an action from the policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ActMode {
@@ -408,11 +433,76 @@ impl Agent {
         })
     }
 
-    /// One behavior update (Algorithm 1) with any likelihood model: imagine
-    /// (see [`Agent::imagine`]), form the H-step targets and q(U|x,a), then
-    /// update posterior and policy by eq. 14 and the value distribution by
-    /// eq. 13. The world model's parameters are frozen throughout: gradients
-    /// pass through it into the actions and never reach its parameters.
+    /// The terms of one behavior update (Algorithm 1) with the current
+    /// networks, graph attached: imagine (see [`Agent::imagine`]), read the
+    /// bootstrap `U_{t+H} ~ p_psi(U|x_{t+H}, a_{t+H})`, form the H-step
+    /// targets (eq. 10) and q(U|x_t, a_t) (eq. 12), and from them J_U, J_KL2
+    /// against p_psi at the same (x_t, a_t), and the loss of eq. 14. It
+    /// draws from libtorch's generator (the caller seeds it) and updates
+    /// nothing; [`Agent::behavior_step_with`] differentiates these terms.
+    pub fn behavior_terms(
+        &self,
+        world: &dyn LatentDynamics,
+        starts: &Latent,
+        utility: &dyn LogUtility,
+    ) -> Result<BehaviorTerms> {
+        let rollout = self.imagine(world, starts)?;
+        let (gamma, horizon, n) = (self.cfg.gamma, self.cfg.horizon, self.cfg.trajectories);
+        let batch = rollout.start_features.size()[0];
+        let end = self.value_dist(&rollout.last_features, &rollout.last_action);
+        let end_value = Normal::new(end.mean.reshape([n, batch]), end.std.reshape([n, batch]));
+        let bootstrap = end_value.rsample();
+        let targets = objective::h_step_target(&rollout.reward_sum, gamma, horizon, &bootstrap); // eq. 10
+        let bootstrapped = objective::bootstrapped_return(
+            &rollout.reward_sum,
+            &end_value.mean,
+            &end_value.std,
+            gamma,
+            horizon,
+        ); // eq. 12
+        let j_u = objective::return_utility(&targets, utility)?; // eq. 9-10, J_U
+        let start_value = self.value_dist(&rollout.start_features, &rollout.first_action);
+        let kl2 = if self.cfg.regularizer {
+            objective::regularizer_kl(&bootstrapped, &start_value) // eq. 9, J_KL2
+        } else {
+            j_u.zeros_like()
+        };
+        let policy_loss = objective::policy_posterior_loss(&j_u, &rollout.kl1, &kl2); // eq. 14
+        Ok(BehaviorTerms {
+            rollout,
+            end_value,
+            bootstrap,
+            targets,
+            bootstrapped,
+            start_value,
+            j_u,
+            kl2,
+            policy_loss,
+        })
+    }
+
+    /// The value loss of eq. 13 for `terms`, averaged over start states:
+    /// p_psi at (x_t, a_t), with a_t and the target q detached so that only
+    /// psi learns, fitted in closed form to q(U|x_t, a_t) or, with
+    /// `value_loss: sample`, to the H-step targets U_hat (Algorithm 1's
+    /// "update value distribution with U_hat").
+    pub fn value_loss(&self, terms: &BehaviorTerms) -> Tensor {
+        let rollout = &terms.rollout;
+        let start_value = self.value_dist(&rollout.start_features, &rollout.first_action.detach());
+        match self.cfg.value_loss {
+            ValueLoss::ClosedForm => {
+                objective::value_cross_entropy(&terms.bootstrapped, &start_value)
+            }
+            ValueLoss::Sample => objective::value_sample_nll(&terms.targets, &start_value),
+        }
+        .mean(Kind::Float)
+    }
+
+    /// One behavior update (Algorithm 1) with any likelihood model: the
+    /// terms of [`Agent::behavior_terms`], then posterior and policy by
+    /// eq. 14 and the value distribution by eq. 13 ([`Agent::value_loss`]).
+    /// The world model's parameters are frozen throughout: gradients pass
+    /// through it into the actions and never reach its parameters.
     pub fn behavior_step_with(
         &mut self,
         world: &dyn LatentDynamics,
@@ -421,42 +511,24 @@ impl Agent {
     ) -> Result<BehaviorStats> {
         self.counters.seed_next("behavior");
         let frozen_world = FrozenParameters::new(world.parameters());
-        let rollout = self.imagine(world, starts)?;
-        let (gamma, horizon, n) = (self.cfg.gamma, self.cfg.horizon, self.cfg.trajectories);
-        let batch = rollout.start_features.size()[0];
-
         // psi is frozen for the actor's loss: gradients pass through p_psi into the actions.
         let frozen_value = FrozenParameters::new(self.value_vars.trainable_variables());
-        let end = self.value_dist(&rollout.last_features, &rollout.last_action);
-        let end = Normal::new(end.mean.reshape([n, batch]), end.std.reshape([n, batch]));
-        let targets = objective::h_step_target(&rollout.reward_sum, gamma, horizon, &end.rsample()); // eq. 10
-        let bootstrapped = objective::bootstrapped_return(
-            &rollout.reward_sum,
-            &end.mean,
-            &end.std,
-            gamma,
-            horizon,
-        ); // eq. 12
-        let j_u = objective::return_utility(&targets, utility)?; // eq. 9-10, J_U
-        let kl2 = if self.cfg.regularizer {
-            let start_value = self.value_dist(&rollout.start_features, &rollout.first_action);
-            objective::regularizer_kl(&bootstrapped, &start_value) // eq. 9, J_KL2
-        } else {
-            j_u.zeros_like()
-        };
-        let policy_loss = objective::policy_posterior_loss(&j_u, &rollout.kl1, &kl2); // eq. 14
-        let actor_grad_norm = self.actor_opt.backward_step(&policy_loss);
+        let terms = self.behavior_terms(world, starts, utility)?;
+        let actor_grad_norm = self.actor_opt.backward_step(&terms.policy_loss);
         drop(frozen_value);
         drop(frozen_world);
 
         // The value distribution fits q(U|x_t, a_t) at the action taken (eq. 13).
-        let start_value = self.value_dist(&rollout.start_features, &rollout.first_action.detach());
-        let value_loss = match self.cfg.value_loss {
-            ValueLoss::ClosedForm => objective::value_cross_entropy(&bootstrapped, &start_value),
-            ValueLoss::Sample => objective::value_sample_nll(&targets, &start_value),
-        }
-        .mean(Kind::Float);
+        let value_loss = self.value_loss(&terms);
         let value_grad_norm = self.value_opt.backward_step(&value_loss);
+        let BehaviorTerms {
+            rollout,
+            bootstrapped,
+            j_u,
+            kl2,
+            policy_loss,
+            ..
+        } = terms;
 
         let mean = |t: &Tensor| {
             t.detach()
