@@ -29,12 +29,37 @@ pub enum ObservationConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ReconstructionLoss {
-    /// `-sum (x - mu)^2`, as in the PyTorch code the paper built on (and
-    /// `ref_drive_torch.py`): the sigma-1 log-likelihood scaled by 2, no constant.
-    #[default]
+    /// `-sum (x - mu)^2`: twice the sigma-1 log-likelihood, without its
+    /// constant, which weights reconstruction double against the KL and
+    /// reward terms. The convention of the project's timing script
+    /// `ref_drive_torch.py`, not of the paper's base code.
     SquaredError,
-    /// The exact `sum log N(x; mu, 1)`.
+    /// The exact `sum log N(x; mu, 1) = -0.5 sum (x - mu)^2 - 0.5 log(2 pi)`
+    /// per dimension, as the base code (denoised_mdp's `ObservationLoss`,
+    /// `Normal(mean, 1).log_prob(x)` summed over pixels) and Dreamer score it.
+    #[default]
     NormalLogLik,
+}
+
+impl ReconstructionLoss {
+    /// Parses the script-facing names `"normal_log_lik"` and `"squared_error"`.
+    pub fn parse(name: &str) -> anyhow::Result<Self> {
+        match name {
+            "normal_log_lik" => Ok(ReconstructionLoss::NormalLogLik),
+            "squared_error" => Ok(ReconstructionLoss::SquaredError),
+            other => anyhow::bail!(
+                "world_model: `reconstruction` must be \"normal_log_lik\" or \"squared_error\", got \"{other}\""
+            ),
+        }
+    }
+
+    /// The script-facing name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ReconstructionLoss::NormalLogLik => "normal_log_lik",
+            ReconstructionLoss::SquaredError => "squared_error",
+        }
+    }
 }
 
 /// Every size and hyperparameter of [`crate::world_model::WorldModel`].
@@ -57,7 +82,19 @@ pub struct WorldModelConfig {
     pub reward_mlp: MlpConfig,
     /// Free nats: the mean KL is clamped below at this value (3).
     pub free_nats: f64,
-    /// Std kappa of the Normal noise added to the reward targets (0 dense, 0.3 sparse).
+    /// Floor of the reward head's learned std (0.1; its softplus output is
+    /// added to it). The std is learned, not fixed at 1 as in the base code,
+    /// because kappa reaches imagination through it: trained on targets with
+    /// N(0, kappa^2) noise it grows to about sqrt(error^2 + kappa^2), and the
+    /// imagined rewards are drawn with it (Algorithm 1). With a fixed std the
+    /// noise would leave the head unchanged, and sampling would add std-1
+    /// noise to every task, dense ones included. On a task the model fits
+    /// well, a kappa at or below this floor (walker-stand's 0.1) changes the
+    /// imagined noise little.
+    pub reward_min_std: f64,
+    /// Std kappa of the Normal noise added to the reward targets (App. B.1).
+    /// `train::config` takes Table 2's value for the task unless given:
+    /// see `crate::env::dmc::sparsity::table2_kappa`.
     pub reward_noise: f64,
     /// Scoring of the reconstruction term.
     pub reconstruction: ReconstructionLoss,
@@ -75,6 +112,7 @@ impl Default for WorldModelConfig {
             hidden: 200,
             min_std: 0.1,
             reward_mlp: MlpConfig::default(),
+            reward_min_std: 0.1,
             free_nats: 3.0,
             reward_noise: 0.0,
             reconstruction: ReconstructionLoss::default(),
@@ -118,6 +156,10 @@ impl WorldModelConfig {
         anyhow::ensure!(
             self.min_std >= 0.0,
             "world model config: 'min_std' must be >= 0"
+        );
+        anyhow::ensure!(
+            self.reward_min_std > 0.0,
+            "world model config: 'reward_min_std' must be > 0"
         );
         anyhow::ensure!(
             self.reward_noise >= 0.0,
