@@ -225,7 +225,7 @@ fn a_local_sweep_runs_skips_and_reports() {
         md.contains("| task | agent.branching=true | agent.branching=false |"),
         "{md}"
     );
-    assert!(md.contains("2 seeds per cell"), "{md}");
+    assert!(md.contains("2 runs per cell"), "{md}");
     for row in [
         "| cartpole-balance | ",
         "| pendulum-swingup | ",
@@ -424,6 +424,21 @@ fn ctrl_c_saves_every_run_and_a_rerun_resumes_them_bitwise() {
         .unwrap();
     let cells: Vec<&str> = row.split('|').map(str::trim).collect();
     assert_eq!(cells[2], cells[3], "{row}");
+    // LABEL=DIR: folders of one label are one method (2 runs per task here).
+    let merged = drive(
+        &dir,
+        &[
+            "report".into(),
+            format!("both={}", sweep.display()),
+            format!("both={}", dir.join("refs").display()),
+            "--out".into(),
+            dir.join("merged").display().to_string(),
+        ],
+    );
+    let md = text(&merged.stdout);
+    assert!(merged.status.success(), "{}", text(&merged.stderr));
+    assert!(md.contains("| task | both |"), "{md}");
+    assert!(md.contains("2 runs per cell"), "{md}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -39,7 +39,8 @@ venv="$cache/$key"
 say() { printf '[setup] %s\n' "$*" >&2; }
 
 # 1. Debian packages: headless EGL rendering (Mesa on llvmpipe), python3-venv
-#    for the wheel cache, fontconfig/freetype headers and a font for the plots.
+#    for the wheel cache, fontconfig/freetype headers and a font for the plots,
+#    Slurm and munge for the cluster test.
 need_apt=()
 egl_ok=1
 for lib in libEGL.so.1 libEGL_mesa.so.0; do
@@ -51,12 +52,23 @@ python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || need_apt+=(python3-venv)
 command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
 pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig1-dev libfreetype-dev)
 ls /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf >/dev/null 2>&1 || need_apt+=(fonts-dejavu-core)
-if [ ${#need_apt[@]} -gt 0 ]; then
+# Slurm and munge: tests/slurm.rs runs `drive sweep --slurm` on a private
+# one-node cluster (the daemons live in /usr/sbin).
+have() { command -v "$1" >/dev/null 2>&1 || [ -x "/usr/sbin/$1" ]; }
+need_slurm=()
+for tool in munged slurmctld slurmd sbatch squeue scontrol; do
+  have "$tool" || need_slurm=(slurm-wlm munge)
+done
+if [ ${#need_apt[@]} -gt 0 ] || [ ${#need_slurm[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    say "installing ${need_apt[*]}"
-    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
+    # Other processes may hold the apt lock for a while: wait for it.
+    apt_get() { DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 "$@"; }
+    say "installing ${need_apt[*]} ${need_slurm[*]}"
+    apt_get update -qq >/dev/null
+    [ ${#need_apt[@]} -eq 0 ] || apt_get install -y -qq "${need_apt[@]}" >/dev/null
+    [ ${#need_slurm[@]} -eq 0 ] || apt_get install -y -qq --no-install-recommends "${need_slurm[@]}" >/dev/null
   else
-    say "missing Debian packages; run: sudo apt-get install ${need_apt[*]}"
+    say "missing Debian packages; run: sudo apt-get install ${need_apt[*]} ${need_slurm[*]}"
     exit 1
   fi
 fi

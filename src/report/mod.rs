@@ -104,40 +104,73 @@ fn run_folders(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(found)
 }
 
+/// A folder of runs and the method it stands for.
+struct Source {
+    label: String,
+    dir: PathBuf,
+}
+
+/// `DIR` (its folder name is the method) or `LABEL=DIR` (folders with one
+/// label are one method, e.g. a Table-1 column made of several sweeps).
+fn sources(dirs: &[PathBuf]) -> Result<Vec<Source>> {
+    let mut out: Vec<(Option<String>, PathBuf)> = Vec::new();
+    for d in dirs {
+        let text = d.to_string_lossy();
+        let labelled = match text.split_once('=') {
+            Some((label, dir)) if !d.exists() && !label.is_empty() && !label.contains('/') => {
+                Some((label.to_string(), PathBuf::from(dir)))
+            }
+            _ => None,
+        };
+        out.push(match labelled {
+            Some((label, dir)) => (Some(label), dir),
+            None => (None, d.clone()),
+        });
+    }
+    let name = |d: &Path| {
+        d.canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| d.display().to_string())
+    };
+    let names: Vec<String> = out.iter().map(|(_, d)| name(d)).collect();
+    let mut seen = std::collections::BTreeSet::new();
+    let mut sources = Vec::new();
+    for ((label, dir), n) in out.into_iter().zip(&names) {
+        ensure!(dir.is_dir(), "{}: no such folder", dir.display());
+        ensure!(
+            seen.insert(dir.canonicalize()?),
+            "{} is given twice",
+            dir.display()
+        );
+        // Two unlabelled folders of one name (runs/a/x, runs/b/x) go by their paths.
+        let label = label.unwrap_or_else(|| {
+            if names.iter().filter(|m| *m == n).count() > 1 {
+                dir.display().to_string()
+            } else {
+                n.clone()
+            }
+        });
+        sources.push(Source { label, dir });
+    }
+    Ok(sources)
+}
+
 /// Reads every run under `opts.dirs`, each labelled with its task and method.
 pub fn load_runs(opts: &ReportOptions) -> Result<Vec<RunData>> {
     ensure!(
         !opts.dirs.is_empty(),
         "drive report: give at least one folder"
     );
-    let mut labels: Vec<String> = opts
-        .dirs
+    let sources = sources(&opts.dirs)?;
+    let several = sources
         .iter()
-        .map(|d| {
-            d.canonicalize()
-                .ok()
-                .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-                .unwrap_or_else(|| d.display().to_string())
-        })
-        .collect();
-    // Two folders of one name (runs/a/x, runs/b/x) go by their paths.
-    let names = labels.clone();
-    for (label, dir) in labels.iter_mut().zip(&opts.dirs) {
-        if names.iter().filter(|n| *n == label).count() > 1 {
-            *label = dir.display().to_string();
-        }
-    }
-    let mut seen = std::collections::BTreeSet::new();
-    for (label, dir) in labels.iter().zip(&opts.dirs) {
-        ensure!(
-            seen.insert(label.clone()),
-            "{} is given twice",
-            dir.display()
-        );
-    }
+        .map(|s| &s.label)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len()
+        > 1;
     let mut runs = Vec::new();
-    for (dir, label) in opts.dirs.iter().zip(&labels) {
-        ensure!(dir.is_dir(), "{}: no such folder", dir.display());
+    for Source { label, dir } in &sources {
         let folders = run_folders(dir)?;
         ensure!(
             !folders.is_empty(),
@@ -159,7 +192,7 @@ pub fn load_runs(opts: &ReportOptions) -> Result<Vec<RunData>> {
                     opts.task_key
                 )
             })?;
-            let mut method = if opts.dirs.len() > 1 || opts.by.is_none() {
+            let mut method = if several || opts.by.is_none() {
                 label.clone()
             } else {
                 String::new()
@@ -223,10 +256,10 @@ fn fmt_estimate(e: &Estimate) -> String {
 /// Builds the report of `opts` and writes its files.
 pub fn run(opts: &ReportOptions) -> Result<ReportOutput> {
     let runs = load_runs(opts)?;
-    let out_dir = opts
-        .out
-        .clone()
-        .unwrap_or_else(|| opts.dirs[0].join("report"));
+    let out_dir = match &opts.out {
+        Some(d) => d.clone(),
+        None => sources(&opts.dirs)?[0].dir.join("report"),
+    };
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let mut tasks = ordered(runs.iter().map(|r| &r.task));
     tasks.sort();
@@ -312,15 +345,15 @@ pub fn run(opts: &ReportOptions) -> Result<ReportOutput> {
     let same_n = counts.windows(2).all(|w| w[0] == w[1]);
     writeln!(
         md,
-        "`{metric}` {where_}: mean over seeds [95% bootstrap CI]{}.",
+        "`{metric}` {where_}: mean over runs (seeds) [95% bootstrap CI]{}.",
         if same_n && !counts.is_empty() {
             format!(
-                ", {} seed{} per cell",
+                ", {} run{} per cell",
                 counts[0],
                 if counts[0] == 1 { "" } else { "s" }
             )
         } else {
-            ", (n) seeds per cell".to_string()
+            ", (n) runs per cell".to_string()
         }
     )?;
     writeln!(md)?;

@@ -42,6 +42,10 @@ assert(rb2.len == 8, `${rb2}`);
 assert_eq(rb2.sample_windows(5, 3).map(|w| w.start), rb.sample_windows(5, 3).map(|w| w.start));
 assert(again.metrics().len() == 1, "metrics cut back to the checkpoint");
 assert(open_checkpoint(dir).sequence == 0, "a run folder opens at its newest checkpoint");
+// A run whose training completed marks its folder done (what drive sweep reads).
+let done = again.mark_done(#{ env_steps: 10, steps: 500 });
+assert(done.ends_with("/done.json"), done);
+assert_err(|| again.mark_done(#{ env_steps: 0.0 / 0.0 }), "`env_steps` is NaN");
 
 // A savable RNG.
 let g = rng(42);
