@@ -357,6 +357,28 @@ fn a_sweep_on_slurm_survives_requeue_and_the_time_limit() {
     assert!(script.contains("#SBATCH --signal=B:USR1@60"), "{script}");
     assert!(script.contains("#SBATCH --requeue"), "{script}");
 
+    // While the array is queued or running: a second submission leaves its
+    // runs to it, and a local sweep of the same runs refuses to start.
+    let again = drive(&cluster, &work, &sweep_args());
+    let stdout = text(&again.stdout);
+    assert!(again.status.success(), "{stdout}\n{}", text(&again.stderr));
+    assert!(
+        stdout.contains("still queued or running on Slurm, left to their jobs"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("submitted"), "{stdout}");
+    let mut local = sweep_args();
+    local.retain(|a| a != "--slurm");
+    let t = local.iter().position(|a| a == "--time").unwrap();
+    local.drain(t..t + 2);
+    let out = drive(&cluster, &work, &local);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("has runs queued or running on Slurm"),
+        "{stderr}"
+    );
+
     // Run 1: requeued mid-way, as a preemption would be. Slurm sends SIGTERM
     // to every process of the job; the run saves and stops.
     let stop_midway = |i: usize, what: &str, how: &dyn Fn(&str)| {
@@ -372,16 +394,24 @@ fn a_sweep_on_slurm_survives_requeue_and_the_time_limit() {
             "run {i} finished before it could be {what}"
         );
         how(&task);
-        // A requeued task waits (BeginTime) before it may start again; let it go now.
-        wait_for(&format!("{task} to be pending again"), 60, || {
-            cluster.task_state(&task) == "PENDING"
+        // A requeued task waits (BeginTime, two minutes here) before it may
+        // start again; let it go now. (Should it have restarted already, fine.)
+        let restarted = || {
+            std::fs::read_to_string(sweep.join(format!("slurm/{task}.out")))
+                .unwrap_or_default()
+                .contains(", restart 1: ")
+        };
+        wait_for(&format!("{task} to be requeued"), 60, || {
+            cluster.task_state(&task) == "PENDING" || restarted()
         })
         .unwrap_or_else(|e| panic!("{e}: {}", cluster.task_state(&task)));
-        let up = cluster.run(
-            "scontrol",
-            &["update", &format!("JobId={task}"), "StartTime=now"],
-        );
-        assert!(up.status.success(), "{}", text(&up.stderr));
+        if !restarted() {
+            let up = cluster.run(
+                "scontrol",
+                &["update", &format!("JobId={task}"), "StartTime=now"],
+            );
+            assert!(up.status.success() || restarted(), "{}", text(&up.stderr));
+        }
     };
     stop_midway(1, "requeued", &|task| {
         let r = cluster.run("scontrol", &["requeue", task]);

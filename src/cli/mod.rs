@@ -187,7 +187,8 @@ pub struct SweepArgs {
 /// `drive report DIR...`.
 #[derive(Args, Debug, Clone)]
 pub struct ReportArgs {
-    /// Sweep folders (or any folders holding run folders); several go side by side.
+    /// Sweep folders (or any folders holding run folders), side by side as methods;
+    /// LABEL=DIR names a folder's method (folders of one label are one method).
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
     /// The env step of the table's eval return (default: each run's last eval).

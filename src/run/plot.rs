@@ -41,19 +41,14 @@ pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 pub(crate) fn tick(v: f64) -> String {
     // No "-0" for a tiny negative at the origin.
     let v = if v.abs() < 1e-9 { 0.0 } else { v };
+    // Trailing zeros go before the suffix: `10k`, not `10.00k`.
+    let short = |s: String| s.trim_end_matches('0').trim_end_matches('.').to_string();
     if v.abs() >= 1e6 {
-        format!("{:.3}M", v / 1e6)
-            .trim_end_matches('0')
-            .trim_end_matches('.')
-            .to_string()
+        format!("{}M", short(format!("{:.3}", v / 1e6)))
     } else if v.abs() >= 1e4 {
-        format!("{:.2}k", v / 1e3)
-            .trim_end_matches('0')
-            .trim_end_matches('.')
-            .to_string()
+        format!("{}k", short(format!("{:.2}", v / 1e3)))
     } else {
-        let s = format!("{v:.3}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
+        short(format!("{v:.3}"))
     }
 }
 

@@ -276,3 +276,14 @@ fn done_marks_a_finished_run_until_it_is_reopened() {
     assert!(err.contains("done.json"), "{err}");
     let _ = fs::remove_dir_all(dir.parent().unwrap());
 }
+
+#[test]
+fn axis_ticks_are_short() {
+    use super::plot::tick;
+    assert_eq!(tick(10_000.0), "10k");
+    assert_eq!(tick(15_500.0), "15.5k");
+    assert_eq!(tick(2_000_000.0), "2M");
+    assert_eq!(tick(0.25), "0.25");
+    assert_eq!(tick(-1e-17), "0");
+    assert_eq!(tick(300.0), "300");
+}

@@ -11,7 +11,7 @@
 use super::manifest::{folder_state, RunState, SweepLock};
 use super::{last_eval, run_args, run_command, shell_line, Sweep};
 use crate::runtime::{last_signal, signal_count, signal_name};
-use anyhow::{Context as _, Result};
+use anyhow::{bail, Context as _, Result};
 use std::collections::VecDeque;
 use std::io::Write as _;
 use std::os::unix::process::CommandExt as _;
@@ -78,6 +78,26 @@ pub fn run(sweep: &mut Sweep, opts: LocalOptions) -> Result<i32> {
     std::fs::create_dir_all(&sweep.dir)
         .with_context(|| format!("creating {}", sweep.dir.display()))?;
     let _lock = SweepLock::take(&sweep.dir)?;
+    // Never two processes on one run folder: not while Slurm has its runs.
+    if !sweep.manifest.slurm.is_empty() {
+        match super::slurm::active_tasks(&sweep.manifest) {
+            Ok(active) if !active.is_empty() => {
+                let list: Vec<String> = active
+                    .iter()
+                    .map(|(i, what)| format!("{} ({what})", sweep.manifest.runs[*i].dir))
+                    .collect();
+                bail!(
+                    "sweep {} has runs queued or running on Slurm: {}; wait for them or scancel them before running it here",
+                    sweep.manifest.name,
+                    list.join(", ")
+                );
+            }
+            Ok(_) => {}
+            Err(e) => eprintln!(
+                "drive sweep: warning: cannot ask Slurm about this sweep's jobs ({e:#}); make sure none is running"
+            ),
+        }
+    }
     sweep.materialize()?;
     crate::runtime::install_interrupt_handler();
     crate::runtime::set_supervising(true);

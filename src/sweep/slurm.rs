@@ -185,11 +185,47 @@ pub fn check_running() -> Result<()> {
     Ok(())
 }
 
+/// The run indices that earlier submissions of `m` still have queued or
+/// running (squeue); empty when nothing was submitted.
+pub fn active_tasks(m: &Manifest) -> Result<BTreeMap<usize, String>> {
+    let mut active = BTreeMap::new();
+    if m.slurm.is_empty() {
+        return Ok(active);
+    }
+    let ids: Vec<&str> = m.slurm.iter().map(|s| s.job_id.as_str()).collect();
+    let out = tool("squeue", &["-h", "-r", "-j", &ids.join(","), "-o", "%i|%T"])?;
+    for line in out.lines() {
+        if let Some((job, state)) = line.trim().split_once('|') {
+            if let Some(i) = task_of(job) {
+                active.insert(i, format!("{state} as {job}"));
+            }
+        }
+    }
+    Ok(active)
+}
+
 /// Submits the unfinished runs of `sweep` as one job array; with `dry_run`
-/// prints the script and writes nothing. Returns the exit status.
+/// prints the script and writes nothing. Runs that an earlier submission
+/// still has queued or running are left to it. Returns the exit status.
 pub fn submit(sweep: &mut Sweep, opts: &SlurmOptions, dry_run: bool) -> Result<i32> {
     let exe = std::env::current_exe().context("finding the drive binary")?;
-    let tasks = sweep.unfinished()?;
+    let mut tasks = sweep.unfinished()?;
+    if !dry_run && !tasks.is_empty() {
+        check_running()?;
+        let active = active_tasks(&sweep.manifest)?;
+        if !active.is_empty() {
+            println!(
+                "sweep {}: {} run(s) still queued or running on Slurm, left to their jobs: {}",
+                sweep.manifest.name,
+                active.len(),
+                array_ranges(&active.keys().copied().collect::<Vec<_>>())
+            );
+            tasks.retain(|i| !active.contains_key(i));
+            if tasks.is_empty() {
+                return Ok(0);
+            }
+        }
+    }
     if tasks.is_empty() {
         println!(
             "sweep {}: all {} runs are finished; nothing to submit",
@@ -203,7 +239,6 @@ pub fn submit(sweep: &mut Sweep, opts: &SlurmOptions, dry_run: bool) -> Result<i
         print!("{text}");
         return Ok(0);
     }
-    check_running()?;
     std::fs::create_dir_all(sweep.dir.join("slurm"))
         .with_context(|| format!("creating {}", sweep.dir.join("slurm").display()))?;
     let _lock = SweepLock::take(&sweep.dir)?;
