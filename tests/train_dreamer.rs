@@ -7,14 +7,7 @@
 mod train;
 
 use serde_json::Value;
-use train::{metrics, repo, reproducible, run_with, scratch, tiny_with};
-
-fn kind<'a>(
-    records: &'a [serde_json::Map<String, Value>],
-    k: &str,
-) -> Vec<&'a serde_json::Map<String, Value>> {
-    records.iter().filter(|r| r["kind"] == k).collect()
-}
+use train::{kind, metrics, repo, reproducible, run_with, scratch, tiny_with};
 
 #[test]
 fn dreamer_control_trains_and_resumes_bitwise() {

@@ -5,14 +5,7 @@
 mod train;
 
 use serde_json::Value;
-use train::{metrics, repo, run_with, scratch, tiny_with};
-
-fn kind<'a>(
-    records: &'a [serde_json::Map<String, Value>],
-    k: &str,
-) -> Vec<&'a serde_json::Map<String, Value>> {
-    records.iter().filter(|r| r["kind"] == k).collect()
-}
+use train::{kind, metrics, repo, run_with, scratch, tiny_with};
 
 #[test]
 fn tiny_end_to_end_run_through_the_stdlib_loop_and_set_overrides() {

@@ -58,6 +58,14 @@ pub fn metrics(run_dir: &Path) -> Vec<serde_json::Map<String, serde_json::Value>
     drive::run::read_metrics(&run_dir.join("metrics.jsonl")).unwrap()
 }
 
+/// The records of `kind` `k` (e.g. "train", "eval") of a metrics file.
+pub fn kind<'a>(
+    records: &'a [serde_json::Map<String, serde_json::Value>],
+    k: &str,
+) -> Vec<&'a serde_json::Map<String, serde_json::Value>> {
+    records.iter().filter(|r| r["kind"] == k).collect()
+}
+
 /// The records without the keys that measure time or memory (those differ
 /// between two runs of the same settings; everything else must not).
 pub fn reproducible(
