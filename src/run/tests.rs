@@ -329,3 +329,43 @@ fn disk_replay_checkpoints_are_independent_of_the_store_and_repaired_from_it() {
     );
     let _ = fs::remove_dir_all(root.parent().unwrap());
 }
+
+#[test]
+fn done_marks_a_finished_run_until_it_is_reopened() {
+    let dir = tempdir("done").join("run");
+    let settings = json!({ "task": "walker-walk", "steps": 1000 });
+    let mut run = RunDir::open(&dir, &settings, &json!({})).unwrap();
+    assert_eq!(read_done(&dir).unwrap(), None);
+    let path = run
+        .mark_done(&json!({ "env_steps": 1000, "steps": 1000 }))
+        .unwrap();
+    assert_eq!(path, dir.join(DONE_FILE));
+    assert_eq!(read_done(&dir).unwrap().unwrap()["env_steps"], 1000);
+    assert!(run.mark_done(&json!(3)).is_err());
+    // No temporary file is left beside it.
+    let names: Vec<String> = fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+    drop(run);
+    // Reopened (to train on), the folder is unfinished again.
+    let longer = json!({ "task": "walker-walk", "steps": 2000 });
+    let _run = RunDir::open(&dir, &longer, &json!({})).unwrap();
+    assert_eq!(read_done(&dir).unwrap(), None);
+    fs::write(dir.join(DONE_FILE), b"{not json").unwrap();
+    let err = read_done(&dir).unwrap_err().to_string();
+    assert!(err.contains("done.json"), "{err}");
+    let _ = fs::remove_dir_all(dir.parent().unwrap());
+}
+
+#[test]
+fn axis_ticks_are_short() {
+    use super::plot::tick;
+    assert_eq!(tick(10_000.0), "10k");
+    assert_eq!(tick(15_500.0), "15.5k");
+    assert_eq!(tick(2_000_000.0), "2M");
+    assert_eq!(tick(0.25), "0.25");
+    assert_eq!(tick(-1e-17), "0");
+    assert_eq!(tick(300.0), "300");
+}

@@ -12,6 +12,7 @@ pub mod progress;
 pub mod replay_api;
 pub mod run_api;
 pub mod sizes;
+pub mod sweep_api;
 pub mod tensor;
 pub mod testing;
 pub mod utility_api;
@@ -29,4 +30,5 @@ pub fn register_all(engine: &mut rhai::Engine) {
     world_model_api::register(engine);
     agent_api::register(engine);
     bandit_api::register(engine);
+    sweep_api::register(engine);
 }

@@ -418,6 +418,24 @@ pub mod run_module {
             .map_err(ctx_err("run.log"))
     }
 
+    /// Marks the run finished: writes `done.json` (atomically) holding `record`, a map of
+    /// plain values. `drive sweep` skips a finished run; reopening the folder with `open_run`
+    /// removes the mark. Call it only when training completed, not after an interrupt.
+    #[rhai_fn(return_raw, pure)]
+    pub fn mark_done(run: &mut Run, record: Map) -> ApiResult<String> {
+        let value = to_json(&Dynamic::from_map(record), "").map_err(|e| {
+            err(format!(
+                "run.mark_done: {}",
+                crate::script::testing::bare_message(&e)
+            ))
+        })?;
+        run.0
+            .borrow_mut()
+            .mark_done(&value)
+            .map(|p| p.display().to_string())
+            .map_err(ctx_err("run.mark_done"))
+    }
+
     /// Every record of `metrics.jsonl` so far, as maps.
     #[rhai_fn(return_raw, pure)]
     pub fn metrics(run: &mut Run) -> ApiResult<Array> {
@@ -725,6 +743,23 @@ pub mod run_module {
         crate::script::permissions::check_write("plot_return_dist", Path::new(out))?;
         plot::plot_return_dist(Path::new(out), &mu, &sigma, title)
             .map_err(ctx_err("plot_return_dist"))
+    }
+    /// A PNG figure of line panels from plain numbers (the figure scripts use it):
+    /// `#{title, columns, panels: [#{title, x_label, y_label, series: [#{name, x: [..], y: [..],
+    /// lo: [..], hi: [..], points: false}]}]}`. `lo`/`hi` shade a band (a confidence interval)
+    /// and are optional, as are the titles, labels, `columns` (1) and `points` (a scatter).
+    #[rhai_fn(return_raw)]
+    pub fn plot_figure(out: &str, figure: Map) -> ApiResult<()> {
+        let fig: crate::run::figure::Figure = rhai::serde::from_dynamic(&Dynamic::from_map(figure))
+            .map_err(|e| err(format!("plot_figure: {e}")))?;
+        crate::script::permissions::check_write("plot_figure", Path::new(out))?;
+        crate::run::figure::plot_figure(Path::new(out), &fig).map_err(ctx_err("plot_figure"))
+    }
+    /// Writes `text` to the file `path` atomically (e.g. a Markdown or CSV table of results).
+    #[rhai_fn(return_raw)]
+    pub fn write_text(path: &str, text: &str) -> ApiResult<()> {
+        crate::script::permissions::check_write("write_text", Path::new(path))?;
+        crate::run::write_text(Path::new(path), text).map_err(ctx_err("write_text"))
     }
     /// A terminal histogram of a return distribution `#{mean, std}`: the density of the
     /// mixture of the states' Normals in `bins` rows.

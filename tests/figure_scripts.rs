@@ -1,0 +1,200 @@
+//! The paper's figure scripts (`scripts/fig*.rhai`) end to end at tiny
+//! sizes: each trains, writes its PNG and its table into the run folder,
+//! and records the numbers the figure shows.
+
+mod train;
+
+use serde_json::Value;
+use train::{metrics, repo, run_with, scratch, tiny_with};
+
+#[test]
+fn fig2_records_the_criterion_analysis_after_every_phase_and_draws_it() {
+    let dir = scratch("fig2");
+    let run = dir.join("run");
+    let settings = tiny_with(&["bin=8", "samples=200"]);
+    let _ = run_with(&repo().join("scripts/fig2_criterion.rhai"), &settings, &run).unwrap();
+    let records = metrics(&run);
+    let trains = records.iter().filter(|r| r["kind"] == "train").count();
+    let analyses: Vec<_> = records
+        .iter()
+        .filter(|r| r["kind"] == "criterion")
+        .collect();
+    assert!(trains > 0);
+    assert_eq!(analyses.len(), trains, "one analysis per training phase");
+    for a in &analyses {
+        // batch 4 x length 8 start states, in bins of 8: 4 bins.
+        let crit = a["criterion"].as_array().unwrap();
+        let mean = a["transformed_mean"].as_array().unwrap();
+        assert_eq!(crit.len(), 32);
+        assert_eq!(mean.len(), 32);
+        let mean: Vec<f64> = mean.iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!(
+            mean.windows(2).all(|w| w[0] <= w[1]),
+            "sorted by the transformed mean"
+        );
+        // Normalised by exp U_max: the best criterion is exactly 1.
+        let top = crit.iter().map(|v| v.as_f64().unwrap()).fold(0.0, f64::max);
+        assert!((top - 1.0).abs() < 1e-9, "{top}");
+        for key in ["r_std_criterion", "r_std_mean"] {
+            if let Some(r) = a[key].as_f64() {
+                assert!((-1.0..=1.0).contains(&r), "{key} = {r}");
+            } else {
+                assert_eq!(a[key], Value::Null, "{key}");
+            }
+        }
+    }
+    assert!(
+        std::fs::metadata(run.join("fig2_criterion.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+    let table = std::fs::read_to_string(run.join("fig2_criterion.md")).unwrap();
+    assert_eq!(
+        table
+            .lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| env"))
+            .count(),
+        trains
+    );
+}
+
+#[test]
+fn fig2_refuses_an_unknown_preset() {
+    let dir = scratch("fig2-preset");
+    let e = run_with(
+        &repo().join("scripts/fig2_criterion.rhai"),
+        &tiny_with(&["preset=huge"]),
+        &dir.join("run"),
+    )
+    .unwrap_err();
+    assert!(e.contains("unknown preset 'huge'"), "{e}");
+}
+
+/// Runs a figure script through the `drive` binary (its sweeps start
+/// `drive run` children of that same binary) with tiny training settings.
+fn run_figure(script: &str, run: &std::path::Path, drop: &[&str]) -> String {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_drive"));
+    cmd.arg("run")
+        .arg(repo().join("scripts").join(script))
+        .arg("--run-dir")
+        .arg(run)
+        .arg("--device")
+        .arg("cpu");
+    for item in tiny_with(&[]) {
+        if !drop.iter().any(|d| item.starts_with(&format!("{d}="))) {
+            cmd.arg("--set").arg(item);
+        }
+    }
+    let out = cmd.output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{script} failed:\n{text}");
+    text
+}
+
+/// The final eval return of every run folder under `dir` (found by `done.json`).
+fn finished_runs(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        if d.join("done.json").is_file() {
+            out.push(d);
+            continue;
+        }
+        if let Ok(entries) = std::fs::read_dir(&d) {
+            stack.extend(
+                entries
+                    .filter_map(|e| e.ok())
+                    .map(|e| e.path())
+                    .filter(|p| p.is_dir()),
+            );
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
+    let dir = scratch("fig4");
+    let run = dir.join("run");
+    run_figure("fig4_ablations.rhai", &run, &[]);
+    // (a) 3 variants x 1 task x 2 seeds, (b) N = 3 x 2 seeds (N = 1 is (a)'s DRIVE).
+    let runs = finished_runs(&run);
+    assert_eq!(runs.len(), 8, "{runs:?}");
+    let configs: Vec<serde_json::Value> = runs
+        .iter()
+        .map(|r| serde_json::from_slice(&std::fs::read(r.join("config.json")).unwrap()).unwrap())
+        .collect();
+    let count = |f: &dyn Fn(&Value) -> bool| configs.iter().filter(|c| f(&c["settings"])).count();
+    assert_eq!(count(&|s| s["agent"]["branching"] == false), 2);
+    assert_eq!(count(&|s| s["agent"]["regularizer"] == false), 2);
+    assert_eq!(count(&|s| s["agent"]["n"] == 3), 2);
+    // The tiny settings reached every run.
+    assert_eq!(count(&|s| s["steps"] == 400), 8);
+    let table = std::fs::read_to_string(run.join("fig4_ablations.md")).unwrap();
+    for row in [
+        "| DRIVE |",
+        "| posterior = policy |",
+        "| no regularizer |",
+        "| 1 |",
+        "| 3 |",
+    ] {
+        assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    assert!(
+        std::fs::metadata(run.join("fig4_ablations.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+    // A rerun starts nothing: every run is finished.
+    let again = run_figure("fig4_ablations.rhai", &run, &[]);
+    assert!(!again.contains("] started"), "{again}");
+    assert!(again.contains("2 runs, 2 finished, 0 to run"), "{again}");
+    assert_eq!(
+        std::fs::read_to_string(run.join("fig4_ablations.md")).unwrap(),
+        table
+    );
+}
+
+#[test]
+fn fig5_compares_drive_with_the_dreamer_control_and_the_horizon() {
+    let dir = scratch("fig5");
+    let run = dir.join("run");
+    // The default horizon, so that (b)'s H = 15 reuses (a)'s DRIVE runs.
+    run_figure("fig5_entropy.rhai", &run, &["agent.horizon"]);
+    // (a) DRIVE and Dreamer x 2 seeds, (b) H = 5 and 30 x 2 seeds (H = 15 is (a)'s DRIVE).
+    let runs = finished_runs(&run);
+    assert_eq!(runs.len(), 8, "{runs:?}");
+    let table = std::fs::read_to_string(run.join("fig5_entropy.md")).unwrap();
+    for row in [
+        "| DRIVE |",
+        "| Dreamer (control) |",
+        "| 5 |",
+        "| 15 |",
+        "| 30 |",
+    ] {
+        assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    // Both methods log the policy entropy every phase, and it is a number in the table.
+    let dreamer_row = table.lines().find(|l| l.starts_with("| Dreamer")).unwrap();
+    let entropy: f64 = dreamer_row
+        .trim_end_matches(" |")
+        .rsplit("| ")
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(entropy.is_finite());
+    assert!(
+        std::fs::metadata(run.join("fig5_entropy.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+}
