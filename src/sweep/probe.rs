@@ -31,6 +31,8 @@ pub fn check_settings(script: &Path, settings: &[String], seed: u64, what: &str)
             script_stem: Some("probe".into()),
             output: Output::Capture(Default::default()),
             stdlib_dir: None,
+            // It stops at run_dir(), before any file is written.
+            permissions: None,
         });
         rt.context().start_probe();
         let ast = rt.compile_file(&file).map_err(|e| e.to_string())?;
