@@ -320,6 +320,11 @@ private fn fresh_counters(cfg) {
 /// Writes a checkpoint of everything: models with their optimisers and
 /// step counters, the replay buffer, the RNG state and the counters.
 fn save_checkpoint() {
+    // Nothing happened since the last checkpoint (or the one resumed from):
+    // writing the same step again would only prune an older, distinct one.
+    let mark = [this.c.env_steps, this.c.updates, this.c.episodes, this.c.evals];
+    if this.saved == mark { return (); }
+    this.saved = mark;
     this.c.rng_state = this.rng.state;
     this.c.wall_s = this.wall_before + this.started.elapsed;
     let w = this.run.begin_checkpoint(#{
@@ -360,6 +365,7 @@ fn restore(ck) {
     this.ag.load(ck.file("agent.ckpt"));
     this.rb = if this.cfg.replay_disk { ck.replay(this.run.path + "/replay") } else { ck.replay() };
     this.c = c;
+    this.saved = [c.env_steps, c.updates, c.episodes, c.evals];
     this.rng.set_state(this.c.rng_state);
     this.wall_before = this.c.wall_s;
     info(`resuming ${this.run.path} from ${ck.path}: ${this.c.env_steps} env steps, ${this.c.updates} updates`);
@@ -710,7 +716,7 @@ fn run(cfg) {
     check_schedule(cfg);
     handle_interrupts(true);
     if cfg.threads > 0 { set_torch_threads(cfg.threads); }
-    let s = #{ cfg: cfg, spi: (), pace: (), updating: (), wall_before: 0.0, started: timestamp() };
+    let s = #{ cfg: cfg, spi: (), pace: (), updating: (), wall_before: 0.0, started: timestamp(), saved: () };
     s.run = open_run(run_dir(), resolved(cfg));
     s.env = make_env(cfg);
     s.eval_env = make_env(cfg);

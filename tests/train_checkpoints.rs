@@ -260,3 +260,76 @@ fn failed_loads_leave_the_models_untouched() {
     ag.load(&dir.join("ag.ckpt")).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run killed (kill -9) before its first checkpoint leaves records, the
+/// last one perhaps half written. Run again, it starts over: its records
+/// are those of an uninterrupted run, once, with no partial line.
+#[test]
+fn a_run_killed_before_its_first_checkpoint_starts_over_with_clean_records() {
+    let dir = scratch("killed-early");
+    let quick = loop_script(&dir);
+    let settings = tiny_with(&[]);
+    let reference = dir.join("reference");
+    let _ = run_with(&quick, &settings, &reference).unwrap();
+    let want = reproducible(&metrics(&reference));
+
+    // What a kill before the first checkpoint leaves: the folder, some
+    // records, a cut-off line, no checkpoint.
+    let run = dir.join("killed");
+    copy_dir(&reference, &run);
+    for ck in checkpoints(&run) {
+        std::fs::remove_dir_all(ck).unwrap();
+    }
+    let lines = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+    let mut kept: String = lines.lines().take(3).map(|l| format!("{l}\n")).collect();
+    kept.push_str("{\"kind\":\"train\",\"env_st");
+    std::fs::write(run.join("metrics.jsonl"), kept).unwrap();
+
+    let (value, _) = run_with(&quick, &settings, &run).unwrap();
+    assert_eq!(resumed_from(&value), "");
+    assert_eq!(reproducible(&metrics(&run)), want);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The env steps each published checkpoint holds, oldest first.
+fn checkpoint_steps(run: &Path) -> Vec<(PathBuf, i64)> {
+    checkpoints(run)
+        .into_iter()
+        .map(|ck| {
+            let steps = drive::run::Checkpoint::open(&ck).unwrap().meta()["env_steps"]
+                .as_i64()
+                .unwrap();
+            (ck, steps)
+        })
+        .collect()
+}
+
+/// Resuming writes no checkpoint of the step it resumed from: that would
+/// only prune an older, distinct one. Neither a run resumed to go on
+/// (steps 200 -> 400) nor a finished one run again loses a checkpoint.
+#[test]
+fn resuming_writes_no_second_checkpoint_of_the_same_step() {
+    let dir = scratch("no-redundant");
+    let quick = loop_script(&dir);
+    let run = dir.join("run");
+    let _ = run_with(&quick, &tiny_with(&["steps=200"]), &run).unwrap();
+    let first = checkpoint_steps(&run);
+    assert_eq!(first.iter().map(|c| c.1).collect::<Vec<_>>(), vec![200]);
+
+    let _ = run_with(&quick, &tiny_with(&["steps=400"]), &run).unwrap();
+    let longer = checkpoint_steps(&run);
+    assert_eq!(
+        longer.iter().map(|c| c.1).collect::<Vec<_>>(),
+        vec![200, 400],
+        "{longer:?}"
+    );
+    assert_eq!(
+        longer[0].0, first[0].0,
+        "the checkpoint resumed from was pruned"
+    );
+
+    // A finished run, run again: nothing to add, nothing lost.
+    let _ = run_with(&quick, &tiny_with(&["steps=400"]), &run).unwrap();
+    assert_eq!(checkpoint_steps(&run), longer);
+    let _ = std::fs::remove_dir_all(&dir);
+}

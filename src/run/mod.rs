@@ -10,6 +10,7 @@
 //!                    checkpoint pixels from it
 //!   plots/           PNG figures
 //!   videos/          eval GIFs
+//!   run.lock         held by the process writing the folder (flock, its PID)
 //!   done.json        written last, only when the run finished (not when it
 //!                    was interrupted): what `drive sweep` counts as finished
 //! ```
@@ -22,6 +23,7 @@
 pub mod checkpoint;
 pub mod figure;
 pub mod hist;
+pub mod lock;
 pub mod plot;
 pub mod video;
 
@@ -53,6 +55,9 @@ pub const METRICS_BYTES: &str = "metrics_bytes";
 
 /// The file that marks a run folder finished (see [`RunDir::mark_done`]).
 pub const DONE_FILE: &str = "done.json";
+
+/// The lock file of a run folder (see [`lock`]).
+pub const RUN_LOCK: &str = "run.lock";
 
 /// Writes `bytes` to `path` atomically: a synced temporary file beside it,
 /// renamed over `path`, then the folder synced, so a crash leaves the old
@@ -196,6 +201,7 @@ pub struct RunDir {
     metrics: MetricsWriter,
     checkpoints: Checkpoints,
     resumed: bool,
+    _lock: lock::FolderLock,
 }
 
 impl RunDir {
@@ -213,6 +219,8 @@ impl RunDir {
             fs::create_dir_all(root.join(sub))
                 .with_context(|| format!("creating {}", root.join(sub).display()))?;
         }
+        // Before anything is read or written: a second writer would duplicate every record.
+        let lock = lock::FolderLock::take(&root, RUN_LOCK, "run folder")?;
         let config_path = root.join("config.json");
         let resumed = config_path.exists();
         if resumed {
@@ -257,6 +265,7 @@ impl RunDir {
             metrics,
             checkpoints,
             resumed,
+            _lock: lock,
         })
     }
 
@@ -357,6 +366,14 @@ impl RunDir {
     /// from the run's disk store (`<run>/replay`) when it has intact copies.
     pub fn open_candidate(&self, path: &Path) -> Result<Checkpoint> {
         Checkpoint::open_repairing(path, &[crate::replay::default_disk_dir(&self.root)])
+    }
+
+    /// Records that the run starts over although its folder exists (it has
+    /// no checkpoint: it was stopped before its first one): `metrics.jsonl`
+    /// is emptied, as the records that precede any checkpoint are none, so
+    /// the new start does not follow a killed one's records.
+    pub fn start_over(&mut self) -> Result<()> {
+        self.metrics.truncate(0)
     }
 
     /// Records that the run resumes from `ck`: `metrics.jsonl` is cut back

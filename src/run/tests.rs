@@ -369,3 +369,22 @@ fn axis_ticks_are_short() {
     assert_eq!(tick(-1e-17), "0");
     assert_eq!(tick(300.0), "300");
 }
+
+#[test]
+fn a_second_writer_of_one_run_folder_is_refused_naming_the_holder() {
+    let dir = tempdir("locked").join("run");
+    let settings = json!({ "task": "walker-walk" });
+    let first = RunDir::open(&dir, &settings, &json!({})).unwrap();
+    let err = format!(
+        "{:#}",
+        RunDir::open(&dir, &settings, &json!({})).err().unwrap()
+    );
+    assert!(
+        err.contains("in use by another drive process")
+            && err.contains(&format!("pid {}", std::process::id())),
+        "{err}"
+    );
+    drop(first);
+    let _again = RunDir::open(&dir, &settings, &json!({})).unwrap();
+    let _ = fs::remove_dir_all(dir.parent().unwrap());
+}

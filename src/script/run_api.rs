@@ -508,7 +508,8 @@ pub mod run_module {
     /// naming it and why, and the next older one is tried, so garbage behind a consistent
     /// manifest, a `state.json` that is not JSON or another config's shapes fall back as a
     /// CRC failure does. Returns the checkpoint used (`metrics.jsonl` is cut back to it), or
-    /// `()` when the run has none; an error when it has some but none restores. `restore`
+    /// `()` when the run has none (`metrics.jsonl` is emptied then: a run killed before its
+    /// first checkpoint starts over, so call this before writing records); an error when it has some but none restores. `restore`
     /// must redo everything it sets, as a later try starts over from an older checkpoint.
     #[rhai_fn(return_raw, pure)]
     pub fn resume(context: NativeCallContext, run: &mut Run, restore: FnPtr) -> ApiResult<Dynamic> {
@@ -551,7 +552,13 @@ pub mod run_module {
             refused.push(format!("{}: {reason}", path.display()));
         }
         match refused.first() {
-            None => Ok(Dynamic::UNIT),
+            None => {
+                run.0
+                    .borrow_mut()
+                    .start_over()
+                    .map_err(ctx_err("run.resume"))?;
+                Ok(Dynamic::UNIT)
+            }
             Some(newest) => Err(err(format!(
                 "run.resume: run folder {} has checkpoints but none restores; newest refused: {newest}",
                 run.0.borrow().root().display()

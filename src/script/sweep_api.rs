@@ -150,7 +150,10 @@ pub mod sweep_module {
     pub fn sweep(script: &str, opts: Map) -> ApiResult<Array> {
         let (req, local) = request(script, &opts)?;
         crate::script::permissions::check_read("sweep", &req.script)?;
-        crate::script::permissions::check_write("sweep", &req.root.join(req.name.as_deref().unwrap_or("")))?;
+        crate::script::permissions::check_write(
+            "sweep",
+            &req.root.join(req.name.as_deref().unwrap_or("")),
+        )?;
         let mut plan = sweeps::plan(&req).map_err(|e| err(format!("sweep: {e:#}")))?;
         let code = local::run(&mut plan, local);
         // The script goes on after the sweep: signals are its own again.

@@ -17,7 +17,7 @@ use super::spec::{Definition, RunSpec};
 use crate::run::{read_done, read_metrics, write_atomic};
 use anyhow::{bail, ensure, Context as _, Result};
 use serde::{Deserialize, Serialize};
-use std::fs::{self, File};
+use std::fs;
 use std::path::{Path, PathBuf};
 
 /// The manifest's file name in the sweep folder.
@@ -343,37 +343,16 @@ pub fn folder_state(root: &Path) -> Result<FolderState> {
 /// An exclusive lock on a sweep folder, released when dropped.
 #[derive(Debug)]
 pub struct SweepLock {
-    _file: File,
+    _lock: crate::run::lock::FolderLock,
 }
 
 impl SweepLock {
     /// Takes the lock of sweep folder `dir`; an error naming the holder's
     /// PID when another `drive sweep` holds it.
     pub fn take(dir: &Path) -> Result<Self> {
-        use std::io::{Read, Seek, Write};
-        use std::os::fd::AsRawFd;
-        let path = dir.join(LOCK);
-        let mut file = fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .with_context(|| format!("opening {}", path.display()))?;
-        // SAFETY: flock on a descriptor we own.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            let mut holder = String::new();
-            let _ = file.read_to_string(&mut holder);
-            bail!(
-                "sweep folder {} is in use by another drive sweep (pid {}); wait for it or stop it first",
-                dir.display(),
-                holder.trim()
-            );
-        }
-        file.set_len(0)?;
-        file.rewind()?;
-        write!(file, "{}", std::process::id())?;
-        Ok(SweepLock { _file: file })
+        Ok(SweepLock {
+            _lock: crate::run::lock::FolderLock::take(dir, LOCK, "sweep folder")?,
+        })
     }
 }
 
