@@ -685,6 +685,11 @@ assert_err(|| replay(#{{ disk: "{o}/store" }}), "replay: writing");
 let r = open_run(run_dir(), #{{ a: 1 }});
 assert_err(|| r.plot_path("../../x.png"), "must be a relative file name");
 assert_err(|| plot_learning_curve(r.metrics_path, "{o}/c.png", "a", "a", "t"), "plot_learning_curve: writing");
+assert_err(|| write_text("{o}/t.md", "x"), "write_text: writing");
+assert_err(|| plot_figure("{o}/f.png", #{{ panels: [] }}), "plot_figure: writing");
+assert_err(|| sweep("{o}/x.rhai", #{{ dir: run_dir() + "/s" }}), "sweep: reading");
+assert_err(|| sweep(script_dir() + "/probes.rhai", #{{ dir: "{o}/s" }}), "sweep: writing");
+write_text(run_dir() + "/t.md", "inside");
 assert(read_metrics(setting("given") + "/metrics.jsonl")[0].a == 2, "a path given with --set is readable");
 print("probes ok");
 "#
