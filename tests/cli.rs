@@ -315,7 +315,7 @@ fn doc_lists_every_registered_function_with_its_docs() {
         assert!(doc.contains(expected), "`drive doc` lacks {expected}");
     }
     assert!(
-        !doc.contains("TensorResult"),
+        !doc.contains("ApiResult"),
         "Rust type names leak into the docs"
     );
 

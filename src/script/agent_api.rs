@@ -10,14 +10,15 @@
 //! let t = dr.behavior_step(wm, out.starts);       // policy_loss, value_loss, lambda_return, ...
 //! ```
 
+use super::args::{anyhow_err, err, ApiResult, Options};
 use super::tensor::{from_dynamic, Tensor};
 use super::utility_api::{builtin, UtilityHandle};
-use super::world_model_api::{anyhow_err, err, LatentHandle, Options, WorldModelHandle};
+use super::world_model_api::{LatentHandle, WorldModelHandle};
 use crate::agent::{
     ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig, ValueLoss,
 };
 use rhai::plugin::*;
-use rhai::{CustomType, Dynamic, EvalAltResult, Map, NativeCallContext, TypeBuilder};
+use rhai::{CustomType, Dynamic, Map, NativeCallContext, TypeBuilder};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
@@ -45,13 +46,13 @@ impl CustomType for AgentHandle {
 }
 
 impl AgentHandle {
-    fn borrow(&self) -> Result<std::cell::Ref<'_, BehaviorAgent>, Box<EvalAltResult>> {
+    fn borrow(&self) -> ApiResult<std::cell::Ref<'_, BehaviorAgent>> {
         self.agent
             .try_borrow()
             .map_err(|_| err("the agent is busy (used from inside its own behavior step)"))
     }
 
-    fn borrow_mut(&self) -> Result<std::cell::RefMut<'_, BehaviorAgent>, Box<EvalAltResult>> {
+    fn borrow_mut(&self) -> ApiResult<std::cell::RefMut<'_, BehaviorAgent>> {
         self.agent
             .try_borrow_mut()
             .map_err(|_| err("the agent is busy (used from inside its own behavior step)"))
@@ -65,7 +66,7 @@ impl AgentHandle {
     }
 
     /// Errors unless this is a DRIVE agent: `what` is DRIVE's.
-    fn require_drive(&self, what: &str) -> Result<(), Box<EvalAltResult>> {
+    fn require_drive(&self, what: &str) -> ApiResult<()> {
         self.borrow()?.drive(what).map(|_| ()).map_err(anyhow_err)
     }
 }
@@ -116,11 +117,7 @@ const DREAMER_KEYS: [&str; 16] = [
 
 /// The feature and action sizes of `wm`, checked against `feature_size` and
 /// `action_size` when the options give them.
-fn world_sizes(
-    wm: &WorldModelHandle,
-    o: &Options,
-    what: &str,
-) -> Result<(i64, i64), Box<EvalAltResult>> {
+fn world_sizes(wm: &WorldModelHandle, o: &Options, what: &str) -> ApiResult<(i64, i64)> {
     let (features, actions) = {
         let model = wm.borrow()?;
         (model.feature_size(), model.config().action_dim)
@@ -140,7 +137,7 @@ fn world_sizes(
 
 /// A Dreamer v1 agent for `wm` from the keys of [`DREAMER_KEYS`]; a DRIVE-only
 /// key is an error saying so.
-fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> Result<AgentHandle, Box<EvalAltResult>> {
+fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> {
     const WHAT: &str = "dreamer_agent";
     for key in cfg.keys() {
         let key = key.as_str();
@@ -186,7 +183,7 @@ fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> Result<AgentHandle, Box
     ))
 }
 
-fn utility_arg(value: &Dynamic) -> Result<UtilityHandle, Box<EvalAltResult>> {
+fn utility_arg(value: &Dynamic) -> ApiResult<UtilityHandle> {
     if let Some(u) = value.clone().try_cast::<UtilityHandle>() {
         return Ok(u);
     }
@@ -217,7 +214,7 @@ fn check_imagination(
     op: &str,
     starts: &crate::behavior::Latent,
     horizon: Option<i64>,
-) -> Result<(), Box<EvalAltResult>> {
+) -> ApiResult<()> {
     let agent = ag.borrow()?;
     // (H, N, units, feature width) of either kind; Dreamer imagines one trajectory per start.
     let (cfg_h, cfg_n, units, features) = match &*agent {
@@ -243,7 +240,7 @@ fn check_imagination(
     .map(|_| ())
 }
 
-fn features_of(x: &Dynamic, what: &str) -> Result<tch::Tensor, Box<EvalAltResult>> {
+fn features_of(x: &Dynamic, what: &str) -> ApiResult<tch::Tensor> {
     if let Some(l) = x.clone().try_cast::<LatentHandle>() {
         return Ok(l.0.features());
     }
@@ -273,7 +270,7 @@ pub mod agent_module {
     /// are drawn from the reward head's Normal; false: its mean), `value_loss` "closed_form" (eq. 13) or "sample",
     /// `seed` (default: the run's seed).
     #[rhai_fn(return_raw)]
-    pub fn agent(wm: WorldModelHandle, cfg: Map) -> Result<AgentHandle, Box<EvalAltResult>> {
+    pub fn agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
         let kind = match cfg.get("kind") {
             None => "drive".to_string(),
             Some(v) => v
@@ -356,15 +353,12 @@ pub mod agent_module {
     /// `mean_scale` 5, `seed` (default: the run's seed). DRIVE's keys (`utility`, `n`, ...) are an
     /// error. Same as `agent(wm, #{kind: "dreamer", ...})`.
     #[rhai_fn(return_raw)]
-    pub fn dreamer_agent(
-        wm: WorldModelHandle,
-        cfg: Map,
-    ) -> Result<AgentHandle, Box<EvalAltResult>> {
+    pub fn dreamer_agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
         dreamer_from_map(&wm, &cfg)
     }
     /// `"drive"` or `"dreamer"`: which behavior learner this agent is.
     #[rhai_fn(get = "kind", pure, return_raw)]
-    pub fn kind(ag: &mut AgentHandle) -> Result<String, Box<EvalAltResult>> {
+    pub fn kind(ag: &mut AgentHandle) -> ApiResult<String> {
         Ok(ag.borrow()?.kind().to_string())
     }
     /// One behavior update from the start states `starts` (a Latent, e.g.
@@ -387,7 +381,7 @@ pub mod agent_module {
         ag: &mut AgentHandle,
         wm: WorldModelHandle,
         starts: LatentHandle,
-    ) -> Result<Map, Box<EvalAltResult>> {
+    ) -> ApiResult<Map> {
         let utility = ag.utility.borrow().clone();
         let model = wm.borrow()?;
         model.check_latent(&starts.0).map_err(anyhow_err)?;
@@ -422,7 +416,7 @@ pub mod agent_module {
         starts: LatentHandle,
         horizon: INT,
         opts: Map,
-    ) -> Result<Map, Box<EvalAltResult>> {
+    ) -> ApiResult<Map> {
         let o = Options::new(&opts, "agent.imagine", &["mode"])?;
         let mode = ActMode::parse(&o.string("mode", "mean")?).map_err(anyhow_err)?;
         let model = wm.borrow()?;
@@ -461,7 +455,7 @@ pub mod agent_module {
         wm: WorldModelHandle,
         starts: LatentHandle,
         horizon: INT,
-    ) -> Result<Map, Box<EvalAltResult>> {
+    ) -> ApiResult<Map> {
         imagine(ag, wm, starts, horizon, Map::new())
     }
     /// An action per latent state, [n, A] in [-1, 1], from the policy without gradients:
@@ -470,11 +464,7 @@ pub mod agent_module {
     /// "sample" only, default 0) adds Normal(0, s) exploration noise to the draw and clips to
     /// [-1, 1], as Dreamer v1 collects (s = 0.3); it is seeded with the draw, so reproducible.
     #[rhai_fn(return_raw)]
-    pub fn act(
-        ag: &mut AgentHandle,
-        latent: Dynamic,
-        opts: Map,
-    ) -> Result<Tensor, Box<EvalAltResult>> {
+    pub fn act(ag: &mut AgentHandle, latent: Dynamic, opts: Map) -> ApiResult<Tensor> {
         let o = Options::new(&opts, "agent.act", &["mode", "noise"])?;
         let mode = ActMode::parse(&o.string("mode", "sample")?).map_err(anyhow_err)?;
         let noise = o.float("noise", 0.0)?;
@@ -486,18 +476,14 @@ pub mod agent_module {
     }
     /// `act(latent, #{mode: "sample"})`.
     #[rhai_fn(name = "act", return_raw)]
-    pub fn act_sample(ag: &mut AgentHandle, latent: Dynamic) -> Result<Tensor, Box<EvalAltResult>> {
+    pub fn act_sample(ag: &mut AgentHandle, latent: Dynamic) -> ApiResult<Tensor> {
         act(ag, latent, Map::new())
     }
     /// The value distribution p_psi(U|x,a) at latent states and actions ([n, A]):
     /// `#{mean, std}` Tensors [n] (no gradients). Feed it to `criterion` or `entropic_risk`.
     /// DRIVE only: a Dreamer agent has no return distribution (an error says so).
     #[rhai_fn(return_raw)]
-    pub fn return_dist(
-        ag: &mut AgentHandle,
-        latent: Dynamic,
-        action: Dynamic,
-    ) -> Result<Map, Box<EvalAltResult>> {
+    pub fn return_dist(ag: &mut AgentHandle, latent: Dynamic, action: Dynamic) -> ApiResult<Map> {
         let features = features_of(&latent, "agent.return_dist")?;
         let action = from_dynamic(&action)?.to_kind(tch::Kind::Float);
         let dist = ag
@@ -512,7 +498,7 @@ pub mod agent_module {
     }
     /// Replaces the likelihood model of J_U (a Utility, a built-in name or a function). DRIVE only.
     #[rhai_fn(return_raw)]
-    pub fn set_utility(ag: &mut AgentHandle, u: Dynamic) -> Result<(), Box<EvalAltResult>> {
+    pub fn set_utility(ag: &mut AgentHandle, u: Dynamic) -> ApiResult<()> {
         ag.require_drive("agent.set_utility")?;
         let u = utility_arg(&u)?;
         *ag.utility
@@ -522,34 +508,34 @@ pub mod agent_module {
     }
     /// The likelihood model of J_U. DRIVE only.
     #[rhai_fn(get = "utility", pure, return_raw)]
-    pub fn utility(ag: &mut AgentHandle) -> Result<UtilityHandle, Box<EvalAltResult>> {
+    pub fn utility(ag: &mut AgentHandle) -> ApiResult<UtilityHandle> {
         ag.require_drive("agent.utility")?;
         Ok(ag.utility.borrow().clone())
     }
     /// The name of the likelihood model of J_U. DRIVE only.
     #[rhai_fn(get = "utility_name", pure, return_raw)]
-    pub fn utility_name(ag: &mut AgentHandle) -> Result<String, Box<EvalAltResult>> {
+    pub fn utility_name(ag: &mut AgentHandle) -> ApiResult<String> {
         ag.require_drive("agent.utility_name")?;
         Ok(ag.utility.borrow().name())
     }
     /// Writes the parameters (DRIVE: q_phi, pi_theta, p_psi; Dreamer: actor and value), both
     /// Adams' states and the step counters to `path`, tagged with the agent's kind.
     #[rhai_fn(return_raw)]
-    pub fn save(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+    pub fn save(ag: &mut AgentHandle, path: &str) -> ApiResult<()> {
         crate::script::permissions::check_write("ag.save", Path::new(path))?;
         ag.borrow()?.save(Path::new(path)).map_err(anyhow_err)
     }
     /// Restores what `save` wrote (same kind and sizes required: a DRIVE file into a Dreamer agent,
     /// or the reverse, is an error naming both).
     #[rhai_fn(return_raw)]
-    pub fn load(ag: &mut AgentHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+    pub fn load(ag: &mut AgentHandle, path: &str) -> ApiResult<()> {
         crate::script::permissions::check_read("ag.load", Path::new(path))?;
         ag.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
     }
     /// Every parameter as a map from name (DRIVE: `policy.*`, `posterior.*`, `value.*`; Dreamer:
     /// `actor.*`, `value.*`) to a detached copy.
     #[rhai_fn(return_raw)]
-    pub fn parameters(ag: &mut AgentHandle) -> Result<Map, Box<EvalAltResult>> {
+    pub fn parameters(ag: &mut AgentHandle) -> ApiResult<Map> {
         Ok(ag
             .borrow()?
             .named_parameters()
@@ -559,23 +545,23 @@ pub mod agent_module {
     }
     /// The imagination horizon H.
     #[rhai_fn(get = "horizon", pure, return_raw)]
-    pub fn horizon(ag: &mut AgentHandle) -> Result<INT, Box<EvalAltResult>> {
+    pub fn horizon(ag: &mut AgentHandle) -> ApiResult<INT> {
         Ok(ag.borrow()?.horizon())
     }
     /// Sets the horizon H (an ablation of Fig. 5b; DRIVE >= 1, Dreamer >= 2).
     #[rhai_fn(set = "horizon", return_raw)]
-    pub fn set_horizon(ag: &mut AgentHandle, h: INT) -> Result<(), Box<EvalAltResult>> {
+    pub fn set_horizon(ag: &mut AgentHandle, h: INT) -> ApiResult<()> {
         ag.borrow_mut()?.set_horizon(h).map_err(anyhow_err)
     }
     /// Trajectories per start state N. DRIVE only.
     #[rhai_fn(get = "n", pure, return_raw)]
-    pub fn n(ag: &mut AgentHandle) -> Result<INT, Box<EvalAltResult>> {
+    pub fn n(ag: &mut AgentHandle) -> ApiResult<INT> {
         let agent = ag.borrow()?;
         Ok(agent.drive("agent.n").map_err(anyhow_err)?.cfg.trajectories)
     }
     /// Sets N (>= 1; the ablation of Fig. 4b). DRIVE only.
     #[rhai_fn(set = "n", return_raw)]
-    pub fn set_n(ag: &mut AgentHandle, n: INT) -> Result<(), Box<EvalAltResult>> {
+    pub fn set_n(ag: &mut AgentHandle, n: INT) -> ApiResult<()> {
         let mut agent = ag.borrow_mut()?;
         let drive = agent.drive_mut("agent.n").map_err(anyhow_err)?;
         if n < 1 {
@@ -586,13 +572,13 @@ pub mod agent_module {
     }
     /// The discount gamma.
     #[rhai_fn(get = "gamma", pure, return_raw)]
-    pub fn gamma(ag: &mut AgentHandle) -> Result<FLOAT, Box<EvalAltResult>> {
+    pub fn gamma(ag: &mut AgentHandle) -> ApiResult<FLOAT> {
         Ok(ag.borrow()?.gamma())
     }
     /// Whether the first action branches off through the posterior q_phi (false: posterior = policy,
     /// KL1 = 0). DRIVE only.
     #[rhai_fn(get = "branching", pure, return_raw)]
-    pub fn branching(ag: &mut AgentHandle) -> Result<bool, Box<EvalAltResult>> {
+    pub fn branching(ag: &mut AgentHandle) -> ApiResult<bool> {
         let agent = ag.borrow()?;
         Ok(!agent
             .drive("agent.branching")
@@ -602,7 +588,7 @@ pub mod agent_module {
     }
     /// Switches branching on or off (the posterior = policy ablation of Fig. 4a). DRIVE only.
     #[rhai_fn(set = "branching", return_raw)]
-    pub fn set_branching(ag: &mut AgentHandle, on: bool) -> Result<(), Box<EvalAltResult>> {
+    pub fn set_branching(ag: &mut AgentHandle, on: bool) -> ApiResult<()> {
         let mut agent = ag.borrow_mut()?;
         agent
             .drive_mut("agent.branching")
@@ -613,7 +599,7 @@ pub mod agent_module {
     }
     /// Whether the regularizer J_KL2 is in the loss. DRIVE only.
     #[rhai_fn(get = "regularizer", pure, return_raw)]
-    pub fn regularizer(ag: &mut AgentHandle) -> Result<bool, Box<EvalAltResult>> {
+    pub fn regularizer(ag: &mut AgentHandle) -> ApiResult<bool> {
         let agent = ag.borrow()?;
         Ok(agent
             .drive("agent.regularizer")
@@ -623,7 +609,7 @@ pub mod agent_module {
     }
     /// Switches the regularizer on or off (off: KL2 = 0, the ablation of Fig. 4a). DRIVE only.
     #[rhai_fn(set = "regularizer", return_raw)]
-    pub fn set_regularizer(ag: &mut AgentHandle, on: bool) -> Result<(), Box<EvalAltResult>> {
+    pub fn set_regularizer(ag: &mut AgentHandle, on: bool) -> ApiResult<()> {
         let mut agent = ag.borrow_mut()?;
         agent
             .drive_mut("agent.regularizer")

@@ -7,14 +7,14 @@
 //! bandit_plot([d, g], `${run_dir()}/bandit.png`);
 //! ```
 
+use super::args::{anyhow_err, err, ApiResult, Options};
 use super::utility_api::UtilityHandle;
-use super::world_model_api::{anyhow_err, err, Options};
 use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
 use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
 use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};
 use crate::behavior::utility::Utility;
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, NativeCallContext, TypeBuilder};
+use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext, TypeBuilder};
 use std::rc::Rc;
 
 /// The curves and figures of one bandit experiment.
@@ -74,14 +74,11 @@ pub mod bandit_module {
     /// of Fig. 4a), `critic_all_arms` false (adam critic only; true: fit p_psi on every
     /// pulled arm equally instead of weighting by q_phi as the bound does).
     #[rhai_fn(return_raw)]
-    pub fn bandit_experiment(
-        context: NativeCallContext,
-        cfg: Map,
-    ) -> Result<BanditResult, Box<EvalAltResult>> {
+    pub fn bandit_experiment(context: NativeCallContext, cfg: Map) -> ApiResult<BanditResult> {
         let o = Options::new(&cfg, "bandit_experiment", &KEYS)?;
         let d = ExperimentConfig::default();
         let dd = DriveBanditConfig::default();
-        let count = |key: &str, default: usize| -> Result<usize, Box<EvalAltResult>> {
+        let count = |key: &str, default: usize| -> ApiResult<usize> {
             let v = o.int(key, default as i64)?;
             if v < 1 {
                 return Err(err(format!(
@@ -124,7 +121,7 @@ pub mod bandit_module {
     /// (eq. 28), proportion of the optimal arm, and arm visitation. Returns "with_text", or
     /// "without_text" when no font could be loaded (curves only).
     #[rhai_fn(return_raw)]
-    pub fn bandit_plot(results: Array, path: &str) -> Result<String, Box<EvalAltResult>> {
+    pub fn bandit_plot(results: Array, path: &str) -> ApiResult<String> {
         let curves = results
             .iter()
             .map(|r| {

@@ -11,6 +11,7 @@
 //! let lr = setting("lr", 6e-4);                // float (`--set lr=1` gives 1.0)
 //! ```
 
+use crate::script::args::ApiResult;
 use anyhow::{bail, Context as _};
 use rand::{Rng, SeedableRng};
 use rand_distr::Distribution;
@@ -179,7 +180,7 @@ impl RunContext {
 
     /// The setting `key` typed like `default` (an int given for a float
     /// default widens; a mismatch is an error naming the key).
-    fn setting(&self, key: &str, default: Dynamic) -> Result<Dynamic, Box<EvalAltResult>> {
+    fn setting(&self, key: &str, default: Dynamic) -> ApiResult<Dynamic> {
         self.read.borrow_mut().insert(key.to_string());
         let Some(given) = self.settings.get(key) else {
             return Ok(default);
@@ -217,7 +218,7 @@ impl RunContext {
     }
 
     /// The run directory, created on first use.
-    fn run_dir(&self) -> Result<String, Box<EvalAltResult>> {
+    fn run_dir(&self) -> ApiResult<String> {
         if self.probe.get() != Probe::Off {
             self.probe.set(Probe::Reached);
             return Err(PROBE_STOP.into());
@@ -271,15 +272,12 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
         .with_comments([
             "/// The `--set key=value` given for `key`; an error when it was not given.",
         ])
-        .register_into_engine(
-            engine,
-            move |key: &str| -> Result<Dynamic, Box<EvalAltResult>> {
-                c.read.borrow_mut().insert(key.to_string());
-                c.settings.get(key).cloned().ok_or_else(|| {
-                    format!("setting `{key}` is required: pass --set {key}=VALUE").into()
-                })
-            },
-        );
+        .register_into_engine(engine, move |key: &str| -> ApiResult<Dynamic> {
+            c.read.borrow_mut().insert(key.to_string());
+            c.settings.get(key).cloned().ok_or_else(|| {
+                format!("setting `{key}` is required: pass --set {key}=VALUE").into()
+            })
+        });
     let c = ctx.clone();
     FuncRegistration::new("has_setting")
         .with_params_info(["key: &str", "bool"])
@@ -345,15 +343,12 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     FuncRegistration::new("random_int")
         .with_params_info(["low: INT", "high: INT", "INT"])
         .with_comments(["/// A uniform int in [low, high) from the run's seeded generator."])
-        .register_into_engine(
-            engine,
-            move |low: INT, high: INT| -> Result<INT, Box<EvalAltResult>> {
-                if high <= low {
-                    return Err(format!("random_int: empty range [{low}, {high})").into());
-                }
-                Ok(c.rng.borrow_mut().random_range(low..high))
-            },
-        );
+        .register_into_engine(engine, move |low: INT, high: INT| -> ApiResult<INT> {
+            if high <= low {
+                return Err(format!("random_int: empty range [{low}, {high})").into());
+            }
+            Ok(c.rng.borrow_mut().random_range(low..high))
+        });
     let c = ctx;
     FuncRegistration::new("random_normal")
         .with_params_info(["FLOAT"])

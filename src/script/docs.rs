@@ -67,7 +67,7 @@ fn doc_text(comments: &[String]) -> Vec<String> {
 /// Rhai's aliases by their script names.
 fn script_type(rust: &str) -> String {
     let t = rust.trim();
-    for wrapper in ["TensorResult<", "RhaiResultOf<", "Result<"] {
+    for wrapper in ["ApiResult<", "RhaiResultOf<", "Result<"] {
         if let Some(inner) = t.strip_prefix(wrapper).and_then(|r| r.strip_suffix('>')) {
             // `Result<T, E>`: keep T (the first top-level argument).
             let mut depth = 0;
@@ -291,13 +291,11 @@ mod tests {
     #[test]
     fn signatures_read_in_script_terms() {
         assert_eq!(
-            clean_signature("sum(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor>"),
+            clean_signature("sum(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor>"),
             "sum(t: Tensor, dim: any, keepdim: bool) -> Tensor"
         );
         assert_eq!(
-            clean_signature(
-                "assert_err(f: FnPtr, expected: &str) -> Result<String, Box<EvalAltResult>>"
-            ),
+            clean_signature("assert_err(f: FnPtr, expected: &str) -> ApiResult<String>"),
             "assert_err(f: Fn, expected: string) -> string"
         );
         assert_eq!(
@@ -306,7 +304,7 @@ mod tests {
         );
         assert_eq!(clean_signature("seed() -> INT"), "seed() -> int");
         assert_eq!(
-            clean_signature("backward(t: Tensor) -> TensorResult<()>"),
+            clean_signature("backward(t: Tensor) -> ApiResult<()>"),
             "backward(t: Tensor)"
         );
     }

@@ -17,25 +17,15 @@ use std::path::Path;
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, TypeBuilder, INT};
+use rhai::{Array, CustomType, Dynamic, Map, TypeBuilder, INT};
 use tch::Kind;
 
+use super::args::{anyhow_err, err, ApiResult, Options};
 use super::tensor::{torch_error, Tensor};
 use crate::env::bandit::Bandit;
 use crate::env::dmc::{self, DmcEnv, DmcOptions, ObsMode};
 use crate::env::vector::VecEnv;
 use crate::env::{Env as _, Frame, Observation, TimeStep};
-
-type ApiResult<T> = Result<T, Box<EvalAltResult>>;
-
-fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
-    msg.into().into()
-}
-
-/// An anyhow error with its whole context chain, as a script error.
-fn native(e: anyhow::Error) -> Box<EvalAltResult> {
-    err(format!("{e:#}"))
-}
 
 // ---- options ----------------------------------------------------------------
 
@@ -60,48 +50,28 @@ struct Opts {
 /// model, data and renderer).
 const MAX_ENVS: i64 = 4096;
 
-fn opt_int(opts: &Map, key: &str, what: &str) -> ApiResult<Option<i64>> {
-    match opts.get(key) {
-        None => Ok(None),
-        Some(v) => v
-            .as_int()
-            .map(Some)
-            .map_err(|t| err(format!("{what}: option `{key}` must be an int, got {t}"))),
-    }
-}
-
 fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
-    if let Some(k) = opts.keys().find(|k| !allowed.contains(&k.as_str())) {
-        return Err(err(format!(
-            "{what}: unknown option `{k}`; options are {}",
-            allowed.join(", ")
-        )));
-    }
-    let pixels = match opts.get("pixels") {
-        None => true,
-        Some(v) => v
-            .as_bool()
-            .map_err(|t| err(format!("{what}: option `pixels` must be a bool, got {t}")))?,
-    };
-    let size = opt_int(opts, "size", what)?.unwrap_or(64);
+    let o = Options::new(opts, what, allowed)?;
+    let pixels = o.bool("pixels", true)?;
+    let size = o.int("size", 64)?;
     if size < 1 {
         return Err(err(format!(
             "{what}: option `size` must be at least 1, got {size}"
         )));
     }
     crate::script::sizes::check_shape(what, &[3, size, size])?;
-    let repeat = opt_int(opts, "action_repeat", what)?.unwrap_or(2);
+    let repeat = o.opt_int("action_repeat")?.unwrap_or(2);
     if repeat < 1 {
         return Err(err(format!(
             "{what}: option `action_repeat` must be at least 1, got {repeat}"
         )));
     }
-    let seed = match opt_int(opts, "seed", what)? {
+    let seed = match o.opt_int("seed")? {
         None => crate::device::seed(),
         Some(s) if s >= 0 => s as u64,
         Some(s) => return Err(err(format!("{what}: option `seed` must be >= 0, got {s}"))),
     };
-    let camera = match opt_int(opts, "camera", what)? {
+    let camera = match o.opt_int("camera")? {
         None | Some(-1) => None,
         Some(c) if c >= 0 => Some(c),
         Some(c) => {
@@ -110,7 +80,7 @@ fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
             )))
         }
     };
-    let threads = match opt_int(opts, "threads", what)? {
+    let threads = match o.opt_int("threads")? {
         None => 0,
         Some(t) if t >= 0 => t as usize,
         Some(t) => {
@@ -500,14 +470,14 @@ pub mod env_module {
     /// script and `--set` leave `wm.kappa` unset.
     #[rhai_fn(return_raw)]
     pub fn task_kappa(task: &str) -> ApiResult<f64> {
-        dmc::sparsity::table2_kappa(task).map_err(native)
+        dmc::sparsity::table2_kappa(task).map_err(anyhow_err)
     }
 
     /// How `task`'s reward covers the state space, read off dm_control's
     /// reward definition: `#{sparse, kappa, reason}`.
     #[rhai_fn(return_raw)]
     pub fn reward_density(task: &str) -> ApiResult<Map> {
-        let row = dmc::sparsity::reward_density(task).map_err(native)?;
+        let row = dmc::sparsity::reward_density(task).map_err(anyhow_err)?;
         let mut out = Map::new();
         out.insert(
             "sparse".into(),
@@ -534,7 +504,7 @@ pub mod env_module {
     #[rhai_fn(return_raw)]
     pub fn env(name: &str, opts: Map) -> ApiResult<ScriptEnv> {
         let o = parse_opts(&opts, "env", ENV_KEYS)?;
-        let e = dmc::make(name, o.dmc).map_err(native)?;
+        let e = dmc::make(name, o.dmc).map_err(anyhow_err)?;
         Ok(ScriptEnv(Rc::new(RefCell::new(EnvState {
             env: e,
             pixels: o.pixels,
@@ -545,7 +515,7 @@ pub mod env_module {
     /// Starts a new episode: `#{obs, reward: 0.0, discount: 1.0, last: false, first: true}`.
     #[rhai_fn(return_raw, pure)]
     pub fn reset(e: &mut ScriptEnv) -> ApiResult<Map> {
-        let ts = e.0.borrow_mut().env.reset().map_err(native)?;
+        let ts = e.0.borrow_mut().env.reset().map_err(anyhow_err)?;
         e.record(ts)
     }
 
@@ -561,7 +531,7 @@ pub mod env_module {
             let dim = s.env.action_spec().dim();
             let name = s.env.name().to_string();
             let a = action_values(&action, dim, &format!("{name}: step"))?;
-            s.env.step(&a).map_err(native)?
+            s.env.step(&a).map_err(anyhow_err)?
         };
         e.record(ts)
     }
@@ -647,7 +617,7 @@ pub mod env_module {
     #[rhai_fn(return_raw, pure)]
     pub fn render(e: &mut ScriptEnv, width: INT, height: INT, camera: INT) -> ApiResult<Tensor> {
         let (w, h, c) = check_render_args(width, height, camera)?;
-        let frame = e.0.borrow_mut().env.render(w, h, c).map_err(native)?;
+        let frame = e.0.borrow_mut().env.render(w, h, c).map_err(anyhow_err)?;
         Ok(Tensor(frame_hwc(&frame)?))
     }
 
@@ -666,7 +636,7 @@ pub mod env_module {
         e.0.borrow_mut()
             .env
             .save_frame(Path::new(path))
-            .map_err(native)
+            .map_err(anyhow_err)
     }
 
     /// Writes a frame (uint8 `[H, W, 3]`, or `[3, H, W]` as pixel
@@ -676,7 +646,7 @@ pub mod env_module {
         crate::script::permissions::check_write("save_frame", Path::new(path))?;
         frame_of_tensor(&frame)?
             .save_png(Path::new(path))
-            .map_err(native)
+            .map_err(anyhow_err)
     }
 
     // ---- vector of environments ----
@@ -697,7 +667,7 @@ pub mod env_module {
         let o = parse_opts(&opts, "envs", ENVS_KEYS)?;
         let size = o.dmc.size as i64;
         crate::script::sizes::check_shape("envs", &[n, 3, size, size])?;
-        let v = VecEnv::dmc(name, n as usize, o.dmc.clone(), o.threads).map_err(native)?;
+        let v = VecEnv::dmc(name, n as usize, o.dmc.clone(), o.threads).map_err(anyhow_err)?;
         Ok(ScriptVecEnv(Rc::new(RefCell::new(VecState {
             envs: v,
             options: o.dmc,
@@ -710,7 +680,7 @@ pub mod env_module {
     /// environment's own step map (for `rb.add`).
     #[rhai_fn(name = "reset", return_raw, pure)]
     pub fn vec_reset(v: &mut ScriptVecEnv) -> ApiResult<Map> {
-        let steps = v.0.borrow_mut().envs.reset().map_err(native)?;
+        let steps = v.0.borrow_mut().envs.reset().map_err(anyhow_err)?;
         v.stacked(steps)
     }
 
@@ -724,7 +694,7 @@ pub mod env_module {
             let (n, dim) = (s.envs.len(), s.envs.action_spec().dim());
             let what = format!("{}: envs step", s.envs.name());
             let rows = action_rows(&actions, n, dim, &what)?;
-            s.envs.step(&rows).map_err(native)?
+            s.envs.step(&rows).map_err(anyhow_err)?
         };
         v.stacked(steps)
     }
@@ -738,7 +708,7 @@ pub mod env_module {
         camera: INT,
     ) -> ApiResult<Tensor> {
         let (w, h, c) = check_render_args(width, height, camera)?;
-        let frames = v.0.borrow_mut().envs.render(w, h, c).map_err(native)?;
+        let frames = v.0.borrow_mut().envs.render(w, h, c).map_err(anyhow_err)?;
         let t: Vec<tch::Tensor> = frames.iter().map(frame_hwc).collect::<ApiResult<_>>()?;
         Ok(Tensor(
             tch::Tensor::f_stack(&t, 0).map_err(torch_error("render"))?,
@@ -793,12 +763,7 @@ pub mod env_module {
     /// Normal rewards on [1, 10]; `#{seed}` seeds its reward draws.
     #[rhai_fn(return_raw)]
     pub fn bandit(opts: Map) -> ApiResult<ScriptBandit> {
-        if let Some(k) = opts.keys().find(|k| k.as_str() != "seed") {
-            return Err(err(format!(
-                "bandit: unknown option `{k}`; options are seed"
-            )));
-        }
-        let seed = match opt_int(&opts, "seed", "bandit")? {
+        let seed = match Options::new(&opts, "bandit", &["seed"])?.opt_int("seed")? {
             None => crate::device::seed(),
             Some(s) if s >= 0 => s as u64,
             Some(s) => return Err(err(format!("bandit: option `seed` must be >= 0, got {s}"))),
@@ -812,7 +777,7 @@ pub mod env_module {
     pub fn pull(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
         let mut bandit = b.0.borrow_mut();
         let arm = arm_index(&bandit, arm)?;
-        bandit.pull(arm).map_err(native)
+        bandit.pull(arm).map_err(anyhow_err)
     }
 
     /// The number of arms.
@@ -867,13 +832,13 @@ pub mod env_module {
                 arm_index(&bandit, a)
             })
             .collect::<ApiResult<Vec<_>>>()?;
-        bandit.cumulative_regret(&arms).map_err(native)
+        bandit.cumulative_regret(&arms).map_err(anyhow_err)
     }
 
     /// Marks a new (one-step) episode: `#{obs [1], reward: 0.0, discount: 1.0, last: false, first: true}`.
     #[rhai_fn(name = "reset", return_raw, pure)]
     pub fn bandit_reset(b: &mut ScriptBandit) -> ApiResult<Map> {
-        let ts = b.0.borrow_mut().reset().map_err(native)?;
+        let ts = b.0.borrow_mut().reset().map_err(anyhow_err)?;
         Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
     }
 
@@ -882,7 +847,7 @@ pub mod env_module {
     #[rhai_fn(name = "step", return_raw, pure)]
     pub fn bandit_step(b: &mut ScriptBandit, arm: Dynamic) -> ApiResult<Map> {
         let a = action_values(&arm, 1, "bandit: step")?;
-        let ts = b.0.borrow_mut().step(&a).map_err(native)?;
+        let ts = b.0.borrow_mut().step(&a).map_err(anyhow_err)?;
         Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
     }
 }

@@ -3,6 +3,7 @@
 //! Each layer's API lives in its own file and exposes `register(engine)`;
 //! [`register_all`] is the one list of them that the runtime calls.
 pub mod agent_api;
+pub mod args;
 pub mod bandit_api;
 pub mod context;
 pub mod docs;

@@ -16,6 +16,7 @@
 //! The policy lives per thread, as the size limits do ([`install`]); a
 //! runtime built without one (the library API, tests) is unrestricted.
 
+use crate::script::args::ApiResult;
 use rhai::EvalAltResult;
 use std::cell::RefCell;
 use std::path::{Component, Path, PathBuf};
@@ -122,7 +123,7 @@ fn folder_of(path: &Path) -> PathBuf {
 }
 
 /// Checks that `op` may write `path` (a file or a folder it creates).
-pub fn check_write(op: &str, path: &Path) -> Result<(), Box<EvalAltResult>> {
+pub fn check_write(op: &str, path: &Path) -> ApiResult<()> {
     POLICY.with(|p| {
         let policy = p.borrow();
         let Some(policy) = policy.as_ref().filter(|p| !p.permissions.all) else {
@@ -146,7 +147,7 @@ pub fn check_write(op: &str, path: &Path) -> Result<(), Box<EvalAltResult>> {
 }
 
 /// Checks that `op` may read `path` (a file or a folder).
-pub fn check_read(op: &str, path: &Path) -> Result<(), Box<EvalAltResult>> {
+pub fn check_read(op: &str, path: &Path) -> ApiResult<()> {
     read_refusal(op, path).map_or(Ok(()), |msg| Err(error(msg)))
 }
 
@@ -174,7 +175,7 @@ pub fn read_refusal(op: &str, path: &Path) -> Option<String> {
 
 /// Checks a file name a script joins to a folder it owns (`plot_path`,
 /// `video_path`): one plain relative path, no `..`, not absolute.
-pub fn check_name(op: &str, name: &str) -> Result<(), Box<EvalAltResult>> {
+pub fn check_name(op: &str, name: &str) -> ApiResult<()> {
     let ok = !name.is_empty()
         && Path::new(name)
             .components()

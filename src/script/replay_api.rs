@@ -17,17 +17,12 @@ use std::path::Path;
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, Map, TypeBuilder, INT};
+use rhai::{Array, CustomType, Dynamic, Map, TypeBuilder, INT};
 use tch::Kind;
 
 use crate::replay::{Pixels, ReplayBuffer, Step, DEFAULT_CAPACITY};
+use crate::script::args::{err, ApiResult, Options};
 use crate::script::tensor::{from_dynamic, torch_error, Tensor};
-
-type ApiResult<T> = Result<T, Box<EvalAltResult>>;
-
-fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
-    msg.into().into()
-}
 
 /// A shared handle to a replay buffer (copies of it are the same buffer).
 #[derive(Clone)]
@@ -45,15 +40,6 @@ impl Replay {
     /// Wraps a native buffer.
     pub fn new(rb: ReplayBuffer) -> Self {
         Replay(Rc::new(RefCell::new(rb)))
-    }
-}
-
-fn opt_int(opts: &Map, key: &str, default: i64) -> ApiResult<i64> {
-    match opts.get(key) {
-        None => Ok(default),
-        Some(v) => v
-            .as_int()
-            .map_err(|t| err(format!("replay: option `{key}` must be an int, got {t}"))),
     }
 }
 
@@ -242,20 +228,14 @@ pub mod replay_module {
     /// them in memory).
     #[rhai_fn(return_raw)]
     pub fn replay(opts: Map) -> ApiResult<Replay> {
-        for key in opts.keys() {
-            if !["capacity", "seed", "disk"].contains(&key.as_str()) {
-                return Err(err(format!(
-                    "replay: unknown option `{key}` (expected capacity, seed, disk)"
-                )));
-            }
-        }
-        let capacity = opt_int(&opts, "capacity", DEFAULT_CAPACITY as i64)?;
+        let o = Options::new(&opts, "replay", &["capacity", "seed", "disk"])?;
+        let capacity = o.int("capacity", DEFAULT_CAPACITY as i64)?;
         if capacity <= 0 {
             return Err(err(format!(
                 "replay: capacity must be positive, got {capacity}"
             )));
         }
-        let seed = opt_int(&opts, "seed", crate::device::seed() as i64)? as u64;
+        let seed = o.int("seed", crate::device::seed() as i64)? as u64;
         let disk = match opts.get("disk") {
             None => String::new(),
             Some(d) => d.clone().into_string().map_err(|t| {

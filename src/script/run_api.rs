@@ -16,25 +16,16 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, FnPtr, Map, TypeBuilder, FLOAT, INT};
+use rhai::{Array, CustomType, Dynamic, FnPtr, Map, TypeBuilder, FLOAT, INT};
 use serde_json::{json, Value};
 use tch::Kind;
 
 use crate::replay::rng::SplitMix64;
 use crate::run::checkpoint::{Checkpoint, CheckpointWriter};
 use crate::run::{hist, plot, video, RunDir};
+use crate::script::args::{ctx_err, err, ApiResult};
 use crate::script::replay_api::Replay;
 use crate::script::tensor::{from_dynamic, torch_error, Tensor};
-
-type ApiResult<T> = Result<T, Box<EvalAltResult>>;
-
-fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
-    msg.into().into()
-}
-
-fn ctx_err(what: &str) -> impl FnOnce(anyhow::Error) -> Box<EvalAltResult> + '_ {
-    move |e| err(format!("{what}: {e:#}"))
-}
 
 // ---- Dynamic <-> JSON ---------------------------------------------------------
 

@@ -8,6 +8,7 @@
 //! conversion. The limits live per thread: the runtime sets them on the
 //! thread that runs its scripts ([`set_limits`]).
 
+use crate::script::args::ApiResult;
 use rhai::EvalAltResult;
 use std::cell::Cell;
 
@@ -55,7 +56,7 @@ fn error(msg: String) -> Box<EvalAltResult> {
 /// Checks that `count` elements (already computed with checked arithmetic;
 /// `None` = it overflowed) may be allocated by `op`; `what` describes the
 /// size for the error (e.g. "shape [20000, 100000]").
-pub fn check_elements(op: &str, count: Option<u64>, what: &str) -> Result<u64, Box<EvalAltResult>> {
+pub fn check_elements(op: &str, count: Option<u64>, what: &str) -> ApiResult<u64> {
     let max = limits().max_tensor_elements;
     match count {
         None => Err(error(format!(
@@ -79,7 +80,7 @@ pub fn numel(shape: &[i64]) -> Option<u64> {
 
 /// Checks a shape a script gives for a new tensor: no negative dim, and
 /// an element count within the limit. Returns the count.
-pub fn check_shape(op: &str, shape: &[i64]) -> Result<u64, Box<EvalAltResult>> {
+pub fn check_shape(op: &str, shape: &[i64]) -> ApiResult<u64> {
     if let Some(d) = shape.iter().find(|&&d| d < 0) {
         return Err(error(format!(
             "{op}: shape {shape:?} has a negative size {d}"
@@ -110,7 +111,7 @@ pub fn broadcast(a: &[i64], b: &[i64]) -> Option<Vec<i64>> {
 }
 
 /// Checks the result of an elementwise op on two broadcasting shapes.
-pub fn check_broadcast(op: &str, a: &[i64], b: &[i64]) -> Result<(), Box<EvalAltResult>> {
+pub fn check_broadcast(op: &str, a: &[i64], b: &[i64]) -> ApiResult<()> {
     if let Some(shape) = broadcast(a, b) {
         check_elements(
             op,
@@ -149,7 +150,7 @@ pub fn matmul_shape(a: &[i64], b: &[i64]) -> Option<Vec<i64>> {
 }
 
 /// Checks the result of `matmul(a, b)`.
-pub fn check_matmul(a: &[i64], b: &[i64]) -> Result<(), Box<EvalAltResult>> {
+pub fn check_matmul(a: &[i64], b: &[i64]) -> ApiResult<()> {
     if let Some(shape) = matmul_shape(a, b) {
         check_elements(
             "matmul",
@@ -161,7 +162,7 @@ pub fn check_matmul(a: &[i64], b: &[i64]) -> Result<(), Box<EvalAltResult>> {
 }
 
 /// Checks that `op` may return an array of `n` items (the engine's array limit).
-pub fn check_array(op: &str, n: u64) -> Result<(), Box<EvalAltResult>> {
+pub fn check_array(op: &str, n: u64) -> ApiResult<()> {
     let max = limits().max_array_size;
     if max > 0 && n > max {
         return Err(error(format!(
@@ -175,11 +176,7 @@ pub fn check_array(op: &str, n: u64) -> Result<(), Box<EvalAltResult>> {
 /// layer widths (inputs, hidden units, outputs), `layers` its hidden layers.
 /// The biggest weight matrix and the rough parameter count
 /// `(layers + 2) * widest^2` must fit the limit of one tensor.
-pub fn check_network(
-    op: &str,
-    widths: &[(&str, i64)],
-    layers: i64,
-) -> Result<(), Box<EvalAltResult>> {
+pub fn check_network(op: &str, widths: &[(&str, i64)], layers: i64) -> ApiResult<()> {
     if let Some((name, w)) = widths.iter().find(|(_, w)| *w < 0) {
         return Err(error(format!(
             "{op}: `{name}` must not be negative, got {w}"

@@ -14,16 +14,12 @@
 use std::path::{Path, PathBuf};
 
 use rhai::plugin::*;
-use rhai::{Array, Dynamic, EvalAltResult, Map, FLOAT, INT};
+use rhai::{Array, Dynamic, Map, FLOAT, INT};
 
 use crate::sweep::local::{self, LocalOptions};
 use crate::sweep::{self as sweeps, Request};
 
-type ApiResult<T> = Result<T, Box<EvalAltResult>>;
-
-fn err(msg: impl Into<String>) -> Box<EvalAltResult> {
-    msg.into().into()
-}
+use super::args::{check_keys, err, ApiResult};
 
 /// A plain script value as the text of a `--set` value.
 fn setting_text(v: &Dynamic, what: &str) -> ApiResult<String> {
@@ -41,14 +37,7 @@ const SWEEP_KEYS: [&str; 6] = ["dir", "grid", "seeds", "set", "jobs", "threads"]
 
 /// Turns a `sweep(...)` option map into the request `drive sweep` builds from its flags.
 fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
-    for k in opts.keys() {
-        if !SWEEP_KEYS.contains(&k.as_str()) {
-            return Err(err(format!(
-                "sweep: unknown option `{k}` (valid: {})",
-                SWEEP_KEYS.join(", ")
-            )));
-        }
-    }
+    check_keys(opts, "sweep", &SWEEP_KEYS)?;
     let dir = opts
         .get("dir")
         .and_then(|d| d.clone().into_string().ok())
@@ -215,13 +204,7 @@ pub mod sweep_module {
     /// the statistics `drive report` uses.
     #[rhai_fn(return_raw)]
     pub fn bootstrap_ci(values: Array, opts: Map) -> ApiResult<Map> {
-        for k in opts.keys() {
-            if !["resamples", "seed"].contains(&k.as_str()) {
-                return Err(err(format!(
-                    "bootstrap_ci: unknown option `{k}` (valid: resamples, seed)"
-                )));
-            }
-        }
+        check_keys(&opts, "bootstrap_ci", &["resamples", "seed"])?;
         let xs = values
             .iter()
             .map(|v| {

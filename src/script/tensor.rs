@@ -9,6 +9,8 @@ use rhai::plugin::*;
 use rhai::{Array, CustomType, Dynamic, EvalAltResult, TypeBuilder, INT};
 use tch::{Kind, TchError};
 
+use super::args::ApiResult;
+
 /// An opaque handle to a libtorch tensor. Cloning shares storage and the
 /// autograd graph (a shallow clone), as Python's references do.
 #[derive(Debug)]
@@ -36,9 +38,6 @@ impl CustomType for Tensor {
         ]);
     }
 }
-
-/// Result of a fallible tensor operation, as Rhai wants it.
-pub type TensorResult<T> = Result<T, Box<EvalAltResult>>;
 
 /// A script error naming the operation; libtorch's message is cut to its
 /// first line (the rest is a C++ backtrace).
@@ -95,7 +94,7 @@ pub fn parse_dtype(name: &str) -> Option<Kind> {
     })
 }
 
-fn dtype_arg(name: &str) -> TensorResult<Kind> {
+fn dtype_arg(name: &str) -> ApiResult<Kind> {
     parse_dtype(name).ok_or_else(|| {
         script_error(format!(
             "unknown dtype `{name}` (expected float32, float64, float16, bfloat16, int64, int32, int16, int8, uint8 or bool)"
@@ -117,7 +116,7 @@ fn is_float(kind: Kind) -> bool {
 /// Why not let libtorch say so: tch drops an op's number argument before it
 /// reads libtorch's error, and that drop panics on the pending error. So
 /// every op taking a number is checked here first and cannot fail after.
-fn check_number(op: &str, value: f64, kind: Kind) -> TensorResult<()> {
+fn check_number(op: &str, value: f64, kind: Kind) -> ApiResult<()> {
     let (lowest, highest) = match kind {
         Kind::Double | Kind::Bool => return Ok(()),
         Kind::Float => (f32::MIN as f64, f32::MAX as f64),
@@ -160,7 +159,7 @@ fn options(kind: Kind) -> (Kind, tch::Device) {
 }
 
 /// A shape given as an int (`5`) or an array of ints (`[2, 3]`).
-pub fn shape_arg(shape: &Dynamic) -> TensorResult<Vec<i64>> {
+pub fn shape_arg(shape: &Dynamic) -> ApiResult<Vec<i64>> {
     if let Some(n) = shape.clone().try_cast::<INT>() {
         return Ok(vec![n]);
     }
@@ -181,14 +180,14 @@ pub fn shape_arg(shape: &Dynamic) -> TensorResult<Vec<i64>> {
 
 /// The shape of a new tensor `op` makes: [`shape_arg`], then checked
 /// against the size limit (see [`crate::script::sizes`]).
-pub fn new_shape(shape: &Dynamic, op: &str) -> TensorResult<Vec<i64>> {
+pub fn new_shape(shape: &Dynamic, op: &str) -> ApiResult<Vec<i64>> {
     let shape = shape_arg(shape)?;
     crate::script::sizes::check_shape(op, &shape)?;
     Ok(shape)
 }
 
 /// Checks the length of `arange(start, end, step)` over ints.
-fn check_arange_int(start: INT, end: INT, step: INT) -> TensorResult<()> {
+fn check_arange_int(start: INT, end: INT, step: INT) -> ApiResult<()> {
     if step == 0 {
         return Err(script_error("arange: step must not be 0"));
     }
@@ -210,7 +209,7 @@ fn check_arange_int(start: INT, end: INT, step: INT) -> TensorResult<()> {
 }
 
 /// Checks the length of `arange(start, end, step)` over floats.
-fn check_arange_float(start: f64, end: f64, step: f64) -> TensorResult<()> {
+fn check_arange_float(start: f64, end: f64, step: f64) -> ApiResult<()> {
     if !(start.is_finite() && end.is_finite() && step.is_finite()) || step == 0.0 {
         return Err(script_error(format!(
             "arange: start, end and step must be finite and step not 0, got {start}, {end}, {step}"
@@ -236,7 +235,7 @@ fn check_arange_float(start: f64, end: f64, step: f64) -> TensorResult<()> {
 }
 
 /// Normalises a possibly negative dim against `ndim` dims.
-fn dim_arg(t: &tch::Tensor, dim: INT, op: &str) -> TensorResult<i64> {
+fn dim_arg(t: &tch::Tensor, dim: INT, op: &str) -> ApiResult<i64> {
     let ndim = t.dim() as i64;
     let span = ndim.max(1);
     if dim < -span || dim >= span {
@@ -247,11 +246,11 @@ fn dim_arg(t: &tch::Tensor, dim: INT, op: &str) -> TensorResult<i64> {
     Ok(if dim < 0 { dim + span } else { dim })
 }
 
-fn dims_arg(dims: &Dynamic) -> TensorResult<Vec<i64>> {
+fn dims_arg(dims: &Dynamic) -> ApiResult<Vec<i64>> {
     shape_arg(dims).map_err(|_| script_error("expected a dim (an int) or an array of dims"))
 }
 
-fn tensors_arg(items: &Array, op: &str) -> TensorResult<Vec<tch::Tensor>> {
+fn tensors_arg(items: &Array, op: &str) -> ApiResult<Vec<tch::Tensor>> {
     if items.is_empty() {
         return Err(script_error(format!("{op}: needs at least one tensor")));
     }
@@ -267,7 +266,7 @@ fn tensors_arg(items: &Array, op: &str) -> TensorResult<Vec<tch::Tensor>> {
 }
 
 /// Checks the total element count of tensors joined by `op` (cat, stack).
-fn check_total(op: &str, parts: &[tch::Tensor]) -> TensorResult<()> {
+fn check_total(op: &str, parts: &[tch::Tensor]) -> ApiResult<()> {
     let total = parts
         .iter()
         .try_fold(0u64, |acc, t| acc.checked_add(t.numel() as u64));
@@ -278,13 +277,13 @@ fn check_total(op: &str, parts: &[tch::Tensor]) -> TensorResult<()> {
 /// Builds a tensor from a number, a bool or (nested) arrays of them. As in
 /// PyTorch, ints give int64, any float gives float32, bools give bool; an
 /// array of tensors is stacked.
-pub fn from_dynamic(value: &Dynamic) -> TensorResult<tch::Tensor> {
+pub fn from_dynamic(value: &Dynamic) -> ApiResult<tch::Tensor> {
     from_dynamic_as(value, None)
 }
 
 /// As [`from_dynamic`]; numbers become `kind` directly when given (so
 /// float64 tensors keep every digit of the script's floats).
-pub fn from_dynamic_as(value: &Dynamic, kind: Option<Kind>) -> TensorResult<tch::Tensor> {
+pub fn from_dynamic_as(value: &Dynamic, kind: Option<Kind>) -> ApiResult<tch::Tensor> {
     let convert = |t: tch::Tensor| match kind {
         Some(k) if t.kind() != k => t.f_to_kind(k).map_err(torch_error("tensor")),
         _ => Ok(t),
@@ -341,7 +340,7 @@ fn flatten(
     shape: &mut Vec<i64>,
     flat: &mut Vec<f64>,
     kind: &mut Flat,
-) -> TensorResult<()> {
+) -> ApiResult<()> {
     if let Some(items) = value.clone().try_cast::<Array>() {
         if shape.len() == depth {
             shape.push(items.len() as i64);
@@ -380,7 +379,7 @@ fn flatten(
 }
 
 /// The tensor's elements as (nested) Rhai arrays of FLOAT, INT or bool.
-pub fn to_dynamic(t: &tch::Tensor) -> TensorResult<Dynamic> {
+pub fn to_dynamic(t: &tch::Tensor) -> ApiResult<Dynamic> {
     crate::script::sizes::check_array("to_array", t.numel() as u64)?;
     let kind = t.kind();
     let shape = t.size();
@@ -525,7 +524,7 @@ fn int_tensor(x: i64, like: &tch::Tensor) -> tch::Tensor {
 pub mod tensor_module {
     use super::{
         dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, new_shape, options, scalar_tensor,
-        shape_arg, tensors_arg, to_dynamic, torch_error, Tensor, TensorResult,
+        shape_arg, tensors_arg, to_dynamic, torch_error, ApiResult, Tensor,
     };
     use crate::script::sizes;
     use rhai::{Array, Dynamic, FnPtr, ImmutableString, NativeCallContext, FLOAT, INT};
@@ -535,35 +534,35 @@ pub mod tensor_module {
 
     /// A float32 tensor of zeros with the given shape (an int or an array of ints).
     #[rhai_fn(return_raw)]
-    pub fn zeros(shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn zeros(shape: Dynamic) -> ApiResult<Tensor> {
         tch::Tensor::f_zeros(new_shape(&shape, "zeros")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("zeros"))
     }
     /// A tensor of zeros with the given shape and dtype (`"float64"`, `"int64"`, ...).
     #[rhai_fn(name = "zeros", return_raw)]
-    pub fn zeros_dtype(shape: Dynamic, dtype: &str) -> TensorResult<Tensor> {
+    pub fn zeros_dtype(shape: Dynamic, dtype: &str) -> ApiResult<Tensor> {
         tch::Tensor::f_zeros(new_shape(&shape, "zeros")?, options(dtype_arg(dtype)?))
             .map(Tensor)
             .map_err(torch_error("zeros"))
     }
     /// A float32 tensor of ones with the given shape.
     #[rhai_fn(return_raw)]
-    pub fn ones(shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn ones(shape: Dynamic) -> ApiResult<Tensor> {
         tch::Tensor::f_ones(new_shape(&shape, "ones")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("ones"))
     }
     /// A tensor of ones with the given shape and dtype.
     #[rhai_fn(name = "ones", return_raw)]
-    pub fn ones_dtype(shape: Dynamic, dtype: &str) -> TensorResult<Tensor> {
+    pub fn ones_dtype(shape: Dynamic, dtype: &str) -> ApiResult<Tensor> {
         tch::Tensor::f_ones(new_shape(&shape, "ones")?, options(dtype_arg(dtype)?))
             .map(Tensor)
             .map_err(torch_error("ones"))
     }
     /// A float32 tensor filled with `value`.
     #[rhai_fn(return_raw)]
-    pub fn full(shape: Dynamic, value: FLOAT) -> TensorResult<Tensor> {
+    pub fn full(shape: Dynamic, value: FLOAT) -> ApiResult<Tensor> {
         super::check_number("full", value, Kind::Float)?;
         tch::Tensor::f_full(new_shape(&shape, "full")?, value, options(Kind::Float))
             .map(Tensor)
@@ -571,21 +570,21 @@ pub mod tensor_module {
     }
     /// An int64 tensor filled with `value`.
     #[rhai_fn(name = "full", return_raw)]
-    pub fn full_int(shape: Dynamic, value: INT) -> TensorResult<Tensor> {
+    pub fn full_int(shape: Dynamic, value: INT) -> ApiResult<Tensor> {
         tch::Tensor::f_full(new_shape(&shape, "full")?, value, options(Kind::Int64))
             .map(Tensor)
             .map_err(torch_error("full"))
     }
     /// Standard Normal samples, float32, drawn from the run's seeded generator.
     #[rhai_fn(return_raw)]
-    pub fn randn(shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn randn(shape: Dynamic) -> ApiResult<Tensor> {
         tch::Tensor::f_randn(new_shape(&shape, "randn")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("randn"))
     }
     /// Uniform samples on [0, 1), float32.
     #[rhai_fn(return_raw)]
-    pub fn rand(shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn rand(shape: Dynamic) -> ApiResult<Tensor> {
         tch::Tensor::f_rand(new_shape(&shape, "rand")?, options(Kind::Float))
             .map(Tensor)
             .map_err(torch_error("rand"))
@@ -593,17 +592,17 @@ pub mod tensor_module {
     /// A tensor from a number or (nested) arrays: ints give int64, floats
     /// float32, bools bool; an array of tensors is stacked along a new dim 0.
     #[rhai_fn(return_raw)]
-    pub fn tensor(value: Dynamic) -> TensorResult<Tensor> {
+    pub fn tensor(value: Dynamic) -> ApiResult<Tensor> {
         from_dynamic(&value).map(Tensor)
     }
     /// A tensor from a number or (nested) arrays, converted to `dtype`.
     #[rhai_fn(name = "tensor", return_raw)]
-    pub fn tensor_dtype(value: Dynamic, dtype: &str) -> TensorResult<Tensor> {
+    pub fn tensor_dtype(value: Dynamic, dtype: &str) -> ApiResult<Tensor> {
         super::from_dynamic_as(&value, Some(dtype_arg(dtype)?)).map(Tensor)
     }
     /// `0, 1, ..., end-1` as int64.
     #[rhai_fn(return_raw)]
-    pub fn arange(end: INT) -> TensorResult<Tensor> {
+    pub fn arange(end: INT) -> ApiResult<Tensor> {
         super::check_arange_int(0, end, 1)?;
         tch::Tensor::f_arange(end, options(Kind::Int64))
             .map(Tensor)
@@ -611,7 +610,7 @@ pub mod tensor_module {
     }
     /// `start, start+1, ..., end-1` as int64.
     #[rhai_fn(name = "arange", return_raw)]
-    pub fn arange_start(start: INT, end: INT) -> TensorResult<Tensor> {
+    pub fn arange_start(start: INT, end: INT) -> ApiResult<Tensor> {
         super::check_arange_int(start, end, 1)?;
         tch::Tensor::f_arange_start(start, end, options(Kind::Int64))
             .map(Tensor)
@@ -619,7 +618,7 @@ pub mod tensor_module {
     }
     /// `start, start+step, ...` below `end`, as int64.
     #[rhai_fn(name = "arange", return_raw)]
-    pub fn arange_step(start: INT, end: INT, step: INT) -> TensorResult<Tensor> {
+    pub fn arange_step(start: INT, end: INT, step: INT) -> ApiResult<Tensor> {
         super::check_arange_int(start, end, step)?;
         tch::Tensor::f_arange_start_step(start, end, step, options(Kind::Int64))
             .map(Tensor)
@@ -627,7 +626,7 @@ pub mod tensor_module {
     }
     /// `start, start+step, ...` below `end`, as float32.
     #[rhai_fn(name = "arange", return_raw)]
-    pub fn arange_float(start: FLOAT, end: FLOAT, step: FLOAT) -> TensorResult<Tensor> {
+    pub fn arange_float(start: FLOAT, end: FLOAT, step: FLOAT) -> ApiResult<Tensor> {
         super::check_arange_float(start, end, step)?;
         tch::Tensor::f_arange_start_step(start, end, step, options(Kind::Float))
             .map(Tensor)
@@ -635,7 +634,7 @@ pub mod tensor_module {
     }
     /// `steps` evenly spaced float32 values from `start` to `end` inclusive.
     #[rhai_fn(return_raw)]
-    pub fn linspace(start: FLOAT, end: FLOAT, steps: INT) -> TensorResult<Tensor> {
+    pub fn linspace(start: FLOAT, end: FLOAT, steps: INT) -> ApiResult<Tensor> {
         if !start.is_finite() || !end.is_finite() {
             return Err(
                 format!("linspace: start and end must be finite, got {start} and {end}").into(),
@@ -650,7 +649,7 @@ pub mod tensor_module {
     }
     /// The `n` x `n` float32 identity matrix.
     #[rhai_fn(return_raw)]
-    pub fn eye(n: INT) -> TensorResult<Tensor> {
+    pub fn eye(n: INT) -> ApiResult<Tensor> {
         sizes::check_shape("eye", &[n, n])?;
         tch::Tensor::f_eye(n, options(Kind::Float))
             .map(Tensor)
@@ -658,21 +657,21 @@ pub mod tensor_module {
     }
     /// Zeros with the shape, dtype and device of `t`.
     #[rhai_fn(return_raw)]
-    pub fn zeros_like(t: Tensor) -> TensorResult<Tensor> {
+    pub fn zeros_like(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_zeros_like()
             .map(Tensor)
             .map_err(torch_error("zeros_like"))
     }
     /// Ones with the shape, dtype and device of `t`.
     #[rhai_fn(return_raw)]
-    pub fn ones_like(t: Tensor) -> TensorResult<Tensor> {
+    pub fn ones_like(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_ones_like()
             .map(Tensor)
             .map_err(torch_error("ones_like"))
     }
     /// Standard Normal samples with the shape, dtype and device of `t`.
     #[rhai_fn(return_raw)]
-    pub fn randn_like(t: Tensor) -> TensorResult<Tensor> {
+    pub fn randn_like(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_randn_like()
             .map(Tensor)
             .map_err(torch_error("randn_like"))
@@ -687,7 +686,7 @@ pub mod tensor_module {
     }
     /// The size of one dim (negative dims count from the end).
     #[rhai_fn(name = "size", return_raw, pure)]
-    pub fn size_dim(t: &mut Tensor, dim: INT) -> TensorResult<INT> {
+    pub fn size_dim(t: &mut Tensor, dim: INT) -> ApiResult<INT> {
         let d = dim_arg(&t.0, dim, "size")?;
         Ok(t.0.size().get(d as usize).copied().unwrap_or(1))
     }
@@ -719,7 +718,7 @@ pub mod tensor_module {
     /// The value of a one-element tensor as a FLOAT (INT for integer dtypes,
     /// bool for bool).
     #[rhai_fn(return_raw, pure)]
-    pub fn item(t: &mut Tensor) -> TensorResult<Dynamic> {
+    pub fn item(t: &mut Tensor) -> ApiResult<Dynamic> {
         if t.0.numel() != 1 {
             return Err(format!(
                 "Tensor.item: needs exactly one element, this tensor has shape {:?}",
@@ -737,7 +736,7 @@ pub mod tensor_module {
     }
     /// The elements as (nested) arrays of numbers; a 0-dim tensor gives a number.
     #[rhai_fn(return_raw, pure)]
-    pub fn to_array(t: &mut Tensor) -> TensorResult<Dynamic> {
+    pub fn to_array(t: &mut Tensor) -> ApiResult<Dynamic> {
         to_dynamic(&t.0)
     }
     /// Shape, dtype and (up to 100) elements, e.g. `tensor([1.0, 2.0], shape=[2], dtype=float32)`.
@@ -750,20 +749,20 @@ pub mod tensor_module {
 
     /// Elementwise sum, broadcasting.
     #[rhai_fn(name = "+", return_raw)]
-    pub fn add(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn add(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("add", &a.0.size(), &b.0.size())?;
         a.0.f_add(&b.0).map(Tensor).map_err(torch_error("add"))
     }
     /// Adds a number to every element.
     #[rhai_fn(name = "+", return_raw)]
-    pub fn add_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+    pub fn add_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
         a.0.f_add(&scalar_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("add"))
     }
     /// Adds a number to every element.
     #[rhai_fn(name = "+", return_raw)]
-    pub fn f_add(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn f_add(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
         scalar_tensor(a, &b.0)
             .f_add(&b.0)
             .map(Tensor)
@@ -771,14 +770,14 @@ pub mod tensor_module {
     }
     /// Adds an int to every element.
     #[rhai_fn(name = "+", return_raw)]
-    pub fn add_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+    pub fn add_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
         a.0.f_add(&int_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("add"))
     }
     /// Adds an int to every element.
     #[rhai_fn(name = "+", return_raw)]
-    pub fn i_add(a: INT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn i_add(a: INT, b: Tensor) -> ApiResult<Tensor> {
         int_tensor(a, &b.0)
             .f_add(&b.0)
             .map(Tensor)
@@ -786,20 +785,20 @@ pub mod tensor_module {
     }
     /// Elementwise difference, broadcasting.
     #[rhai_fn(name = "-", return_raw)]
-    pub fn sub(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn sub(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("sub", &a.0.size(), &b.0.size())?;
         a.0.f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
     }
     /// Subtracts a number from every element.
     #[rhai_fn(name = "-", return_raw)]
-    pub fn sub_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+    pub fn sub_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
         a.0.f_sub(&scalar_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("sub"))
     }
     /// A number minus every element.
     #[rhai_fn(name = "-", return_raw)]
-    pub fn f_sub(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn f_sub(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
         scalar_tensor(a, &b.0)
             .f_sub(&b.0)
             .map(Tensor)
@@ -807,14 +806,14 @@ pub mod tensor_module {
     }
     /// Subtracts an int from every element.
     #[rhai_fn(name = "-", return_raw)]
-    pub fn sub_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+    pub fn sub_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
         a.0.f_sub(&int_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("sub"))
     }
     /// An int minus every element.
     #[rhai_fn(name = "-", return_raw)]
-    pub fn i_sub(a: INT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn i_sub(a: INT, b: Tensor) -> ApiResult<Tensor> {
         int_tensor(a, &b.0)
             .f_sub(&b.0)
             .map(Tensor)
@@ -822,20 +821,20 @@ pub mod tensor_module {
     }
     /// Elementwise product, broadcasting.
     #[rhai_fn(name = "*", return_raw)]
-    pub fn mul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn mul(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("mul", &a.0.size(), &b.0.size())?;
         a.0.f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
     }
     /// Multiplies every element by a number.
     #[rhai_fn(name = "*", return_raw)]
-    pub fn mul_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+    pub fn mul_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
         a.0.f_mul(&scalar_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("mul"))
     }
     /// Multiplies every element by a number.
     #[rhai_fn(name = "*", return_raw)]
-    pub fn f_mul(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn f_mul(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
         scalar_tensor(a, &b.0)
             .f_mul(&b.0)
             .map(Tensor)
@@ -843,14 +842,14 @@ pub mod tensor_module {
     }
     /// Multiplies every element by an int.
     #[rhai_fn(name = "*", return_raw)]
-    pub fn mul_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+    pub fn mul_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
         a.0.f_mul(&int_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("mul"))
     }
     /// Multiplies every element by an int.
     #[rhai_fn(name = "*", return_raw)]
-    pub fn i_mul(a: INT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn i_mul(a: INT, b: Tensor) -> ApiResult<Tensor> {
         int_tensor(a, &b.0)
             .f_mul(&b.0)
             .map(Tensor)
@@ -858,20 +857,20 @@ pub mod tensor_module {
     }
     /// Elementwise true division (always floating point), broadcasting.
     #[rhai_fn(name = "/", return_raw)]
-    pub fn div(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn div(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("div", &a.0.size(), &b.0.size())?;
         a.0.f_div(&b.0).map(Tensor).map_err(torch_error("div"))
     }
     /// Divides every element by a number.
     #[rhai_fn(name = "/", return_raw)]
-    pub fn div_f(a: Tensor, b: FLOAT) -> TensorResult<Tensor> {
+    pub fn div_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
         a.0.f_div(&scalar_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("div"))
     }
     /// A number divided by every element.
     #[rhai_fn(name = "/", return_raw)]
-    pub fn f_div(a: FLOAT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn f_div(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
         scalar_tensor(a, &b.0)
             .f_div(&b.0)
             .map(Tensor)
@@ -879,14 +878,14 @@ pub mod tensor_module {
     }
     /// Divides every element by an int (true division).
     #[rhai_fn(name = "/", return_raw)]
-    pub fn div_i(a: Tensor, b: INT) -> TensorResult<Tensor> {
+    pub fn div_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
         a.0.f_div(&int_tensor(b, &a.0))
             .map(Tensor)
             .map_err(torch_error("div"))
     }
     /// An int divided by every element (true division).
     #[rhai_fn(name = "/", return_raw)]
-    pub fn i_div(a: INT, b: Tensor) -> TensorResult<Tensor> {
+    pub fn i_div(a: INT, b: Tensor) -> ApiResult<Tensor> {
         int_tensor(a, &b.0)
             .f_div(&b.0)
             .map(Tensor)
@@ -894,7 +893,7 @@ pub mod tensor_module {
     }
     /// Elementwise negation.
     #[rhai_fn(name = "-", return_raw)]
-    pub fn neg(a: Tensor) -> TensorResult<Tensor> {
+    pub fn neg(a: Tensor) -> ApiResult<Tensor> {
         a.0.f_neg().map(Tensor).map_err(torch_error("neg"))
     }
 
@@ -902,87 +901,87 @@ pub mod tensor_module {
 
     /// Elementwise `a > b` as a bool mask.
     #[rhai_fn(name = ">", name = "gt", return_raw)]
-    pub fn gt(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn gt(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("gt", &a.0.size(), &b.0.size())?;
         a.0.f_gt_tensor(&b.0).map(Tensor).map_err(torch_error("gt"))
     }
     /// Elementwise `a > x` as a bool mask.
     #[rhai_fn(name = ">", name = "gt", return_raw)]
-    pub fn gt_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+    pub fn gt_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
         a.0.f_gt(x).map(Tensor).map_err(torch_error("gt"))
     }
     /// Elementwise `a >= b` as a bool mask.
     #[rhai_fn(name = ">=", name = "ge", return_raw)]
-    pub fn ge(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn ge(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("ge", &a.0.size(), &b.0.size())?;
         a.0.f_ge_tensor(&b.0).map(Tensor).map_err(torch_error("ge"))
     }
     /// Elementwise `a >= x` as a bool mask.
     #[rhai_fn(name = ">=", name = "ge", return_raw)]
-    pub fn ge_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+    pub fn ge_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
         a.0.f_ge(x).map(Tensor).map_err(torch_error("ge"))
     }
     /// Elementwise `a < b` as a bool mask.
     #[rhai_fn(name = "<", name = "lt", return_raw)]
-    pub fn lt(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn lt(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("lt", &a.0.size(), &b.0.size())?;
         a.0.f_lt_tensor(&b.0).map(Tensor).map_err(torch_error("lt"))
     }
     /// Elementwise `a < x` as a bool mask.
     #[rhai_fn(name = "<", name = "lt", return_raw)]
-    pub fn lt_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+    pub fn lt_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
         a.0.f_lt(x).map(Tensor).map_err(torch_error("lt"))
     }
     /// Elementwise `a <= b` as a bool mask.
     #[rhai_fn(name = "<=", name = "le", return_raw)]
-    pub fn le(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn le(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("le", &a.0.size(), &b.0.size())?;
         a.0.f_le_tensor(&b.0).map(Tensor).map_err(torch_error("le"))
     }
     /// Elementwise `a <= x` as a bool mask.
     #[rhai_fn(name = "<=", name = "le", return_raw)]
-    pub fn le_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+    pub fn le_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
         a.0.f_le(x).map(Tensor).map_err(torch_error("le"))
     }
     /// Elementwise `a > n` as a bool mask.
     #[rhai_fn(name = ">", name = "gt", return_raw)]
-    pub fn gt_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+    pub fn gt_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
         a.0.f_gt(n).map(Tensor).map_err(torch_error("gt"))
     }
     /// Elementwise `a >= n` as a bool mask.
     #[rhai_fn(name = ">=", name = "ge", return_raw)]
-    pub fn ge_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+    pub fn ge_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
         a.0.f_ge(n).map(Tensor).map_err(torch_error("ge"))
     }
     /// Elementwise `a < n` as a bool mask.
     #[rhai_fn(name = "<", name = "lt", return_raw)]
-    pub fn lt_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+    pub fn lt_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
         a.0.f_lt(n).map(Tensor).map_err(torch_error("lt"))
     }
     /// Elementwise `a <= n` as a bool mask.
     #[rhai_fn(name = "<=", name = "le", return_raw)]
-    pub fn le_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+    pub fn le_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
         a.0.f_le(n).map(Tensor).map_err(torch_error("le"))
     }
     /// Elementwise equality with an int as a bool mask.
     #[rhai_fn(name = "eq", return_raw)]
-    pub fn eq_i(a: Tensor, n: INT) -> TensorResult<Tensor> {
+    pub fn eq_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
         a.0.f_eq(n).map(Tensor).map_err(torch_error("eq"))
     }
     /// Elementwise equality as a bool mask (`==` itself compares handles).
     #[rhai_fn(name = "eq", return_raw)]
-    pub fn eq(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn eq(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("eq", &a.0.size(), &b.0.size())?;
         a.0.f_eq_tensor(&b.0).map(Tensor).map_err(torch_error("eq"))
     }
     /// Elementwise equality with a number as a bool mask.
     #[rhai_fn(name = "eq", return_raw)]
-    pub fn eq_f(a: Tensor, x: FLOAT) -> TensorResult<Tensor> {
+    pub fn eq_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
         a.0.f_eq(x).map(Tensor).map_err(torch_error("eq"))
     }
     /// Picks `a` where `mask` is true, else `b` (broadcasting).
     #[rhai_fn(name = "where", return_raw)]
-    pub fn where_(mask: Tensor, a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn where_(mask: Tensor, a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         let ab = sizes::broadcast(&a.0.size(), &b.0.size()).unwrap_or_default();
         sizes::check_broadcast("where", &mask.0.size(), &ab)?;
         a.0.f_where_self(&mask.0, &b.0)
@@ -994,69 +993,69 @@ pub mod tensor_module {
 
     /// `e^x`.
     #[rhai_fn(return_raw)]
-    pub fn exp(t: Tensor) -> TensorResult<Tensor> {
+    pub fn exp(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_exp().map(Tensor).map_err(torch_error("exp"))
     }
     /// Natural logarithm.
     #[rhai_fn(return_raw)]
-    pub fn log(t: Tensor) -> TensorResult<Tensor> {
+    pub fn log(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_log().map(Tensor).map_err(torch_error("log"))
     }
     /// `1 / (1 + e^-x)`.
     #[rhai_fn(return_raw)]
-    pub fn sigmoid(t: Tensor) -> TensorResult<Tensor> {
+    pub fn sigmoid(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_sigmoid().map(Tensor).map_err(torch_error("sigmoid"))
     }
     /// Hyperbolic tangent.
     #[rhai_fn(return_raw)]
-    pub fn tanh(t: Tensor) -> TensorResult<Tensor> {
+    pub fn tanh(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_tanh().map(Tensor).map_err(torch_error("tanh"))
     }
     /// `log(1 + e^x)`, computed stably.
     #[rhai_fn(return_raw)]
-    pub fn softplus(t: Tensor) -> TensorResult<Tensor> {
+    pub fn softplus(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_softplus()
             .map(Tensor)
             .map_err(torch_error("softplus"))
     }
     /// `max(x, 0)`.
     #[rhai_fn(return_raw)]
-    pub fn relu(t: Tensor) -> TensorResult<Tensor> {
+    pub fn relu(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_relu().map(Tensor).map_err(torch_error("relu"))
     }
     /// `x` for x > 0, else `e^x - 1`.
     #[rhai_fn(return_raw)]
-    pub fn elu(t: Tensor) -> TensorResult<Tensor> {
+    pub fn elu(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_elu().map(Tensor).map_err(torch_error("elu"))
     }
     /// Square root.
     #[rhai_fn(return_raw)]
-    pub fn sqrt(t: Tensor) -> TensorResult<Tensor> {
+    pub fn sqrt(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_sqrt().map(Tensor).map_err(torch_error("sqrt"))
     }
     /// `x * x`.
     #[rhai_fn(return_raw)]
-    pub fn square(t: Tensor) -> TensorResult<Tensor> {
+    pub fn square(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_square().map(Tensor).map_err(torch_error("square"))
     }
     /// Absolute value.
     #[rhai_fn(return_raw)]
-    pub fn abs(t: Tensor) -> TensorResult<Tensor> {
+    pub fn abs(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_abs().map(Tensor).map_err(torch_error("abs"))
     }
     /// Sine.
     #[rhai_fn(return_raw)]
-    pub fn sin(t: Tensor) -> TensorResult<Tensor> {
+    pub fn sin(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_sin().map(Tensor).map_err(torch_error("sin"))
     }
     /// Cosine.
     #[rhai_fn(return_raw)]
-    pub fn cos(t: Tensor) -> TensorResult<Tensor> {
+    pub fn cos(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_cos().map(Tensor).map_err(torch_error("cos"))
     }
     /// Limits every element to `[min, max]`.
     #[rhai_fn(return_raw)]
-    pub fn clamp(t: Tensor, min: FLOAT, max: FLOAT) -> TensorResult<Tensor> {
+    pub fn clamp(t: Tensor, min: FLOAT, max: FLOAT) -> ApiResult<Tensor> {
         super::check_number("clamp", min, super::float_arg_kind(&t.0))?;
         super::check_number("clamp", max, super::float_arg_kind(&t.0))?;
         t.0.f_clamp(min, max)
@@ -1065,7 +1064,7 @@ pub mod tensor_module {
     }
     /// Limits every element to `[min, max]` (int bounds).
     #[rhai_fn(name = "clamp", return_raw)]
-    pub fn clamp_i(t: Tensor, min: INT, max: INT) -> TensorResult<Tensor> {
+    pub fn clamp_i(t: Tensor, min: INT, max: INT) -> ApiResult<Tensor> {
         super::check_number("clamp", min as f64, t.0.kind())?;
         super::check_number("clamp", max as f64, t.0.kind())?;
         t.0.f_clamp(min, max)
@@ -1074,7 +1073,7 @@ pub mod tensor_module {
     }
     /// Limits every element to at least `min`.
     #[rhai_fn(return_raw)]
-    pub fn clamp_min(t: Tensor, min: FLOAT) -> TensorResult<Tensor> {
+    pub fn clamp_min(t: Tensor, min: FLOAT) -> ApiResult<Tensor> {
         super::check_number("clamp_min", min, super::float_arg_kind(&t.0))?;
         t.0.f_clamp_min(min)
             .map(Tensor)
@@ -1082,7 +1081,7 @@ pub mod tensor_module {
     }
     /// Limits every element to at most `max`.
     #[rhai_fn(return_raw)]
-    pub fn clamp_max(t: Tensor, max: FLOAT) -> TensorResult<Tensor> {
+    pub fn clamp_max(t: Tensor, max: FLOAT) -> ApiResult<Tensor> {
         super::check_number("clamp_max", max, super::float_arg_kind(&t.0))?;
         t.0.f_clamp_max(max)
             .map(Tensor)
@@ -1090,24 +1089,24 @@ pub mod tensor_module {
     }
     /// Every element raised to `exponent`.
     #[rhai_fn(return_raw)]
-    pub fn pow(t: Tensor, exponent: FLOAT) -> TensorResult<Tensor> {
+    pub fn pow(t: Tensor, exponent: FLOAT) -> ApiResult<Tensor> {
         t.0.f_pow_tensor_scalar(exponent)
             .map(Tensor)
             .map_err(torch_error("pow"))
     }
     /// `t ** exponent`: every element raised to `exponent`.
     #[rhai_fn(name = "**", return_raw)]
-    pub fn pow_op(t: Tensor, exponent: FLOAT) -> TensorResult<Tensor> {
+    pub fn pow_op(t: Tensor, exponent: FLOAT) -> ApiResult<Tensor> {
         pow(t, exponent)
     }
     /// `t ** exponent`: every element raised to an int `exponent`.
     #[rhai_fn(name = "**", return_raw)]
-    pub fn pow_op_i(t: Tensor, exponent: INT) -> TensorResult<Tensor> {
+    pub fn pow_op_i(t: Tensor, exponent: INT) -> ApiResult<Tensor> {
         pow_i(t, exponent)
     }
     /// Every element raised to an int `exponent`.
     #[rhai_fn(name = "pow", return_raw)]
-    pub fn pow_i(t: Tensor, exponent: INT) -> TensorResult<Tensor> {
+    pub fn pow_i(t: Tensor, exponent: INT) -> ApiResult<Tensor> {
         if exponent < 0 && !super::is_float(t.0.kind()) {
             return Err(format!(
                 "Tensor.pow: an integer tensor ({}) cannot be raised to a negative int power ({exponent}); use a float exponent",
@@ -1122,7 +1121,7 @@ pub mod tensor_module {
     }
     /// Elementwise power with a tensor of exponents (broadcasting).
     #[rhai_fn(name = "pow", return_raw)]
-    pub fn pow_t(t: Tensor, exponent: Tensor) -> TensorResult<Tensor> {
+    pub fn pow_t(t: Tensor, exponent: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("pow", &t.0.size(), &exponent.0.size())?;
         t.0.f_pow(&exponent.0)
             .map(Tensor)
@@ -1130,7 +1129,7 @@ pub mod tensor_module {
     }
     /// Softmax along `dim`.
     #[rhai_fn(return_raw)]
-    pub fn softmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn softmax(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "softmax")?;
         t.0.f_softmax(d, None::<Kind>)
             .map(Tensor)
@@ -1138,7 +1137,7 @@ pub mod tensor_module {
     }
     /// Log-softmax along `dim`.
     #[rhai_fn(return_raw)]
-    pub fn log_softmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn log_softmax(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "log_softmax")?;
         t.0.f_log_softmax(d, None::<Kind>)
             .map(Tensor)
@@ -1149,72 +1148,72 @@ pub mod tensor_module {
 
     /// Sum of all elements (a 0-dim tensor).
     #[rhai_fn(return_raw)]
-    pub fn sum(t: Tensor) -> TensorResult<Tensor> {
+    pub fn sum(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_sum(None::<Kind>)
             .map(Tensor)
             .map_err(torch_error("sum"))
     }
     /// Sum along a dim (or an array of dims), dropping it.
     #[rhai_fn(name = "sum", return_raw)]
-    pub fn sum_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+    pub fn sum_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
         sum_keepdim(t, dim, false)
     }
     /// Sum along a dim (or dims); `keepdim` keeps it with size 1.
     #[rhai_fn(name = "sum", return_raw)]
-    pub fn sum_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+    pub fn sum_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
         t.0.f_sum_dim_intlist(dims_arg(&dim)?.as_slice(), keepdim, None::<Kind>)
             .map(Tensor)
             .map_err(torch_error("sum"))
     }
     /// Mean of all elements.
     #[rhai_fn(return_raw)]
-    pub fn mean(t: Tensor) -> TensorResult<Tensor> {
+    pub fn mean(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_mean(None::<Kind>)
             .map(Tensor)
             .map_err(torch_error("mean"))
     }
     /// Mean along a dim (or an array of dims).
     #[rhai_fn(name = "mean", return_raw)]
-    pub fn mean_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+    pub fn mean_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
         mean_keepdim(t, dim, false)
     }
     /// Mean along a dim (or dims); `keepdim` keeps it with size 1.
     #[rhai_fn(name = "mean", return_raw)]
-    pub fn mean_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+    pub fn mean_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
         t.0.f_mean_dim(dims_arg(&dim)?.as_slice(), keepdim, None::<Kind>)
             .map(Tensor)
             .map_err(torch_error("mean"))
     }
     /// Standard deviation of all elements (unbiased, as PyTorch's default).
     #[rhai_fn(return_raw)]
-    pub fn std(t: Tensor) -> TensorResult<Tensor> {
+    pub fn std(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_std(true).map(Tensor).map_err(torch_error("std"))
     }
     /// Unbiased standard deviation along a dim (or dims).
     #[rhai_fn(name = "std", return_raw)]
-    pub fn std_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+    pub fn std_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
         std_keepdim(t, dim, false)
     }
     /// Unbiased standard deviation along a dim (or dims), optionally keeping it.
     #[rhai_fn(name = "std", return_raw)]
-    pub fn std_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+    pub fn std_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
         t.0.f_std_dim(dims_arg(&dim)?.as_slice(), true, keepdim)
             .map(Tensor)
             .map_err(torch_error("std"))
     }
     /// Smallest element.
     #[rhai_fn(return_raw)]
-    pub fn min(t: Tensor) -> TensorResult<Tensor> {
+    pub fn min(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_min().map(Tensor).map_err(torch_error("min"))
     }
     /// Smallest values along `dim`.
     #[rhai_fn(name = "min", return_raw)]
-    pub fn min_dim(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn min_dim(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         min_keepdim(t, dim, false)
     }
     /// Smallest values along `dim`, optionally keeping it.
     #[rhai_fn(name = "min", return_raw)]
-    pub fn min_keepdim(t: Tensor, dim: INT, keepdim: bool) -> TensorResult<Tensor> {
+    pub fn min_keepdim(t: Tensor, dim: INT, keepdim: bool) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "min")?;
         t.0.f_amin(d, keepdim)
             .map(Tensor)
@@ -1222,7 +1221,7 @@ pub mod tensor_module {
     }
     /// Elementwise minimum of two tensors (broadcasting).
     #[rhai_fn(name = "minimum", return_raw)]
-    pub fn minimum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn minimum(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("minimum", &a.0.size(), &b.0.size())?;
         a.0.f_minimum(&b.0)
             .map(Tensor)
@@ -1230,17 +1229,17 @@ pub mod tensor_module {
     }
     /// Largest element.
     #[rhai_fn(return_raw)]
-    pub fn max(t: Tensor) -> TensorResult<Tensor> {
+    pub fn max(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_max().map(Tensor).map_err(torch_error("max"))
     }
     /// Largest values along `dim`.
     #[rhai_fn(name = "max", return_raw)]
-    pub fn max_dim(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn max_dim(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         max_keepdim(t, dim, false)
     }
     /// Largest values along `dim`, optionally keeping it.
     #[rhai_fn(name = "max", return_raw)]
-    pub fn max_keepdim(t: Tensor, dim: INT, keepdim: bool) -> TensorResult<Tensor> {
+    pub fn max_keepdim(t: Tensor, dim: INT, keepdim: bool) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "max")?;
         t.0.f_amax(d, keepdim)
             .map(Tensor)
@@ -1248,7 +1247,7 @@ pub mod tensor_module {
     }
     /// Elementwise maximum of two tensors (broadcasting).
     #[rhai_fn(name = "maximum", return_raw)]
-    pub fn maximum(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn maximum(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_broadcast("maximum", &a.0.size(), &b.0.size())?;
         a.0.f_maximum(&b.0)
             .map(Tensor)
@@ -1256,7 +1255,7 @@ pub mod tensor_module {
     }
     /// Index of the largest element along `dim` (int64).
     #[rhai_fn(return_raw)]
-    pub fn argmax(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn argmax(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "argmax")?;
         t.0.f_argmax(d, false)
             .map(Tensor)
@@ -1264,7 +1263,7 @@ pub mod tensor_module {
     }
     /// Index of the smallest element along `dim` (int64).
     #[rhai_fn(return_raw)]
-    pub fn argmin(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn argmin(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "argmin")?;
         t.0.f_argmin(d, false)
             .map(Tensor)
@@ -1272,7 +1271,7 @@ pub mod tensor_module {
     }
     /// `log(sum(exp(x)))` over all elements, computed stably.
     #[rhai_fn(return_raw)]
-    pub fn logsumexp(t: Tensor) -> TensorResult<Tensor> {
+    pub fn logsumexp(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_reshape([-1])
             .and_then(|f| f.f_logsumexp([0i64].as_slice(), false))
             .map(Tensor)
@@ -1280,12 +1279,12 @@ pub mod tensor_module {
     }
     /// `log(sum(exp(x)))` along a dim (or dims).
     #[rhai_fn(name = "logsumexp", return_raw)]
-    pub fn logsumexp_dim(t: Tensor, dim: Dynamic) -> TensorResult<Tensor> {
+    pub fn logsumexp_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
         logsumexp_keepdim(t, dim, false)
     }
     /// `log(sum(exp(x)))` along a dim (or dims), optionally keeping it.
     #[rhai_fn(name = "logsumexp", return_raw)]
-    pub fn logsumexp_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> TensorResult<Tensor> {
+    pub fn logsumexp_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
         t.0.f_logsumexp(dims_arg(&dim)?.as_slice(), keepdim)
             .map(Tensor)
             .map_err(torch_error("logsumexp"))
@@ -1295,7 +1294,7 @@ pub mod tensor_module {
 
     /// Matrix product with PyTorch's `matmul` broadcasting rules.
     #[rhai_fn(return_raw)]
-    pub fn matmul(a: Tensor, b: Tensor) -> TensorResult<Tensor> {
+    pub fn matmul(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
         sizes::check_matmul(&a.0.size(), &b.0.size())?;
         a.0.f_matmul(&b.0)
             .map(Tensor)
@@ -1303,28 +1302,28 @@ pub mod tensor_module {
     }
     /// The same elements in a new shape (one entry may be -1); copies if needed.
     #[rhai_fn(return_raw)]
-    pub fn reshape(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn reshape(t: Tensor, shape: Dynamic) -> ApiResult<Tensor> {
         t.0.f_reshape(shape_arg(&shape)?)
             .map(Tensor)
             .map_err(torch_error("reshape"))
     }
     /// A view with a new shape; fails if the memory layout does not allow it.
     #[rhai_fn(return_raw)]
-    pub fn view(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn view(t: Tensor, shape: Dynamic) -> ApiResult<Tensor> {
         t.0.f_view(shape_arg(&shape)?.as_slice())
             .map(Tensor)
             .map_err(torch_error("view"))
     }
     /// Swaps two dims.
     #[rhai_fn(return_raw)]
-    pub fn transpose(t: Tensor, dim0: INT, dim1: INT) -> TensorResult<Tensor> {
+    pub fn transpose(t: Tensor, dim0: INT, dim1: INT) -> ApiResult<Tensor> {
         t.0.f_transpose(dim0, dim1)
             .map(Tensor)
             .map_err(torch_error("transpose"))
     }
     /// Reorders the dims, e.g. `t.permute([0, 2, 1])`.
     #[rhai_fn(return_raw)]
-    pub fn permute(t: Tensor, dims: Array) -> TensorResult<Tensor> {
+    pub fn permute(t: Tensor, dims: Array) -> ApiResult<Tensor> {
         let dims = shape_arg(&Dynamic::from_array(dims))?;
         t.0.f_permute(dims.as_slice())
             .map(Tensor)
@@ -1332,28 +1331,28 @@ pub mod tensor_module {
     }
     /// Removes a size-1 dim.
     #[rhai_fn(return_raw)]
-    pub fn squeeze(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn squeeze(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         t.0.f_squeeze_dim(dim)
             .map(Tensor)
             .map_err(torch_error("squeeze"))
     }
     /// Inserts a size-1 dim at `dim`.
     #[rhai_fn(return_raw)]
-    pub fn unsqueeze(t: Tensor, dim: INT) -> TensorResult<Tensor> {
+    pub fn unsqueeze(t: Tensor, dim: INT) -> ApiResult<Tensor> {
         t.0.f_unsqueeze(dim)
             .map(Tensor)
             .map_err(torch_error("unsqueeze"))
     }
     /// Flattens to one dim.
     #[rhai_fn(return_raw)]
-    pub fn flatten(t: Tensor) -> TensorResult<Tensor> {
+    pub fn flatten(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_reshape([-1])
             .map(Tensor)
             .map_err(torch_error("flatten"))
     }
     /// Broadcasts to a larger shape without copying (-1 keeps a dim).
     #[rhai_fn(return_raw)]
-    pub fn expand(t: Tensor, shape: Dynamic) -> TensorResult<Tensor> {
+    pub fn expand(t: Tensor, shape: Dynamic) -> ApiResult<Tensor> {
         let shape = shape_arg(&shape)?;
         // -1 keeps the dim it lines up with (from the right).
         let old = t.0.size();
@@ -1374,7 +1373,7 @@ pub mod tensor_module {
     }
     /// Joins tensors along an existing dim.
     #[rhai_fn(return_raw)]
-    pub fn cat(tensors: Array, dim: INT) -> TensorResult<Tensor> {
+    pub fn cat(tensors: Array, dim: INT) -> ApiResult<Tensor> {
         let parts = tensors_arg(&tensors, "cat")?;
         super::check_total("cat", &parts)?;
         tch::Tensor::f_cat(&parts, dim)
@@ -1383,7 +1382,7 @@ pub mod tensor_module {
     }
     /// Joins tensors along a new dim.
     #[rhai_fn(return_raw)]
-    pub fn stack(tensors: Array, dim: INT) -> TensorResult<Tensor> {
+    pub fn stack(tensors: Array, dim: INT) -> ApiResult<Tensor> {
         let parts = tensors_arg(&tensors, "stack")?;
         super::check_total("stack", &parts)?;
         tch::Tensor::f_stack(&parts, dim)
@@ -1395,7 +1394,7 @@ pub mod tensor_module {
 
     /// Elements `start..end` along `dim` (negative values count from the end).
     #[rhai_fn(return_raw)]
-    pub fn slice(t: Tensor, dim: INT, start: INT, end: INT) -> TensorResult<Tensor> {
+    pub fn slice(t: Tensor, dim: INT, start: INT, end: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "slice")?;
         t.0.f_slice(d, start, end, 1)
             .map(Tensor)
@@ -1403,13 +1402,7 @@ pub mod tensor_module {
     }
     /// Every `step`-th element of `start..end` along `dim`.
     #[rhai_fn(name = "slice", return_raw)]
-    pub fn slice_step(
-        t: Tensor,
-        dim: INT,
-        start: INT,
-        end: INT,
-        step: INT,
-    ) -> TensorResult<Tensor> {
+    pub fn slice_step(t: Tensor, dim: INT, start: INT, end: INT, step: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "slice")?;
         t.0.f_slice(d, start, end, step)
             .map(Tensor)
@@ -1417,12 +1410,12 @@ pub mod tensor_module {
     }
     /// Entry `i` of dim 0, dropping that dim (negative counts from the end).
     #[rhai_fn(return_raw)]
-    pub fn index(t: Tensor, i: INT) -> TensorResult<Tensor> {
+    pub fn index(t: Tensor, i: INT) -> ApiResult<Tensor> {
         select(t, 0, i)
     }
     /// Entry `i` of `dim`, dropping that dim.
     #[rhai_fn(return_raw)]
-    pub fn select(t: Tensor, dim: INT, i: INT) -> TensorResult<Tensor> {
+    pub fn select(t: Tensor, dim: INT, i: INT) -> ApiResult<Tensor> {
         let d = dim_arg(&t.0, dim, "select")?;
         if t.0.dim() == 0 {
             return Err("Tensor.select: cannot index a 0-dim tensor".into());
@@ -1437,7 +1430,7 @@ pub mod tensor_module {
     }
     /// The entries of `dim` listed in an int64 tensor or an array of ints.
     #[rhai_fn(return_raw)]
-    pub fn index_select(t: Tensor, dim: INT, indices: Dynamic) -> TensorResult<Tensor> {
+    pub fn index_select(t: Tensor, dim: INT, indices: Dynamic) -> ApiResult<Tensor> {
         let idx = from_dynamic(&indices)?;
         let d = dim_arg(&t.0, dim, "index_select")?;
         let mut result = t.0.size();
@@ -1451,7 +1444,7 @@ pub mod tensor_module {
     }
     /// `t[i]`: entry `i` of dim 0, as `t.index(i)`.
     #[rhai_fn(index_get, return_raw)]
-    pub fn index_get(t: &mut Tensor, i: INT) -> TensorResult<Tensor> {
+    pub fn index_get(t: &mut Tensor, i: INT) -> ApiResult<Tensor> {
         select(t.clone(), 0, i)
     }
 
@@ -1459,7 +1452,7 @@ pub mod tensor_module {
 
     /// Turns gradient recording on or off for this tensor and returns it.
     #[rhai_fn(name = "requires_grad", return_raw)]
-    pub fn set_requires_grad(t: Tensor, on: bool) -> TensorResult<Tensor> {
+    pub fn set_requires_grad(t: Tensor, on: bool) -> ApiResult<Tensor> {
         if on && !super::is_float(t.0.kind()) {
             return Err(format!(
                 "Tensor.requires_grad: only floating-point tensors can require gradients, this one is {}",
@@ -1471,7 +1464,7 @@ pub mod tensor_module {
     }
     /// Back-propagates from a one-element tensor into the `grad` of its leaves.
     #[rhai_fn(return_raw)]
-    pub fn backward(t: Tensor) -> TensorResult<()> {
+    pub fn backward(t: Tensor) -> ApiResult<()> {
         if t.0.numel() != 1 {
             return Err(format!(
                 "Tensor.backward: needs a one-element tensor (a loss), this one has shape {:?}",
@@ -1507,12 +1500,12 @@ pub mod tensor_module {
     }
     /// The same values cut off from the autograd graph.
     #[rhai_fn(return_raw)]
-    pub fn detach(t: Tensor) -> TensorResult<Tensor> {
+    pub fn detach(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_detach().map(Tensor).map_err(torch_error("detach"))
     }
     /// Calls `f` with gradient recording off (data collection, evaluation).
     #[rhai_fn(return_raw)]
-    pub fn no_grad(context: NativeCallContext, f: FnPtr) -> TensorResult<Dynamic> {
+    pub fn no_grad(context: NativeCallContext, f: FnPtr) -> ApiResult<Dynamic> {
         let _guard = tch::no_grad_guard();
         f.call_within_context(&context, ())
     }
@@ -1522,7 +1515,7 @@ pub mod tensor_module {
     /// Moves to a device (`"cpu"`, `"cuda"`, `"cuda:1"`) or converts to a
     /// dtype (`"float64"`, `"int64"`, ...).
     #[rhai_fn(return_raw)]
-    pub fn to(t: Tensor, target: &str) -> TensorResult<Tensor> {
+    pub fn to(t: Tensor, target: &str) -> ApiResult<Tensor> {
         if let Some(kind) = super::parse_dtype(target) {
             return t.0.f_to_kind(kind).map(Tensor).map_err(torch_error("to"));
         }
@@ -1536,28 +1529,28 @@ pub mod tensor_module {
     }
     /// Converts to float32.
     #[rhai_fn(return_raw)]
-    pub fn float(t: Tensor) -> TensorResult<Tensor> {
+    pub fn float(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_to_kind(Kind::Float)
             .map(Tensor)
             .map_err(torch_error("float"))
     }
     /// Converts to float64.
     #[rhai_fn(return_raw)]
-    pub fn double(t: Tensor) -> TensorResult<Tensor> {
+    pub fn double(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_to_kind(Kind::Double)
             .map(Tensor)
             .map_err(torch_error("double"))
     }
     /// Converts to int64 (truncating).
     #[rhai_fn(return_raw)]
-    pub fn long(t: Tensor) -> TensorResult<Tensor> {
+    pub fn long(t: Tensor) -> ApiResult<Tensor> {
         t.0.f_to_kind(Kind::Int64)
             .map(Tensor)
             .map_err(torch_error("long"))
     }
     /// A copy with its own storage (still in the autograd graph).
     #[rhai_fn(name = "clone", return_raw)]
-    pub fn deep_clone(t: Tensor) -> TensorResult<Tensor> {
+    pub fn deep_clone(t: Tensor) -> ApiResult<Tensor> {
         let mut copy = t.0.f_zeros_like().map_err(torch_error("clone"))?;
         copy.f_copy_(&t.0).map_err(torch_error("clone"))?;
         Ok(Tensor(copy))

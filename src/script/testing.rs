@@ -4,6 +4,7 @@
 //! file:line:col of the call like any other error.
 
 use super::tensor::from_dynamic_as;
+use crate::script::args::ApiResult;
 use rhai::plugin::*;
 use rhai::{Dynamic, EvalAltResult, FnPtr, NativeCallContext};
 
@@ -37,7 +38,7 @@ pub fn is_fatal(err: &EvalAltResult) -> bool {
 
 /// The largest absolute difference of two numbers, tensors or arrays, or an
 /// error when their shapes differ.
-fn max_abs_diff(a: &Dynamic, b: &Dynamic) -> Result<(f64, String, String), Box<EvalAltResult>> {
+fn max_abs_diff(a: &Dynamic, b: &Dynamic) -> ApiResult<(f64, String, String)> {
     if let (Ok(x), Ok(y)) = (number(a), number(b)) {
         return Ok(((x - y).abs(), x.to_string(), y.to_string()));
     }
@@ -90,7 +91,7 @@ pub mod testing_module {
 
     /// Fails the script with `message` unless `condition` is true.
     #[rhai_fn(name = "assert", return_raw)]
-    pub fn assert_msg(condition: bool, message: &str) -> Result<(), Box<EvalAltResult>> {
+    pub fn assert_msg(condition: bool, message: &str) -> ApiResult<()> {
         if condition {
             Ok(())
         } else {
@@ -99,16 +100,12 @@ pub mod testing_module {
     }
     /// Fails the script unless `condition` is true.
     #[rhai_fn(name = "assert", return_raw)]
-    pub fn assert_plain(condition: bool) -> Result<(), Box<EvalAltResult>> {
+    pub fn assert_plain(condition: bool) -> ApiResult<()> {
         assert_msg(condition, "condition is false")
     }
     /// Fails unless `a == b` (any two values Rhai can compare).
     #[rhai_fn(return_raw)]
-    pub fn assert_eq(
-        context: NativeCallContext,
-        a: Dynamic,
-        b: Dynamic,
-    ) -> Result<(), Box<EvalAltResult>> {
+    pub fn assert_eq(context: NativeCallContext, a: Dynamic, b: Dynamic) -> ApiResult<()> {
         let equal = context
             .call_native_fn::<bool>("==", (a.clone(), b.clone()))
             .unwrap_or(false);
@@ -121,7 +118,7 @@ pub mod testing_module {
     /// Fails unless numbers, tensors or arrays `a` and `b` differ by at most
     /// `tol` in every element (absolute difference; NaN always fails).
     #[rhai_fn(return_raw)]
-    pub fn assert_close(a: Dynamic, b: Dynamic, tol: f64) -> Result<(), Box<EvalAltResult>> {
+    pub fn assert_close(a: Dynamic, b: Dynamic, tol: f64) -> ApiResult<()> {
         let (worst, sa, sb) = max_abs_diff(&a, &b)?;
         if worst <= tol {
             Ok(())
@@ -135,7 +132,7 @@ pub mod testing_module {
     /// Calls `f` and fails unless it raises an error; returns the error's
     /// message so the script can check it.
     #[rhai_fn(return_raw)]
-    pub fn assert_err(context: NativeCallContext, f: FnPtr) -> Result<String, Box<EvalAltResult>> {
+    pub fn assert_err(context: NativeCallContext, f: FnPtr) -> ApiResult<String> {
         match f.call_within_context::<Dynamic>(&context, ()) {
             Ok(value) => Err(format!(
                 "assert_err failed: expected an error, but the function returned {value:?}"
@@ -152,7 +149,7 @@ pub mod testing_module {
         context: NativeCallContext,
         f: FnPtr,
         expected: &str,
-    ) -> Result<String, Box<EvalAltResult>> {
+    ) -> ApiResult<String> {
         let message = assert_err(context, f)?;
         if message.contains(expected) {
             Ok(message)

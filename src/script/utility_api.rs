@@ -12,11 +12,12 @@
 //! of returns with the autograd graph attached, so the policy's gradient
 //! flows through it exactly as through a built-in.
 
+use super::args::{check_keys, err, ApiResult};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::distributions::Normal;
 use crate::behavior::utility::{self, LogUtility, Utility};
 use rhai::plugin::*;
-use rhai::{CustomType, Dynamic, EvalAltResult, FnPtr, Map, NativeCallContext, TypeBuilder};
+use rhai::{CustomType, Dynamic, FnPtr, Map, NativeCallContext, TypeBuilder};
 
 /// A likelihood model `p(O=1|U) ∝ u(U)` as scripts hold it: a built-in
 /// transform or a script function giving `log u(U)`.
@@ -95,16 +96,7 @@ impl LogUtility for BoundUtility<'_> {
     }
 }
 
-fn err(msg: impl std::fmt::Display) -> Box<EvalAltResult> {
-    msg.to_string().into()
-}
-
-fn number(
-    map: &Map,
-    key: &str,
-    default: Option<f64>,
-    what: &str,
-) -> Result<f64, Box<EvalAltResult>> {
+fn number(map: &Map, key: &str, default: Option<f64>, what: &str) -> ApiResult<f64> {
     match map.get(key) {
         None => default.ok_or_else(|| err(format!("{what}: the option `{key}` is required"))),
         Some(v) => v
@@ -114,40 +106,24 @@ fn number(
     }
 }
 
-fn check_keys(map: &Map, allowed: &[&str], what: &str) -> Result<(), Box<EvalAltResult>> {
-    for key in map.keys() {
-        if !allowed.contains(&key.as_str()) {
-            return Err(err(format!(
-                "{what}: unknown option `{key}` (valid: {})",
-                if allowed.is_empty() {
-                    "none".to_string()
-                } else {
-                    allowed.join(", ")
-                }
-            )));
-        }
-    }
-    Ok(())
-}
-
 /// Parses a built-in by name and options (the script's `utility(name, opts)`).
-pub fn builtin(name: &str, opts: &Map) -> Result<Utility, Box<EvalAltResult>> {
+pub fn builtin(name: &str, opts: &Map) -> ApiResult<Utility> {
     let what = format!("utility(\"{name}\")");
     let u = match name {
         "exp" if opts.contains_key("temperature") => {
-            check_keys(opts, &["temperature"], &what)?;
+            check_keys(opts, &what, &["temperature"])?;
             Utility::ExpTemperature { temperature: number(opts, "temperature", None, &what)? }
         }
         "exp" => {
-            check_keys(opts, &[], &what)?;
+            check_keys(opts, &what, &[])?;
             Utility::Exp
         }
         "logistic" => {
-            check_keys(opts, &["k", "c"], &what)?;
+            check_keys(opts, &what, &["k", "c"])?;
             Utility::Logistic { k: number(opts, "k", Some(1.0), &what)?, c: number(opts, "c", Some(0.0), &what)? }
         }
         "softplus" => {
-            check_keys(opts, &["k", "c"], &what)?;
+            check_keys(opts, &what, &["k", "c"])?;
             Utility::Softplus { k: number(opts, "k", Some(1.0), &what)?, c: number(opts, "c", Some(0.0), &what)? }
         }
         other => {
@@ -161,8 +137,8 @@ pub fn builtin(name: &str, opts: &Map) -> Result<Utility, Box<EvalAltResult>> {
 }
 
 /// A Normal return distribution from a script map `#{mean, std}` (numbers or Tensors).
-pub fn normal_arg(dist: &Map, what: &str) -> Result<Normal, Box<EvalAltResult>> {
-    let get = |key: &str| -> Result<tch::Tensor, Box<EvalAltResult>> {
+pub fn normal_arg(dist: &Map, what: &str) -> ApiResult<Normal> {
+    let get = |key: &str| -> ApiResult<tch::Tensor> {
         let v = dist.get(key).ok_or_else(|| {
             err(format!(
                 "{what}: the distribution map needs `{key}` (a number or Tensor)"
@@ -214,7 +190,7 @@ pub mod utility_module {
     /// - `"logistic"`: `u = sigmoid(k (U - c))` with `k = 1, c = 0` (risk averse: concave `log u`);
     /// - `"softplus"`: `u = softplus(k (U - c)) / k` with `k = 1, c = 0` (exp-like below `c`, log utility above).
     #[rhai_fn(name = "utility", return_raw)]
-    pub fn utility_named(name: &str) -> Result<UtilityHandle, Box<EvalAltResult>> {
+    pub fn utility_named(name: &str) -> ApiResult<UtilityHandle> {
         builtin(name, &Map::new()).map(UtilityHandle::Builtin)
     }
     /// A built-in **likelihood model** with options (a likelihood, not a risk functional):
@@ -224,7 +200,7 @@ pub mod utility_module {
     /// `u = softplus(k (U - c)) / k`: the paper's exp at temperature `1/k` far below `c`,
     /// the log (Kelly) utility `log(U - c)` far above it.
     #[rhai_fn(name = "utility", return_raw)]
-    pub fn utility_with(name: &str, opts: Map) -> Result<UtilityHandle, Box<EvalAltResult>> {
+    pub fn utility_with(name: &str, opts: Map) -> ApiResult<UtilityHandle> {
         builtin(name, &opts).map(UtilityHandle::Builtin)
     }
     /// A script-defined **likelihood model**: `f` takes a Tensor of returns `U` and returns
@@ -262,7 +238,7 @@ pub mod utility_module {
         context: NativeCallContext,
         u: &mut UtilityHandle,
         returns: Tensor,
-    ) -> Result<Tensor, Box<EvalAltResult>> {
+    ) -> ApiResult<Tensor> {
         let handle = u.clone();
         handle
             .bind(&context)
@@ -280,7 +256,7 @@ pub mod utility_module {
         context: NativeCallContext,
         dist: Map,
         u: UtilityHandle,
-    ) -> Result<Dynamic, Box<EvalAltResult>> {
+    ) -> ApiResult<Dynamic> {
         criterion_samples(context, dist, u, 10_000)
     }
     /// `criterion(dist, u)` with `samples` Monte Carlo draws where no closed form exists
@@ -291,7 +267,7 @@ pub mod utility_module {
         dist: Map,
         u: UtilityHandle,
         samples: INT,
-    ) -> Result<Dynamic, Box<EvalAltResult>> {
+    ) -> ApiResult<Dynamic> {
         let normal = normal_arg(&dist, "criterion")?;
         let out = match &u {
             UtilityHandle::Builtin(b) => utility::exact_criterion(&normal, b, samples),
@@ -309,7 +285,7 @@ pub mod utility_module {
     /// points of that order. `opts.seed` (0) seeds the draws. Returns plain arrays:
     /// `#{transformed_mean, criterion, std, r_std_criterion, r_std_mean}` (the last two per bin).
     #[rhai_fn(name = "criterion_analysis", return_raw)]
-    pub fn criterion_analysis(dist: Map, opts: Map) -> Result<Map, Box<EvalAltResult>> {
+    pub fn criterion_analysis(dist: Map, opts: Map) -> ApiResult<Map> {
         for k in opts.keys() {
             if !["samples", "bin", "seed"].contains(&k.as_str()) {
                 return Err(err(format!(
@@ -317,7 +293,7 @@ pub mod utility_module {
                 )));
             }
         }
-        let int = |k: &str, d: INT| -> Result<INT, Box<EvalAltResult>> {
+        let int = |k: &str, d: INT| -> ApiResult<INT> {
             match opts.get(k) {
                 None => Ok(d),
                 Some(v) => v
@@ -354,7 +330,7 @@ pub mod utility_module {
     /// a **risk functional**, closed form `mu + beta sigma^2 / 2`. `beta > 0` seeks risk,
     /// `beta < 0` avoids it, `beta = 0` is the mean.
     #[rhai_fn(name = "entropic_risk", return_raw)]
-    pub fn entropic_risk(dist: Map, beta: FLOAT) -> Result<Dynamic, Box<EvalAltResult>> {
+    pub fn entropic_risk(dist: Map, beta: FLOAT) -> ApiResult<Dynamic> {
         let normal = normal_arg(&dist, "entropic_risk")?;
         utility::entropic_risk(&normal, beta)
             .map(scalar_or_tensor)
@@ -363,10 +339,7 @@ pub mod utility_module {
     /// The entropic risk (a **risk functional**) estimated from return samples stacked along
     /// dimension 0 of `samples`, for distributions without a closed form.
     #[rhai_fn(name = "entropic_risk", return_raw)]
-    pub fn entropic_risk_samples(
-        samples: Tensor,
-        beta: FLOAT,
-    ) -> Result<Dynamic, Box<EvalAltResult>> {
+    pub fn entropic_risk_samples(samples: Tensor, beta: FLOAT) -> ApiResult<Dynamic> {
         let s = samples.0.to_kind(tch::Kind::Double);
         utility::entropic_risk_from_samples(&s, beta)
             .map(scalar_or_tensor)

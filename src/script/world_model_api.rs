@@ -12,6 +12,7 @@
 //! (batch-major; `action[t]` is the action that led to `obs[t]`); pixels may be
 //! uint8 or already mapped to `x / 255 - 0.5`.
 
+use super::args::{anyhow_err, err, ApiResult, Options};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
 use crate::nn::{AdamConfig, MlpConfig};
@@ -19,7 +20,7 @@ use crate::world_model::{
     Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig,
 };
 use rhai::plugin::*;
-use rhai::{CustomType, Dynamic, EvalAltResult, Map, TypeBuilder};
+use rhai::{CustomType, Dynamic, Map, TypeBuilder};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
@@ -56,98 +57,20 @@ impl CustomType for LatentHandle {
     }
 }
 
-pub(crate) fn err(msg: impl std::fmt::Display) -> Box<EvalAltResult> {
-    msg.to_string().into()
-}
-
-pub(crate) fn anyhow_err(e: anyhow::Error) -> Box<EvalAltResult> {
-    format!("{e:#}").into()
-}
-
 impl WorldModelHandle {
     /// Borrows the model, or a script error when it is in use (a script
     /// function called from inside one of its own steps).
-    pub fn borrow(&self) -> Result<std::cell::Ref<'_, WorldModel>, Box<EvalAltResult>> {
+    pub fn borrow(&self) -> ApiResult<std::cell::Ref<'_, WorldModel>> {
         self.model
             .try_borrow()
             .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
     }
 
     /// Borrows the model mutably (see [`WorldModelHandle::borrow`]).
-    pub fn borrow_mut(&self) -> Result<std::cell::RefMut<'_, WorldModel>, Box<EvalAltResult>> {
+    pub fn borrow_mut(&self) -> ApiResult<std::cell::RefMut<'_, WorldModel>> {
         self.model
             .try_borrow_mut()
             .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
-    }
-}
-
-/// Reads typed options from a config map, rejecting unknown keys.
-pub(crate) struct Options<'m> {
-    map: &'m Map,
-    what: &'static str,
-}
-
-impl<'m> Options<'m> {
-    pub(crate) fn new(
-        map: &'m Map,
-        what: &'static str,
-        allowed: &[&str],
-    ) -> Result<Self, Box<EvalAltResult>> {
-        for key in map.keys() {
-            if !allowed.contains(&key.as_str()) {
-                return Err(err(format!(
-                    "{what}: unknown key `{key}` (valid keys: {})",
-                    allowed.join(", ")
-                )));
-            }
-        }
-        Ok(Options { map, what })
-    }
-
-    pub(crate) fn has(&self, key: &str) -> bool {
-        self.map.contains_key(key)
-    }
-
-    pub(crate) fn get(&self, key: &str) -> Option<&Dynamic> {
-        self.map.get(key)
-    }
-
-    pub(crate) fn int(&self, key: &str, default: i64) -> Result<i64, Box<EvalAltResult>> {
-        match self.map.get(key) {
-            None => Ok(default),
-            Some(v) => v
-                .as_int()
-                .map_err(|t| err(format!("{}: `{key}` must be an int, got {t}", self.what))),
-        }
-    }
-
-    pub(crate) fn float(&self, key: &str, default: f64) -> Result<f64, Box<EvalAltResult>> {
-        match self.map.get(key) {
-            None => Ok(default),
-            Some(v) => v
-                .as_float()
-                .or_else(|_| v.as_int().map(|i| i as f64))
-                .map_err(|t| err(format!("{}: `{key}` must be a number, got {t}", self.what))),
-        }
-    }
-
-    pub(crate) fn bool(&self, key: &str, default: bool) -> Result<bool, Box<EvalAltResult>> {
-        match self.map.get(key) {
-            None => Ok(default),
-            Some(v) => v
-                .as_bool()
-                .map_err(|t| err(format!("{}: `{key}` must be a bool, got {t}", self.what))),
-        }
-    }
-
-    pub(crate) fn string(&self, key: &str, default: &str) -> Result<String, Box<EvalAltResult>> {
-        match self.map.get(key) {
-            None => Ok(default.to_string()),
-            Some(v) => v
-                .clone()
-                .into_string()
-                .map_err(|t| err(format!("{}: `{key}` must be a string, got {t}", self.what))),
-        }
     }
 }
 
@@ -175,7 +98,7 @@ const WM_KEYS: [&str; 20] = [
 ];
 
 /// The world-model config of a script map (paper sizes by default).
-pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAltResult>> {
+pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
     let o = Options::new(map, "world_model", &WM_KEYS)?;
     let d = WorldModelConfig::default();
     let mlp = MlpConfig {
@@ -267,7 +190,7 @@ pub fn config_from_map(map: &Map) -> Result<(WorldModelConfig, u64), Box<EvalAlt
     Ok((cfg, seed))
 }
 
-fn tensor_entry(batch: &Map, key: &str) -> Result<tch::Tensor, Box<EvalAltResult>> {
+fn tensor_entry(batch: &Map, key: &str) -> ApiResult<tch::Tensor> {
     let v = batch.get(key).ok_or_else(|| {
         err(format!(
             "batch: the map needs `{key}` (replay's sample gives it)"
@@ -277,7 +200,7 @@ fn tensor_entry(batch: &Map, key: &str) -> Result<tch::Tensor, Box<EvalAltResult
 }
 
 /// A native time-major [`Batch`] from replay's batch-major map.
-pub fn batch_from_map(batch: &Map) -> Result<Batch, Box<EvalAltResult>> {
+pub fn batch_from_map(batch: &Map) -> ApiResult<Batch> {
     let obs = tensor_entry(batch, "obs")?;
     let action = tensor_entry(batch, "action")?;
     let reward = tensor_entry(batch, "reward")?;
@@ -358,7 +281,7 @@ pub mod world_model_module {
     /// (`-sum (x - mu)^2`, twice it), `seed` (default: the run's seed). Every sampling
     /// step reseeds from (seed, step counter), so runs are reproducible.
     #[rhai_fn(return_raw)]
-    pub fn world_model(cfg: Map) -> Result<WorldModelHandle, Box<EvalAltResult>> {
+    pub fn world_model(cfg: Map) -> ApiResult<WorldModelHandle> {
         let (cfg, seed) = config_from_map(&cfg)?;
         let model = WorldModel::new_seeded(cfg, crate::device::default_device(), seed)
             .map_err(anyhow_err)?;
@@ -374,7 +297,7 @@ pub mod world_model_module {
     /// clipping), `updates`, and `starts`: the detached posterior states of every step (a
     /// Latent of B*L rows), the start states of behavior learning.
     #[rhai_fn(return_raw)]
-    pub fn train_step(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
+    pub fn train_step(wm: &mut WorldModelHandle, batch: Map) -> ApiResult<Map> {
         let batch = batch_from_map(&batch)?;
         let (out, updates) = {
             let mut model = wm.borrow_mut()?;
@@ -393,7 +316,7 @@ pub mod world_model_module {
     }
     /// The loss terms of `train_step` on a batch without an update (no gradients, no `starts`).
     #[rhai_fn(return_raw)]
-    pub fn evaluate(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
+    pub fn evaluate(wm: &mut WorldModelHandle, batch: Map) -> ApiResult<Map> {
         let batch = batch_from_map(&batch)?;
         let s = wm.borrow()?.evaluate(&batch).map_err(anyhow_err)?;
         Ok(loss_terms(&s))
@@ -410,7 +333,7 @@ pub mod world_model_module {
     /// B*L rows, batch-major), and Tensors `belief` [B,L,belief], `stoch` [B,L,stoch],
     /// `post_mean`, `post_std`, `prior_mean`, `prior_std` [B,L,stoch].
     #[rhai_fn(return_raw)]
-    pub fn observe(wm: &mut WorldModelHandle, batch: Map) -> Result<Map, Box<EvalAltResult>> {
+    pub fn observe(wm: &mut WorldModelHandle, batch: Map) -> ApiResult<Map> {
         let batch = batch_from_map(&batch)?;
         let o = wm
             .borrow_mut()?
@@ -448,11 +371,7 @@ pub mod world_model_module {
     /// reward error) and `obs_mse` (squared error summed over the observation, mean over steps),
     /// also per open-loop step `k` as the arrays `reward_mse_by_step` and `obs_mse_by_step`.
     #[rhai_fn(return_raw)]
-    pub fn open_loop(
-        wm: &mut WorldModelHandle,
-        batch: Map,
-        context: INT,
-    ) -> Result<Map, Box<EvalAltResult>> {
+    pub fn open_loop(wm: &mut WorldModelHandle, batch: Map, context: INT) -> ApiResult<Map> {
         let batch = batch_from_map(&batch)?;
         let o = wm
             .borrow_mut()?
@@ -496,10 +415,7 @@ pub mod world_model_module {
     }
     /// The zero latent state of `n` environments (before their first observation).
     #[rhai_fn(return_raw)]
-    pub fn init_state(
-        wm: &mut WorldModelHandle,
-        n: INT,
-    ) -> Result<LatentHandle, Box<EvalAltResult>> {
+    pub fn init_state(wm: &mut WorldModelHandle, n: INT) -> ApiResult<LatentHandle> {
         let belief = wm.borrow()?.config().belief;
         crate::script::sizes::check_shape("wm.init_state", &[n.max(0), belief])?;
         wm.borrow()?
@@ -517,7 +433,7 @@ pub mod world_model_module {
         latent: LatentHandle,
         prev_action: Dynamic,
         obs: Tensor,
-    ) -> Result<LatentHandle, Box<EvalAltResult>> {
+    ) -> ApiResult<LatentHandle> {
         let action = rows(from_dynamic(&prev_action)?, 1).to_kind(tch::Kind::Float);
         let mut model = wm.borrow_mut()?;
         let rank = match &model.config().observation {
@@ -533,10 +449,7 @@ pub mod world_model_module {
     /// The decoder's mean observation for each latent state (for videos): pixels [n,3,64,64] in
     /// the normalised space `x / 255 - 0.5` (add 0.5, times 255 for pixel values), or vectors [n, dim].
     #[rhai_fn(return_raw)]
-    pub fn decode(
-        wm: &mut WorldModelHandle,
-        latent: LatentHandle,
-    ) -> Result<Tensor, Box<EvalAltResult>> {
+    pub fn decode(wm: &mut WorldModelHandle, latent: LatentHandle) -> ApiResult<Tensor> {
         wm.borrow()?
             .decode(&latent.0)
             .map(Tensor)
@@ -544,49 +457,49 @@ pub mod world_model_module {
     }
     /// Writes the parameters, Adam's state and the step counters to `path`.
     #[rhai_fn(return_raw)]
-    pub fn save(wm: &mut WorldModelHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+    pub fn save(wm: &mut WorldModelHandle, path: &str) -> ApiResult<()> {
         crate::script::permissions::check_write("wm.save", Path::new(path))?;
         wm.borrow()?.save(Path::new(path)).map_err(anyhow_err)
     }
     /// Restores what `save` wrote (same sizes required; on error the model is unchanged).
     #[rhai_fn(return_raw)]
-    pub fn load(wm: &mut WorldModelHandle, path: &str) -> Result<(), Box<EvalAltResult>> {
+    pub fn load(wm: &mut WorldModelHandle, path: &str) -> ApiResult<()> {
         crate::script::permissions::check_read("wm.load", Path::new(path))?;
         wm.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
     }
     /// Updates taken so far.
     #[rhai_fn(get = "updates", pure, return_raw)]
-    pub fn updates(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+    pub fn updates(wm: &mut WorldModelHandle) -> ApiResult<INT> {
         Ok(wm.borrow()?.updates())
     }
     /// Width of the action vector.
     #[rhai_fn(get = "action_dim", pure, return_raw)]
-    pub fn action_dim(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+    pub fn action_dim(wm: &mut WorldModelHandle) -> ApiResult<INT> {
         Ok(wm.borrow()?.config().action_dim)
     }
     /// Width of the latent features [h, s].
     #[rhai_fn(get = "feature_size", pure, return_raw)]
-    pub fn feature_size(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+    pub fn feature_size(wm: &mut WorldModelHandle) -> ApiResult<INT> {
         Ok(wm.borrow()?.feature_size())
     }
     /// Number of scalar parameters.
     #[rhai_fn(get = "parameter_count", pure, return_raw)]
-    pub fn parameter_count(wm: &mut WorldModelHandle) -> Result<INT, Box<EvalAltResult>> {
+    pub fn parameter_count(wm: &mut WorldModelHandle) -> ApiResult<INT> {
         Ok(wm.borrow()?.parameter_count())
     }
     /// The std kappa of the noise added to the reward targets (App. B.1).
     #[rhai_fn(get = "kappa", pure, return_raw)]
-    pub fn kappa(wm: &mut WorldModelHandle) -> Result<FLOAT, Box<EvalAltResult>> {
+    pub fn kappa(wm: &mut WorldModelHandle) -> ApiResult<FLOAT> {
         Ok(wm.borrow()?.config().reward_noise)
     }
     /// Sets the reward-noise std kappa (an ablation switch: 0 for dense tasks, 0.3 sparse).
     #[rhai_fn(set = "kappa", return_raw)]
-    pub fn set_kappa(wm: &mut WorldModelHandle, kappa: FLOAT) -> Result<(), Box<EvalAltResult>> {
+    pub fn set_kappa(wm: &mut WorldModelHandle, kappa: FLOAT) -> ApiResult<()> {
         wm.borrow_mut()?.set_reward_noise(kappa).map_err(anyhow_err)
     }
     /// The world model's settings as a map (sizes, free nats, kappa, optimiser).
     #[rhai_fn(get = "config", pure, return_raw)]
-    pub fn config(wm: &mut WorldModelHandle) -> Result<Dynamic, Box<EvalAltResult>> {
+    pub fn config(wm: &mut WorldModelHandle) -> ApiResult<Dynamic> {
         let cfg = wm.borrow()?.config().clone();
         rhai::serde::to_dynamic(&cfg)
     }
@@ -613,7 +526,7 @@ pub mod world_model_module {
     }
     /// A latent state from a belief [n, belief] and a stochastic state [n, stoch].
     #[rhai_fn(return_raw)]
-    pub fn latent(belief: Tensor, stoch: Tensor) -> Result<LatentHandle, Box<EvalAltResult>> {
+    pub fn latent(belief: Tensor, stoch: Tensor) -> ApiResult<LatentHandle> {
         if belief.0.dim() != 2 || stoch.0.dim() != 2 || belief.0.size()[0] != stoch.0.size()[0] {
             return Err(err(format!(
                 "latent: belief and stoch must be [n, ..] with the same n, got {:?} and {:?}",

@@ -26,10 +26,13 @@ assert_err(|| w.commit(), "already committed");
 let msg2 = assert_err(|| run.check_finite(#{ value_loss: 0.0 / 0.0 }, "behavior"), "`value_loss` is NaN");
 assert(msg2.contains("ckpt-000000"), msg2);
 
+// One writer at a time: while `run` holds the folder, a second open is refused.
+let held = assert_err(|| open_run(dir, #{ task: "walker-walk", steps: 500, lr: 6e-4 }), "is in use by another drive process (pid ");
+run = ();
 // Reopening the folder resumes it; other settings are refused.
+assert_err(|| open_run(dir, #{ task: "cheetah-run", steps: 100, lr: 6e-4 }), "task");
 let again = open_run(dir, #{ task: "walker-walk", steps: 500, lr: 6e-4 });
 assert(again.resumed, "reopened folder is resumed");
-assert_err(|| open_run(dir, #{ task: "cheetah-run", steps: 100, lr: 6e-4 }), "task");
 let back = again.resume_point();
 assert(back != (), "a checkpoint was found");
 assert(back.json("state.json").rng_state == 123456789012345, "ints survive exactly");
@@ -46,6 +49,8 @@ assert(open_checkpoint(dir).sequence == 0, "a run folder opens at its newest che
 let done = again.mark_done(#{ env_steps: 10, steps: 500 });
 assert(done.ends_with("/done.json"), done);
 assert_err(|| again.mark_done(#{ env_steps: 0.0 / 0.0 }), "`env_steps` is NaN");
+
+run = again;
 
 // A savable RNG.
 let g = rng(42);

@@ -1,0 +1,164 @@
+//! What every script API file needs: the result type of a native function,
+//! script errors made from a message or from a native (`anyhow`) error, and
+//! typed reading of option maps (`#{size: 64, pixels: false}`) that rejects
+//! unknown keys by listing the valid ones.
+
+use rhai::{Dynamic, EvalAltResult, Map};
+use std::fmt::Display;
+
+/// The result of a native function called from a script.
+pub type ApiResult<T> = Result<T, Box<EvalAltResult>>;
+
+/// A script error with `msg`.
+pub fn err(msg: impl Display) -> Box<EvalAltResult> {
+    msg.to_string().into()
+}
+
+/// A native error as a script error, with its whole context chain.
+pub fn anyhow_err(e: anyhow::Error) -> Box<EvalAltResult> {
+    format!("{e:#}").into()
+}
+
+/// A native error as a script error prefixed with the function `what`
+/// (`.map_err(ctx_err("run.resume"))`).
+pub fn ctx_err(what: &str) -> impl FnOnce(anyhow::Error) -> Box<EvalAltResult> + '_ {
+    move |e| format!("{what}: {e:#}").into()
+}
+
+/// An error unless every key of `map` is in `allowed`; it lists them.
+pub fn check_keys(map: &Map, what: &str, allowed: &[&str]) -> ApiResult<()> {
+    match map.keys().find(|k| !allowed.contains(&k.as_str())) {
+        None => Ok(()),
+        Some(key) => Err(err(format!(
+            "{what}: unknown option `{key}` (valid: {})",
+            if allowed.is_empty() {
+                "none".to_string()
+            } else {
+                allowed.join(", ")
+            }
+        ))),
+    }
+}
+
+/// Typed options of an option map whose keys were checked: each getter
+/// returns the default for a missing key and an error naming `what`, the
+/// key and the wrong type otherwise.
+pub struct Options<'m> {
+    map: &'m Map,
+    what: &'m str,
+}
+
+impl<'m> Options<'m> {
+    /// The options of `map` for the function `what`; an unknown key is an
+    /// error listing `allowed`.
+    pub fn new(map: &'m Map, what: &'m str, allowed: &[&str]) -> ApiResult<Self> {
+        check_keys(map, what, allowed)?;
+        Ok(Options { map, what })
+    }
+
+    /// True when the map sets `key`.
+    pub fn has(&self, key: &str) -> bool {
+        self.map.contains_key(key)
+    }
+
+    /// The raw value of `key`.
+    pub fn get(&self, key: &str) -> Option<&Dynamic> {
+        self.map.get(key)
+    }
+
+    /// An int option, `None` when missing.
+    pub fn opt_int(&self, key: &str) -> ApiResult<Option<i64>> {
+        match self.map.get(key) {
+            None => Ok(None),
+            Some(v) => v.as_int().map(Some).map_err(|t| {
+                err(format!(
+                    "{}: option `{key}` must be an int, got {t}",
+                    self.what
+                ))
+            }),
+        }
+    }
+
+    /// An int option.
+    pub fn int(&self, key: &str, default: i64) -> ApiResult<i64> {
+        Ok(self.opt_int(key)?.unwrap_or(default))
+    }
+
+    /// A number option (an int is taken as a float), `None` when missing.
+    pub fn opt_float(&self, key: &str) -> ApiResult<Option<f64>> {
+        match self.map.get(key) {
+            None => Ok(None),
+            Some(v) => v
+                .as_float()
+                .or_else(|_| v.as_int().map(|i| i as f64))
+                .map(Some)
+                .map_err(|t| {
+                    err(format!(
+                        "{}: option `{key}` must be a number, got {t}",
+                        self.what
+                    ))
+                }),
+        }
+    }
+
+    /// A number option.
+    pub fn float(&self, key: &str, default: f64) -> ApiResult<f64> {
+        Ok(self.opt_float(key)?.unwrap_or(default))
+    }
+
+    /// A bool option.
+    pub fn bool(&self, key: &str, default: bool) -> ApiResult<bool> {
+        match self.map.get(key) {
+            None => Ok(default),
+            Some(v) => v.as_bool().map_err(|t| {
+                err(format!(
+                    "{}: option `{key}` must be a bool, got {t}",
+                    self.what
+                ))
+            }),
+        }
+    }
+
+    /// A string option.
+    pub fn string(&self, key: &str, default: &str) -> ApiResult<String> {
+        match self.map.get(key) {
+            None => Ok(default.to_string()),
+            Some(v) => v.clone().into_string().map_err(|t| {
+                err(format!(
+                    "{}: option `{key}` must be a string, got {t}",
+                    self.what
+                ))
+            }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_read_typed_values_and_name_what_is_wrong() {
+        let mut map = Map::new();
+        map.insert("size".into(), Dynamic::from_int(3));
+        map.insert("lr".into(), Dynamic::from_int(1));
+        map.insert("name".into(), Dynamic::from(7_i64));
+        let o = Options::new(&map, "f", &["size", "lr", "name", "on"]).unwrap();
+        assert_eq!(o.int("size", 0).unwrap(), 3);
+        assert_eq!(o.float("lr", 0.5).unwrap(), 1.0);
+        assert!(o.bool("on", true).unwrap());
+        assert_eq!(o.opt_int("missing").unwrap(), None);
+        let e = o.string("name", "").unwrap_err().to_string();
+        assert!(e.contains("f: option `name` must be a string"), "{e}");
+        let e = Options::new(&map, "f", &["size"])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("f: unknown option `") && e.contains("(valid: size)"),
+            "{e}"
+        );
+        let e = check_keys(&map, "g", &[]).unwrap_err().to_string();
+        assert!(e.contains("(valid: none)"), "{e}");
+    }
+}
