@@ -791,7 +791,7 @@ impl Runtime {
                     self.limits.max_call_depth
                 ),
             ),
-            other => (ErrorKind::Runtime, crate::script::testing::bare_message(other)),
+            other => (ErrorKind::Runtime, crate::script::args::bare_message(other)),
         };
         frames.reverse();
         self.located(kind, message, &file, e.position(), frames)

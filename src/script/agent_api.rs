@@ -11,9 +11,8 @@
 //! ```
 
 use super::args::{anyhow_err, err, ApiResult, Options};
+use super::handles::{builtin, LatentHandle, UtilityHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
-use super::utility_api::{builtin, UtilityHandle};
-use super::world_model_api::{LatentHandle, WorldModelHandle};
 use crate::agent::{
     ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig, ValueLoss,
 };

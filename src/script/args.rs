@@ -25,6 +25,34 @@ pub fn ctx_err(what: &str) -> impl FnOnce(anyhow::Error) -> Box<EvalAltResult> +
     move |e| format!("{what}: {e:#}").into()
 }
 
+/// The message of an error without Rhai's " (line l, position p)" suffix
+/// and without the frames of the functions it passed through.
+pub fn bare_message(err: &EvalAltResult) -> String {
+    match err {
+        EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
+        | EvalAltResult::ErrorInModule(_, inner, _) => bare_message(inner),
+        EvalAltResult::ErrorRuntime(value, _) => value.to_string(),
+        other => {
+            let text = other.to_string();
+            match text.rfind(" (line ") {
+                Some(at) if text.ends_with(')') => text[..at].to_string(),
+                _ => text,
+            }
+        }
+    }
+}
+
+/// Whether an error must pass through `assert_err` untouched: a stop
+/// request or an exhausted sandbox budget is not the error under test.
+pub fn is_fatal(err: &EvalAltResult) -> bool {
+    match err {
+        EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
+        | EvalAltResult::ErrorInModule(_, inner, _) => is_fatal(inner),
+        EvalAltResult::ErrorTerminated(..) | EvalAltResult::ErrorTooManyOperations(..) => true,
+        _ => false,
+    }
+}
+
 /// An error unless every key of `map` is in `allowed`; it lists them.
 pub fn check_keys(map: &Map, what: &str, allowed: &[&str]) -> ApiResult<()> {
     match map.keys().find(|k| !allowed.contains(&k.as_str())) {

@@ -8,7 +8,7 @@
 //! ```
 
 use super::args::{anyhow_err, err, ApiResult, Options};
-use super::utility_api::UtilityHandle;
+use super::handles::UtilityHandle;
 use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
 use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
 use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};

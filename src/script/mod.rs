@@ -8,6 +8,7 @@ pub mod bandit_api;
 pub mod context;
 pub mod docs;
 pub mod env_api;
+pub mod handles;
 pub mod permissions;
 pub mod progress;
 pub mod replay_api;

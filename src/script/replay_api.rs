@@ -12,36 +12,16 @@
 //! once per sampled batch, on the default device. Windows never cross an
 //! episode boundary (see `crate::replay`).
 
-use std::cell::RefCell;
 use std::path::Path;
-use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, Map, TypeBuilder, INT};
+use rhai::{Array, Dynamic, Map, INT};
 use tch::Kind;
 
 use crate::replay::{Pixels, ReplayBuffer, Step, DEFAULT_CAPACITY};
 use crate::script::args::{err, ApiResult, Options};
+use crate::script::handles::Replay;
 use crate::script::tensor::{from_dynamic, torch_error, Tensor};
-
-/// A shared handle to a replay buffer (copies of it are the same buffer).
-#[derive(Clone)]
-pub struct Replay(pub Rc<RefCell<ReplayBuffer>>);
-
-impl CustomType for Replay {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Replay").with_comments(&[
-            "/// A FIFO replay buffer of whole episodes (pixels stored once as uint8), made by `replay(opts)`.",
-        ]);
-    }
-}
-
-impl Replay {
-    /// Wraps a native buffer.
-    pub fn new(rb: ReplayBuffer) -> Self {
-        Replay(Rc::new(RefCell::new(rb)))
-    }
-}
 
 fn number(v: &Dynamic, what: &str) -> ApiResult<f64> {
     if let Ok(f) = v.as_float() {

@@ -24,7 +24,7 @@ use crate::replay::rng::SplitMix64;
 use crate::run::checkpoint::{Checkpoint, CheckpointWriter};
 use crate::run::{hist, plot, video, RunDir};
 use crate::script::args::{ctx_err, err, ApiResult};
-use crate::script::replay_api::Replay;
+use crate::script::handles::Replay;
 use crate::script::tensor::{from_dynamic, torch_error, Tensor};
 
 // ---- Dynamic <-> JSON ---------------------------------------------------------
@@ -355,7 +355,7 @@ pub mod run_module {
         let settings = to_json(&Dynamic::from_map(settings), "").map_err(|e| {
             err(format!(
                 "open_run: settings: {}",
-                crate::script::testing::bare_message(&e)
+                crate::script::args::bare_message(&e)
             ))
         })?;
         crate::script::permissions::check_write("open_run", Path::new(dir))?;
@@ -399,7 +399,7 @@ pub mod run_module {
         let value = to_json(&Dynamic::from_map(record), "").map_err(|e| {
             err(format!(
                 "run.log: {}",
-                crate::script::testing::bare_message(&e)
+                crate::script::args::bare_message(&e)
             ))
         })?;
         run.0
@@ -417,7 +417,7 @@ pub mod run_module {
         let value = to_json(&Dynamic::from_map(record), "").map_err(|e| {
             err(format!(
                 "run.mark_done: {}",
-                crate::script::testing::bare_message(&e)
+                crate::script::args::bare_message(&e)
             ))
         })?;
         run.0
@@ -465,7 +465,7 @@ pub mod run_module {
         let meta = to_json(&Dynamic::from_map(meta), "").map_err(|e| {
             err(format!(
                 "run.begin_checkpoint: {}",
-                crate::script::testing::bare_message(&e)
+                crate::script::args::bare_message(&e)
             ))
         })?;
         let w = run
@@ -531,10 +531,10 @@ pub mod run_module {
                             return Ok(Dynamic::from(handle));
                         }
                         // An interrupt or an exhausted budget is no reason to try another.
-                        Err(e) if crate::script::testing::is_fatal(&e) => return Err(e),
+                        Err(e) if crate::script::args::is_fatal(&e) => return Err(e),
                         Err(e) => format!(
                             "it verifies but does not restore: {}",
-                            crate::script::testing::bare_message(&e)
+                            crate::script::args::bare_message(&e)
                         ),
                     }
                 }
@@ -586,7 +586,7 @@ pub mod run_module {
         let v = to_json(&value, name).map_err(|e| {
             err(format!(
                 "checkpoint.put_json: {}",
-                crate::script::testing::bare_message(&e)
+                crate::script::args::bare_message(&e)
             ))
         })?;
         w.with("put_json", |w| w.put_json(name, &v))

@@ -4,37 +4,9 @@
 //! file:line:col of the call like any other error.
 
 use super::tensor::from_dynamic_as;
-use crate::script::args::ApiResult;
+use crate::script::args::{bare_message, is_fatal, ApiResult};
 use rhai::plugin::*;
-use rhai::{Dynamic, EvalAltResult, FnPtr, NativeCallContext};
-
-/// The message of an error without Rhai's " (line l, position p)" suffix
-/// and without the frames of the functions it passed through.
-pub fn bare_message(err: &EvalAltResult) -> String {
-    match err {
-        EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
-        | EvalAltResult::ErrorInModule(_, inner, _) => bare_message(inner),
-        EvalAltResult::ErrorRuntime(value, _) => value.to_string(),
-        other => {
-            let text = other.to_string();
-            match text.rfind(" (line ") {
-                Some(at) if text.ends_with(')') => text[..at].to_string(),
-                _ => text,
-            }
-        }
-    }
-}
-
-/// Whether an error must pass through `assert_err` untouched: a stop
-/// request or an exhausted sandbox budget is not the error under test.
-pub fn is_fatal(err: &EvalAltResult) -> bool {
-    match err {
-        EvalAltResult::ErrorInFunctionCall(_, _, inner, _)
-        | EvalAltResult::ErrorInModule(_, inner, _) => is_fatal(inner),
-        EvalAltResult::ErrorTerminated(..) | EvalAltResult::ErrorTooManyOperations(..) => true,
-        _ => false,
-    }
-}
+use rhai::{Dynamic, FnPtr, NativeCallContext};
 
 /// The largest absolute difference of two numbers, tensors or arrays, or an
 /// error when their shapes differ.

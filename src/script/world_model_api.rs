@@ -13,6 +13,7 @@
 //! uint8 or already mapped to `x / 255 - 0.5`.
 
 use super::args::{anyhow_err, err, ApiResult, Options};
+use super::handles::{LatentHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
 use crate::nn::{AdamConfig, MlpConfig};
@@ -20,59 +21,10 @@ use crate::world_model::{
     Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig,
 };
 use rhai::plugin::*;
-use rhai::{CustomType, Dynamic, Map, TypeBuilder};
+use rhai::{Dynamic, Map};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
-
-/// A script handle to a world model (shared by every copy of the value).
-#[derive(Clone)]
-pub struct WorldModelHandle {
-    /// The model.
-    pub model: Rc<RefCell<WorldModel>>,
-    /// The posterior states of the latest `train_step`.
-    pub last_posterior: Rc<RefCell<Option<Latent>>>,
-}
-
-impl CustomType for WorldModelHandle {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("WorldModel").with_comments(&[
-            "/// Dreamer's RSSM world model (eq. 16) with its encoder, decoder, Normal reward head and Adam,",
-            "/// made by `world_model(cfg)`.",
-        ]);
-    }
-}
-
-/// A batch of latent states `x = (h, s)`, each `[n, ..]`.
-#[derive(Clone)]
-pub struct LatentHandle(pub Latent);
-
-impl CustomType for LatentHandle {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Latent").with_comments(&[
-            "/// Latent states x = (h, s) of the world model: the deterministic belief h and the",
-            "/// stochastic state s, one row per state. Start states of behavior learning, or the",
-            "/// filtered state of acting environments.",
-        ]);
-    }
-}
-
-impl WorldModelHandle {
-    /// Borrows the model, or a script error when it is in use (a script
-    /// function called from inside one of its own steps).
-    pub fn borrow(&self) -> ApiResult<std::cell::Ref<'_, WorldModel>> {
-        self.model
-            .try_borrow()
-            .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
-    }
-
-    /// Borrows the model mutably (see [`WorldModelHandle::borrow`]).
-    pub fn borrow_mut(&self) -> ApiResult<std::cell::RefMut<'_, WorldModel>> {
-        self.model
-            .try_borrow_mut()
-            .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
-    }
-}
 
 const WM_KEYS: [&str; 20] = [
     "obs",

@@ -1,0 +1,205 @@
+//! The handle types scripts hold, one per native object, shared by the API
+//! files that take them as arguments (an agent's step takes a world model,
+//! the bandit's learner a utility, a checkpoint a replay buffer). Copies of a
+//! handle are the same object.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use rhai::{CustomType, Dynamic, FnPtr, Map, NativeCallContext, TypeBuilder};
+
+use super::args::{bare_message, check_keys, err, ApiResult};
+use super::tensor::Tensor;
+use crate::behavior::utility::{LogUtility, Utility};
+use crate::behavior::Latent;
+use crate::replay::ReplayBuffer;
+use crate::world_model::WorldModel;
+
+// ---- the world model and its latent states ------------------------------------
+
+/// A script handle to a world model (shared by every copy of the value).
+#[derive(Clone)]
+pub struct WorldModelHandle {
+    /// The model.
+    pub model: Rc<RefCell<WorldModel>>,
+    /// The posterior states of the latest `train_step`.
+    pub last_posterior: Rc<RefCell<Option<Latent>>>,
+}
+
+impl CustomType for WorldModelHandle {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("WorldModel").with_comments(&[
+            "/// Dreamer's RSSM world model (eq. 16) with its encoder, decoder, Normal reward head and Adam,",
+            "/// made by `world_model(cfg)`.",
+        ]);
+    }
+}
+
+/// A batch of latent states `x = (h, s)`, each `[n, ..]`.
+#[derive(Clone)]
+pub struct LatentHandle(pub Latent);
+
+impl CustomType for LatentHandle {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Latent").with_comments(&[
+            "/// Latent states x = (h, s) of the world model: the deterministic belief h and the",
+            "/// stochastic state s, one row per state. Start states of behavior learning, or the",
+            "/// filtered state of acting environments.",
+        ]);
+    }
+}
+
+impl WorldModelHandle {
+    /// Borrows the model, or a script error when it is in use (a script
+    /// function called from inside one of its own steps).
+    pub fn borrow(&self) -> ApiResult<std::cell::Ref<'_, WorldModel>> {
+        self.model
+            .try_borrow()
+            .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
+    }
+
+    /// Borrows the model mutably (see [`WorldModelHandle::borrow`]).
+    pub fn borrow_mut(&self) -> ApiResult<std::cell::RefMut<'_, WorldModel>> {
+        self.model
+            .try_borrow_mut()
+            .map_err(|_| err("the world model is busy (used from inside one of its own steps)"))
+    }
+}
+
+// ---- likelihood models ---------------------------------------------------------
+
+/// A likelihood model `p(O=1|U) ∝ u(U)` as scripts hold it: a built-in
+/// transform or a script function giving `log u(U)`.
+#[derive(Clone)]
+pub enum UtilityHandle {
+    /// One of [`Utility`].
+    Builtin(Utility),
+    /// A script function of a Tensor of returns, giving `log u` elementwise.
+    Script {
+        /// The function (a closure keeps its captured values).
+        f: FnPtr,
+        /// What `name` reports.
+        name: String,
+    },
+}
+
+impl CustomType for UtilityHandle {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Utility").with_comments(&[
+            "/// A likelihood model p(O=1|U) ∝ u(U) used in J_U = E[log u(U_hat)] (eq. 9): a built-in",
+            "/// transform or a script function returning log u(U) for a Tensor of returns.",
+        ]);
+    }
+}
+
+impl UtilityHandle {
+    /// The transform's name (`exp`, `logistic(k=1, c=0)`, `script:<fn>`).
+    pub fn name(&self) -> String {
+        match self {
+            UtilityHandle::Builtin(u) => u.name(),
+            UtilityHandle::Script { name, .. } => name.clone(),
+        }
+    }
+
+    /// A [`LogUtility`] that evaluates this transform; a script function is
+    /// called through `ctx`.
+    pub fn bind<'c>(&'c self, ctx: &'c NativeCallContext<'c>) -> BoundUtility<'c> {
+        BoundUtility { handle: self, ctx }
+    }
+}
+
+/// A [`UtilityHandle`] with the call context a script function needs.
+pub struct BoundUtility<'c> {
+    handle: &'c UtilityHandle,
+    ctx: &'c NativeCallContext<'c>,
+}
+
+impl LogUtility for BoundUtility<'_> {
+    fn log_utility(&self, returns: &tch::Tensor) -> anyhow::Result<tch::Tensor> {
+        match self.handle {
+            UtilityHandle::Builtin(u) => Ok(u.log_u(returns)),
+            UtilityHandle::Script { f, name } => {
+                let out: Dynamic = f
+                    .call_within_context(self.ctx, (Tensor(returns.shallow_clone()),))
+                    .map_err(|e| anyhow::anyhow!("utility {name}: {}", bare_message(&e)))?;
+                let type_name = out.type_name().to_string();
+                let t = out.try_cast::<Tensor>().ok_or_else(|| {
+                    anyhow::anyhow!("utility {name} must return a Tensor (log u of its argument), got {type_name}")
+                })?;
+                if t.0.size() != returns.size() {
+                    anyhow::bail!(
+                        "utility {name} returned shape {:?} for returns of shape {:?}; it must act elementwise",
+                        t.0.size(),
+                        returns.size()
+                    );
+                }
+                Ok(t.0.to_kind(returns.kind()))
+            }
+        }
+    }
+
+    fn name(&self) -> String {
+        self.handle.name()
+    }
+}
+
+fn number(map: &Map, key: &str, default: Option<f64>, what: &str) -> ApiResult<f64> {
+    match map.get(key) {
+        None => default.ok_or_else(|| err(format!("{what}: the option `{key}` is required"))),
+        Some(v) => v
+            .as_float()
+            .or_else(|_| v.as_int().map(|i| i as f64))
+            .map_err(|t| err(format!("{what}: `{key}` must be a number, got {t}"))),
+    }
+}
+
+/// Parses a built-in by name and options (the script's `utility(name, opts)`).
+pub fn builtin(name: &str, opts: &Map) -> ApiResult<Utility> {
+    let what = format!("utility(\"{name}\")");
+    let u = match name {
+        "exp" if opts.contains_key("temperature") => {
+            check_keys(opts, &what, &["temperature"])?;
+            Utility::ExpTemperature { temperature: number(opts, "temperature", None, &what)? }
+        }
+        "exp" => {
+            check_keys(opts, &what, &[])?;
+            Utility::Exp
+        }
+        "logistic" => {
+            check_keys(opts, &what, &["k", "c"])?;
+            Utility::Logistic { k: number(opts, "k", Some(1.0), &what)?, c: number(opts, "c", Some(0.0), &what)? }
+        }
+        "softplus" => {
+            check_keys(opts, &what, &["k", "c"])?;
+            Utility::Softplus { k: number(opts, "k", Some(1.0), &what)?, c: number(opts, "c", Some(0.0), &what)? }
+        }
+        other => {
+            return Err(err(format!(
+                "unknown utility `{other}` (built-ins: exp, logistic, softplus; or pass a function |u| ... returning log u)"
+            )))
+        }
+    };
+    u.validate().map_err(|e| err(format!("{e:#}")))?;
+    Ok(u)
+}
+
+// ---- replay ----------------------------------------------------------------------
+
+/// A shared handle to a replay buffer (copies of it are the same buffer).
+#[derive(Clone)]
+pub struct Replay(pub Rc<RefCell<ReplayBuffer>>);
+
+impl CustomType for Replay {
+    fn build(mut builder: TypeBuilder<Self>) {
+        builder.with_name("Replay").with_comments(&[
+            "/// A FIFO replay buffer of whole episodes (pixels stored once as uint8), made by `replay(opts)`.",
+        ]);
+    }
+}
+
+impl Replay {
+    /// Wraps a native buffer.
+    pub fn new(rb: ReplayBuffer) -> Self {
+        Replay(Rc::new(RefCell::new(rb)))
+    }
+}
