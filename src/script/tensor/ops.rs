@@ -1,530 +1,18 @@
-//! Tensor handles for scripts. Every operation runs natively on the whole
-//! tensor, so autograd flows through script-defined functions.
-//!
-//! Errors from libtorch (a shape mismatch, say) become script errors that
-//! name the operation; they never panic: every call goes through tch's
-//! fallible `f_*` variants.
+//! The tensor operations scripts call: creation, arithmetic and comparison
+//! operators, reductions, shape changes, autograd. Each goes through tch's
+//! fallible `f_*` variant.
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, EvalAltResult, TypeBuilder, INT};
-use tch::{Kind, TchError};
 
-use super::args::ApiResult;
-
-/// An opaque handle to a libtorch tensor. Cloning shares storage and the
-/// autograd graph (a shallow clone), as Python's references do.
-#[derive(Debug)]
-pub struct Tensor(pub tch::Tensor);
-
-impl Clone for Tensor {
-    fn clone(&self) -> Self {
-        Tensor(self.0.shallow_clone())
-    }
-}
-
-impl From<tch::Tensor> for Tensor {
-    fn from(t: tch::Tensor) -> Self {
-        Tensor(t)
-    }
-}
-
-impl CustomType for Tensor {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Tensor").with_comments(&[
-            "/// A handle to a native libtorch tensor (float32 unless made otherwise).",
-            "/// Arithmetic (`+ - * /`, unary `-`) broadcasts and mixes tensors and numbers;",
-            "/// `< <= > >=` give boolean masks. Operations run on the whole tensor and keep",
-            "/// the autograd graph, so script functions of tensors can be differentiated.",
-        ]);
-    }
-}
-
-/// A script error naming the operation; libtorch's message is cut to its
-/// first line (the rest is a C++ backtrace).
-pub fn torch_error(op: &str) -> impl FnOnce(TchError) -> Box<EvalAltResult> + '_ {
-    move |e| {
-        let text = match &e {
-            TchError::Torch(msg) => msg.clone(),
-            other => other.to_string(),
-        };
-        let first = text
-            .lines()
-            .map(str::trim)
-            .find(|l| !l.is_empty())
-            .unwrap_or("libtorch error");
-        format!("Tensor.{op}: {first}").into()
-    }
-}
-
-fn script_error(msg: impl Into<String>) -> Box<EvalAltResult> {
-    msg.into().into()
-}
-
-/// The script-facing name of a dtype: `float32`, `int64`, `bool`, ...
-pub fn dtype_name(kind: Kind) -> &'static str {
-    match kind {
-        Kind::Float => "float32",
-        Kind::Double => "float64",
-        Kind::Half => "float16",
-        Kind::BFloat16 => "bfloat16",
-        Kind::Int64 => "int64",
-        Kind::Int => "int32",
-        Kind::Int16 => "int16",
-        Kind::Int8 => "int8",
-        Kind::Uint8 => "uint8",
-        Kind::Bool => "bool",
-        _ => "other",
-    }
-}
-
-/// Parses a dtype name (`float32`/`float`, `float64`/`double`, `int64`/`long`, ...).
-pub fn parse_dtype(name: &str) -> Option<Kind> {
-    Some(match name {
-        "float32" | "float" | "f32" => Kind::Float,
-        "float64" | "double" | "f64" => Kind::Double,
-        "float16" | "half" => Kind::Half,
-        "bfloat16" => Kind::BFloat16,
-        "int64" | "long" | "i64" => Kind::Int64,
-        "int32" | "int" | "i32" => Kind::Int,
-        "int16" => Kind::Int16,
-        "int8" => Kind::Int8,
-        "uint8" | "u8" => Kind::Uint8,
-        "bool" => Kind::Bool,
-        _ => return None,
-    })
-}
-
-fn dtype_arg(name: &str) -> ApiResult<Kind> {
-    parse_dtype(name).ok_or_else(|| {
-        script_error(format!(
-            "unknown dtype `{name}` (expected float32, float64, float16, bfloat16, int64, int32, int16, int8, uint8 or bool)"
-        ))
-    })
-}
-
-fn is_float(kind: Kind) -> bool {
-    matches!(
-        kind,
-        Kind::Float | Kind::Double | Kind::Half | Kind::BFloat16
-    )
-}
-
-/// Checks that `value` converts to `kind` the way libtorch converts the
-/// number arguments of an op: a finite float must fit the range of a float
-/// kind, and an int kind takes only finite values in its range.
-///
-/// Why not let libtorch say so: tch drops an op's number argument before it
-/// reads libtorch's error, and that drop panics on the pending error. So
-/// every op taking a number is checked here first and cannot fail after.
-fn check_number(op: &str, value: f64, kind: Kind) -> ApiResult<()> {
-    let (lowest, highest) = match kind {
-        Kind::Double | Kind::Bool => return Ok(()),
-        Kind::Float => (f32::MIN as f64, f32::MAX as f64),
-        Kind::Half => (-65504.0, 65504.0),
-        Kind::BFloat16 => (-3.389_531_389_251_535e38, 3.389_531_389_251_535e38),
-        Kind::Int64 => (i64::MIN as f64, i64::MAX as f64),
-        Kind::Int => (i32::MIN as f64, i32::MAX as f64),
-        Kind::Int16 => (i16::MIN as f64, i16::MAX as f64),
-        Kind::Int8 => (i8::MIN as f64, i8::MAX as f64),
-        Kind::Uint8 => (0.0, 255.0),
-        _ => return Ok(()),
-    };
-    let fits = if is_float(kind) {
-        !value.is_finite() || (lowest..=highest).contains(&value)
-    } else {
-        value.is_finite() && (lowest..=highest).contains(&value)
-    };
-    if fits {
-        Ok(())
-    } else {
-        Err(script_error(format!(
-            "Tensor.{op}: {value:e} does not fit the {} the op computes in",
-            dtype_name(kind)
-        )))
-    }
-}
-
-/// The kind a float argument of an op on `t` is converted to (PyTorch's
-/// promotion: a float number makes an integer tensor's op float32).
-fn float_arg_kind(t: &tch::Tensor) -> Kind {
-    if is_float(t.kind()) {
-        t.kind()
-    } else {
-        Kind::Float
-    }
-}
-
-fn options(kind: Kind) -> (Kind, tch::Device) {
-    (kind, crate::device::default_device())
-}
-
-/// A shape given as an int (`5`) or an array of ints (`[2, 3]`).
-pub fn shape_arg(shape: &Dynamic) -> ApiResult<Vec<i64>> {
-    if let Some(n) = shape.clone().try_cast::<INT>() {
-        return Ok(vec![n]);
-    }
-    let Some(items) = shape.clone().try_cast::<Array>() else {
-        return Err(script_error(format!(
-            "expected a shape (an int or an array of ints), got {}",
-            shape.type_name()
-        )));
-    };
-    items
-        .iter()
-        .map(|d| {
-            d.as_int()
-                .map_err(|t| script_error(format!("a shape holds ints, but one entry is {t}")))
-        })
-        .collect()
-}
-
-/// The shape of a new tensor `op` makes: [`shape_arg`], then checked
-/// against the size limit (see [`crate::script::sizes`]).
-pub fn new_shape(shape: &Dynamic, op: &str) -> ApiResult<Vec<i64>> {
-    let shape = shape_arg(shape)?;
-    crate::script::sizes::check_shape(op, &shape)?;
-    Ok(shape)
-}
-
-/// Checks the length of `arange(start, end, step)` over ints.
-fn check_arange_int(start: INT, end: INT, step: INT) -> ApiResult<()> {
-    if step == 0 {
-        return Err(script_error("arange: step must not be 0"));
-    }
-    // i128 holds every difference of two i64s.
-    let span = end as i128 - start as i128;
-    if span != 0 && (span > 0) != (step > 0) {
-        return Err(script_error(format!(
-            "arange: step {step} leads away from end {end} (start {start})"
-        )));
-    }
-    let step = step as i128;
-    let count = (span.abs() + step.abs() - 1) / step.abs();
-    crate::script::sizes::check_elements(
-        "arange",
-        u64::try_from(count).ok(),
-        &format!("arange({start}, {end}, {step})"),
-    )
-    .map(|_| ())
-}
-
-/// Checks the length of `arange(start, end, step)` over floats.
-fn check_arange_float(start: f64, end: f64, step: f64) -> ApiResult<()> {
-    if !(start.is_finite() && end.is_finite() && step.is_finite()) || step == 0.0 {
-        return Err(script_error(format!(
-            "arange: start, end and step must be finite and step not 0, got {start}, {end}, {step}"
-        )));
-    }
-    if end != start && (end > start) != (step > 0.0) {
-        return Err(script_error(format!(
-            "arange: step {step} leads away from end {end} (start {start})"
-        )));
-    }
-    for v in [start, end, step] {
-        check_number("arange", v, Kind::Float)?;
-    }
-    let count = ((end - start) / step).ceil().max(0.0);
-    // f64 counts past 2^63 do not convert; the limit refuses them anyway.
-    let count = (count < 9.2e18).then_some(count as u64);
-    crate::script::sizes::check_elements(
-        "arange",
-        count,
-        &format!("arange({start}, {end}, {step})"),
-    )
-    .map(|_| ())
-}
-
-/// Normalises a possibly negative dim against `ndim` dims.
-fn dim_arg(t: &tch::Tensor, dim: INT, op: &str) -> ApiResult<i64> {
-    let ndim = t.dim() as i64;
-    let span = ndim.max(1);
-    if dim < -span || dim >= span {
-        return Err(script_error(format!(
-            "Tensor.{op}: dim {dim} is out of range for a tensor with {ndim} dim(s)"
-        )));
-    }
-    Ok(if dim < 0 { dim + span } else { dim })
-}
-
-fn dims_arg(dims: &Dynamic) -> ApiResult<Vec<i64>> {
-    shape_arg(dims).map_err(|_| script_error("expected a dim (an int) or an array of dims"))
-}
-
-fn tensors_arg(items: &Array, op: &str) -> ApiResult<Vec<tch::Tensor>> {
-    if items.is_empty() {
-        return Err(script_error(format!("{op}: needs at least one tensor")));
-    }
-    items
-        .iter()
-        .enumerate()
-        .map(|(i, d)| {
-            d.clone().try_cast::<Tensor>().map(|t| t.0).ok_or_else(|| {
-                script_error(format!("{op}: item {i} is {}, not a Tensor", d.type_name()))
-            })
-        })
-        .collect()
-}
-
-/// Checks the total element count of tensors joined by `op` (cat, stack).
-fn check_total(op: &str, parts: &[tch::Tensor]) -> ApiResult<()> {
-    let total = parts
-        .iter()
-        .try_fold(0u64, |acc, t| acc.checked_add(t.numel() as u64));
-    crate::script::sizes::check_elements(op, total, &format!("the join of {} tensors", parts.len()))
-        .map(|_| ())
-}
-
-/// Builds a tensor from a number, a bool or (nested) arrays of them. As in
-/// PyTorch, ints give int64, any float gives float32, bools give bool; an
-/// array of tensors is stacked.
-pub fn from_dynamic(value: &Dynamic) -> ApiResult<tch::Tensor> {
-    from_dynamic_as(value, None)
-}
-
-/// As [`from_dynamic`]; numbers become `kind` directly when given (so
-/// float64 tensors keep every digit of the script's floats).
-pub fn from_dynamic_as(value: &Dynamic, kind: Option<Kind>) -> ApiResult<tch::Tensor> {
-    let convert = |t: tch::Tensor| match kind {
-        Some(k) if t.kind() != k => t.f_to_kind(k).map_err(torch_error("tensor")),
-        _ => Ok(t),
-    };
-    if let Some(t) = value.clone().try_cast::<Tensor>() {
-        return convert(t.0);
-    }
-    if let Some(items) = value.clone().try_cast::<Array>() {
-        if !items.is_empty() && items.iter().all(|d| d.is::<Tensor>()) {
-            let parts = tensors_arg(&items, "tensor")?;
-            check_total("tensor", &parts)?;
-            return tch::Tensor::f_stack(&parts, 0)
-                .map_err(torch_error("tensor"))
-                .and_then(convert);
-        }
-    }
-    let mut shape = Vec::new();
-    let mut flat = Vec::new();
-    let mut kind_seen = Flat::Bool;
-    flatten(value, 0, &mut shape, &mut flat, &mut kind_seen)?;
-    let device = crate::device::default_device();
-    let target = kind;
-    let t = match kind_seen {
-        Flat::Float => tch::Tensor::from_slice(&flat).to_kind(target.unwrap_or(Kind::Float)),
-        Flat::Int => {
-            let ints: Vec<i64> = flat.iter().map(|&x| x as i64).collect();
-            tch::Tensor::from_slice(&ints)
-        }
-        Flat::Bool => {
-            let bools: Vec<bool> = flat.iter().map(|&x| x != 0.0).collect();
-            tch::Tensor::from_slice(&bools)
-        }
-    };
-    t.f_reshape(&shape)
-        .and_then(|t| match target {
-            Some(k) if t.kind() != k => t.f_to_kind(k),
-            _ => Ok(t),
-        })
-        .and_then(|t| t.f_to_device(device))
-        .map_err(torch_error("tensor"))
-}
-
-/// The widest element type seen while flattening (bool < int < float).
-#[derive(Clone, Copy, PartialEq, PartialOrd)]
-enum Flat {
-    Bool,
-    Int,
-    Float,
-}
-
-fn flatten(
-    value: &Dynamic,
-    depth: usize,
-    shape: &mut Vec<i64>,
-    flat: &mut Vec<f64>,
-    kind: &mut Flat,
-) -> ApiResult<()> {
-    if let Some(items) = value.clone().try_cast::<Array>() {
-        if shape.len() == depth {
-            shape.push(items.len() as i64);
-        } else if shape.len() < depth || shape[depth] != items.len() as i64 {
-            return Err(script_error(
-                "tensor: nested arrays are ragged (every row must have the same length)",
-            ));
-        }
-        for item in &items {
-            flatten(item, depth + 1, shape, flat, kind)?;
-        }
-        return Ok(());
-    }
-    if shape.len() > depth {
-        return Err(script_error(
-            "tensor: nested arrays are ragged (a number sits where an array was expected)",
-        ));
-    }
-    let (x, k) = if let Ok(f) = value.as_float() {
-        (f, Flat::Float)
-    } else if let Ok(i) = value.as_int() {
-        (i as f64, Flat::Int)
-    } else if let Ok(b) = value.as_bool() {
-        (if b { 1.0 } else { 0.0 }, Flat::Bool)
-    } else {
-        return Err(script_error(format!(
-            "tensor: expected numbers, bools or arrays of them, got {}",
-            value.type_name()
-        )));
-    };
-    if k > *kind {
-        *kind = k;
-    }
-    flat.push(x);
-    Ok(())
-}
-
-/// The tensor's elements as (nested) Rhai arrays of FLOAT, INT or bool.
-pub fn to_dynamic(t: &tch::Tensor) -> ApiResult<Dynamic> {
-    crate::script::sizes::check_array("to_array", t.numel() as u64)?;
-    let kind = t.kind();
-    let shape = t.size();
-    let flat = t
-        .f_to_device(tch::Device::Cpu)
-        .and_then(|c| c.f_reshape([-1]))
-        .map_err(torch_error("to_array"))?;
-    let leaves: Vec<Dynamic> = if is_float(kind) {
-        Vec::<f64>::try_from(&flat.to_kind(Kind::Double))
-            .map_err(torch_error("to_array"))?
-            .into_iter()
-            .map(Dynamic::from_float)
-            .collect()
-    } else if kind == Kind::Bool {
-        Vec::<bool>::try_from(&flat)
-            .map_err(torch_error("to_array"))?
-            .into_iter()
-            .map(Dynamic::from_bool)
-            .collect()
-    } else {
-        Vec::<i64>::try_from(&flat.to_kind(Kind::Int64))
-            .map_err(torch_error("to_array"))?
-            .into_iter()
-            .map(Dynamic::from_int)
-            .collect()
-    };
-    if shape.is_empty() {
-        return Ok(leaves.into_iter().next().unwrap_or(Dynamic::UNIT));
-    }
-    let mut iter = leaves.into_iter();
-    Ok(nest(&shape, &mut iter))
-}
-
-fn nest(shape: &[i64], leaves: &mut impl Iterator<Item = Dynamic>) -> Dynamic {
-    let (first, rest) = (shape[0], &shape[1..]);
-    let items: Array = (0..first)
-        .map(|_| {
-            if rest.is_empty() {
-                leaves.next().unwrap_or(Dynamic::UNIT)
-            } else {
-                nest(rest, leaves)
-            }
-        })
-        .collect();
-    Dynamic::from_array(items)
-}
-
-/// Summarised contents, PyTorch style: tensors over 100 elements show the
-/// first and last three entries of each dim.
-pub fn display(t: &tch::Tensor) -> String {
-    if !t.defined() {
-        return "tensor(undefined)".into();
-    }
-    let shape = t.size();
-    let numel: i64 = shape.iter().product();
-    let kind = t.kind();
-    let values: Vec<f64> = t
-        .f_detach()
-        .and_then(|d| d.f_to_device(tch::Device::Cpu))
-        .and_then(|c| c.f_reshape([-1]))
-        .and_then(|f| f.f_to_kind(Kind::Double))
-        .ok()
-        .and_then(|f| Vec::<f64>::try_from(&f).ok())
-        .unwrap_or_default();
-    let fmt = |x: f64| -> String {
-        if kind == Kind::Bool {
-            (x != 0.0).to_string()
-        } else if !is_float(kind) {
-            format!("{}", x as i64)
-        } else if x == x.trunc() && x.abs() < 1e6 {
-            format!("{x:.1}")
-        } else if x.abs() >= 1e4 || (x != 0.0 && x.abs() < 1e-3) {
-            format!("{x:.4e}")
-        } else {
-            format!("{x:.4}")
-        }
-    };
-    let body = if values.len() as i64 != numel {
-        "?".to_string()
-    } else if shape.is_empty() {
-        values.first().map(|&x| fmt(x)).unwrap_or_default()
-    } else {
-        let summarise = numel > 100;
-        render(&values, &shape, summarise, &fmt)
-    };
-    let mut text = format!("tensor({body}, shape={shape:?}, dtype={}", dtype_name(kind));
-    if t.device() != tch::Device::Cpu {
-        text += &format!(", device={}", crate::device::device_name(t.device()));
-    }
-    if t.requires_grad() {
-        text += ", requires_grad=true";
-    }
-    text + ")"
-}
-
-fn render(values: &[f64], shape: &[i64], summarise: bool, fmt: &dyn Fn(f64) -> String) -> String {
-    let n = shape[0] as usize;
-    let stride: usize = shape[1..].iter().product::<i64>() as usize;
-    let shown: Vec<Option<usize>> = if summarise && n > 6 {
-        (0..3)
-            .map(Some)
-            .chain([None])
-            .chain((n - 3..n).map(Some))
-            .collect()
-    } else {
-        (0..n).map(Some).collect()
-    };
-    let parts: Vec<String> = shown
-        .into_iter()
-        .map(|i| match i {
-            None => "...".to_string(),
-            Some(i) if shape.len() == 1 => fmt(values[i]),
-            Some(i) => render(
-                &values[i * stride..(i + 1) * stride],
-                &shape[1..],
-                summarise,
-                fmt,
-            ),
-        })
-        .collect();
-    format!("[{}]", parts.join(", "))
-}
-
-/// Applies a binary op where either side may be a tensor or a number.
-fn scalar_tensor(x: f64, like: &tch::Tensor) -> tch::Tensor {
-    tch::Tensor::from(x)
-        .to_kind(if is_float(like.kind()) {
-            like.kind()
-        } else {
-            Kind::Float
-        })
-        .to_device(like.device())
-}
-
-fn int_tensor(x: i64, like: &tch::Tensor) -> tch::Tensor {
-    tch::Tensor::from(x)
-        .to_kind(like.kind())
-        .to_device(like.device())
-}
+use super::convert::*;
+use super::handle::*;
+use crate::script::args::ApiResult;
 
 #[export_module]
 pub mod tensor_module {
     use super::{
-        dim_arg, dims_arg, dtype_arg, from_dynamic, int_tensor, new_shape, options, scalar_tensor,
-        shape_arg, tensors_arg, to_dynamic, torch_error, ApiResult, Tensor,
+        dim_arg, dims_arg, dtype_arg, from_dynamic, new_shape, options, shape_arg, tensors_arg,
+        to_dynamic, torch_error, ApiResult, Tensor,
     };
     use crate::script::sizes;
     use rhai::{Array, Dynamic, FnPtr, ImmutableString, NativeCallContext, FLOAT, INT};
@@ -745,224 +233,16 @@ pub mod tensor_module {
         super::display(&t.0)
     }
 
-    // ---- arithmetic (broadcasting; numbers on either side) ---------------
+    // ---- arithmetic: see `arithmetic_operator!` below; unary minus here --
 
-    /// Elementwise sum, broadcasting.
-    #[rhai_fn(name = "+", return_raw)]
-    pub fn add(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("add", &a.0.size(), &b.0.size())?;
-        a.0.f_add(&b.0).map(Tensor).map_err(torch_error("add"))
-    }
-    /// Adds a number to every element.
-    #[rhai_fn(name = "+", return_raw)]
-    pub fn add_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_add(&scalar_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("add"))
-    }
-    /// Adds a number to every element.
-    #[rhai_fn(name = "+", return_raw)]
-    pub fn f_add(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
-        scalar_tensor(a, &b.0)
-            .f_add(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("add"))
-    }
-    /// Adds an int to every element.
-    #[rhai_fn(name = "+", return_raw)]
-    pub fn add_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
-        a.0.f_add(&int_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("add"))
-    }
-    /// Adds an int to every element.
-    #[rhai_fn(name = "+", return_raw)]
-    pub fn i_add(a: INT, b: Tensor) -> ApiResult<Tensor> {
-        int_tensor(a, &b.0)
-            .f_add(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("add"))
-    }
-    /// Elementwise difference, broadcasting.
-    #[rhai_fn(name = "-", return_raw)]
-    pub fn sub(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("sub", &a.0.size(), &b.0.size())?;
-        a.0.f_sub(&b.0).map(Tensor).map_err(torch_error("sub"))
-    }
-    /// Subtracts a number from every element.
-    #[rhai_fn(name = "-", return_raw)]
-    pub fn sub_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_sub(&scalar_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("sub"))
-    }
-    /// A number minus every element.
-    #[rhai_fn(name = "-", return_raw)]
-    pub fn f_sub(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
-        scalar_tensor(a, &b.0)
-            .f_sub(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("sub"))
-    }
-    /// Subtracts an int from every element.
-    #[rhai_fn(name = "-", return_raw)]
-    pub fn sub_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
-        a.0.f_sub(&int_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("sub"))
-    }
-    /// An int minus every element.
-    #[rhai_fn(name = "-", return_raw)]
-    pub fn i_sub(a: INT, b: Tensor) -> ApiResult<Tensor> {
-        int_tensor(a, &b.0)
-            .f_sub(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("sub"))
-    }
-    /// Elementwise product, broadcasting.
-    #[rhai_fn(name = "*", return_raw)]
-    pub fn mul(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("mul", &a.0.size(), &b.0.size())?;
-        a.0.f_mul(&b.0).map(Tensor).map_err(torch_error("mul"))
-    }
-    /// Multiplies every element by a number.
-    #[rhai_fn(name = "*", return_raw)]
-    pub fn mul_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_mul(&scalar_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("mul"))
-    }
-    /// Multiplies every element by a number.
-    #[rhai_fn(name = "*", return_raw)]
-    pub fn f_mul(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
-        scalar_tensor(a, &b.0)
-            .f_mul(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("mul"))
-    }
-    /// Multiplies every element by an int.
-    #[rhai_fn(name = "*", return_raw)]
-    pub fn mul_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
-        a.0.f_mul(&int_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("mul"))
-    }
-    /// Multiplies every element by an int.
-    #[rhai_fn(name = "*", return_raw)]
-    pub fn i_mul(a: INT, b: Tensor) -> ApiResult<Tensor> {
-        int_tensor(a, &b.0)
-            .f_mul(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("mul"))
-    }
-    /// Elementwise true division (always floating point), broadcasting.
-    #[rhai_fn(name = "/", return_raw)]
-    pub fn div(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("div", &a.0.size(), &b.0.size())?;
-        a.0.f_div(&b.0).map(Tensor).map_err(torch_error("div"))
-    }
-    /// Divides every element by a number.
-    #[rhai_fn(name = "/", return_raw)]
-    pub fn div_f(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_div(&scalar_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("div"))
-    }
-    /// A number divided by every element.
-    #[rhai_fn(name = "/", return_raw)]
-    pub fn f_div(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
-        scalar_tensor(a, &b.0)
-            .f_div(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("div"))
-    }
-    /// Divides every element by an int (true division).
-    #[rhai_fn(name = "/", return_raw)]
-    pub fn div_i(a: Tensor, b: INT) -> ApiResult<Tensor> {
-        a.0.f_div(&int_tensor(b, &a.0))
-            .map(Tensor)
-            .map_err(torch_error("div"))
-    }
-    /// An int divided by every element (true division).
-    #[rhai_fn(name = "/", return_raw)]
-    pub fn i_div(a: INT, b: Tensor) -> ApiResult<Tensor> {
-        int_tensor(a, &b.0)
-            .f_div(&b.0)
-            .map(Tensor)
-            .map_err(torch_error("div"))
-    }
     /// Elementwise negation.
     #[rhai_fn(name = "-", return_raw)]
     pub fn neg(a: Tensor) -> ApiResult<Tensor> {
         a.0.f_neg().map(Tensor).map_err(torch_error("neg"))
     }
 
-    // ---- comparisons to boolean masks ----------------------------------
+    // ---- comparisons to boolean masks: see `comparison_operator!` below --
 
-    /// Elementwise `a > b` as a bool mask.
-    #[rhai_fn(name = ">", name = "gt", return_raw)]
-    pub fn gt(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("gt", &a.0.size(), &b.0.size())?;
-        a.0.f_gt_tensor(&b.0).map(Tensor).map_err(torch_error("gt"))
-    }
-    /// Elementwise `a > x` as a bool mask.
-    #[rhai_fn(name = ">", name = "gt", return_raw)]
-    pub fn gt_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_gt(x).map(Tensor).map_err(torch_error("gt"))
-    }
-    /// Elementwise `a >= b` as a bool mask.
-    #[rhai_fn(name = ">=", name = "ge", return_raw)]
-    pub fn ge(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("ge", &a.0.size(), &b.0.size())?;
-        a.0.f_ge_tensor(&b.0).map(Tensor).map_err(torch_error("ge"))
-    }
-    /// Elementwise `a >= x` as a bool mask.
-    #[rhai_fn(name = ">=", name = "ge", return_raw)]
-    pub fn ge_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_ge(x).map(Tensor).map_err(torch_error("ge"))
-    }
-    /// Elementwise `a < b` as a bool mask.
-    #[rhai_fn(name = "<", name = "lt", return_raw)]
-    pub fn lt(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("lt", &a.0.size(), &b.0.size())?;
-        a.0.f_lt_tensor(&b.0).map(Tensor).map_err(torch_error("lt"))
-    }
-    /// Elementwise `a < x` as a bool mask.
-    #[rhai_fn(name = "<", name = "lt", return_raw)]
-    pub fn lt_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_lt(x).map(Tensor).map_err(torch_error("lt"))
-    }
-    /// Elementwise `a <= b` as a bool mask.
-    #[rhai_fn(name = "<=", name = "le", return_raw)]
-    pub fn le(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
-        sizes::check_broadcast("le", &a.0.size(), &b.0.size())?;
-        a.0.f_le_tensor(&b.0).map(Tensor).map_err(torch_error("le"))
-    }
-    /// Elementwise `a <= x` as a bool mask.
-    #[rhai_fn(name = "<=", name = "le", return_raw)]
-    pub fn le_f(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
-        a.0.f_le(x).map(Tensor).map_err(torch_error("le"))
-    }
-    /// Elementwise `a > n` as a bool mask.
-    #[rhai_fn(name = ">", name = "gt", return_raw)]
-    pub fn gt_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
-        a.0.f_gt(n).map(Tensor).map_err(torch_error("gt"))
-    }
-    /// Elementwise `a >= n` as a bool mask.
-    #[rhai_fn(name = ">=", name = "ge", return_raw)]
-    pub fn ge_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
-        a.0.f_ge(n).map(Tensor).map_err(torch_error("ge"))
-    }
-    /// Elementwise `a < n` as a bool mask.
-    #[rhai_fn(name = "<", name = "lt", return_raw)]
-    pub fn lt_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
-        a.0.f_lt(n).map(Tensor).map_err(torch_error("lt"))
-    }
-    /// Elementwise `a <= n` as a bool mask.
-    #[rhai_fn(name = "<=", name = "le", return_raw)]
-    pub fn le_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
-        a.0.f_le(n).map(Tensor).map_err(torch_error("le"))
-    }
     /// Elementwise equality with an int as a bool mask.
     #[rhai_fn(name = "eq", return_raw)]
     pub fn eq_i(a: Tensor, n: INT) -> ApiResult<Tensor> {
@@ -1557,8 +837,173 @@ pub mod tensor_module {
     }
 }
 
-/// Registers the `Tensor` type and its functions.
-pub fn register(engine: &mut rhai::Engine) {
-    engine.build_type::<Tensor>();
-    engine.register_global_module(rhai::exported_module!(tensor_module).into());
+/// One arithmetic operator for every pairing of a tensor with a tensor, a
+/// float or an int, on either side, as rhai's own `packages/arithmetic.rs`
+/// generates its operator families. `$op` is the script operator, `$name`
+/// the operation's name in errors, `$method` tch's fallible method; the docs
+/// are those of `tensor op tensor`, `tensor op number`, `number op tensor`.
+macro_rules! arithmetic_operator {
+    ($module:ident, $op:tt, $name:tt, $method:ident, $both:tt, $right:tt, $left:tt) => {
+        #[export_module]
+        pub mod $module {
+            use super::{int_tensor, scalar_tensor, torch_error, ApiResult, Tensor};
+            use crate::script::sizes;
+            use rhai::{FLOAT, INT};
+
+            #[doc = $both]
+            #[rhai_fn(name = $op, return_raw)]
+            pub fn tensor_tensor(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
+                sizes::check_broadcast($name, &a.0.size(), &b.0.size())?;
+                a.0.$method(&b.0).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $right]
+            #[rhai_fn(name = $op, return_raw)]
+            pub fn tensor_float(a: Tensor, b: FLOAT) -> ApiResult<Tensor> {
+                let b = scalar_tensor(b, &a.0);
+                a.0.$method(&b).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $left]
+            #[rhai_fn(name = $op, return_raw)]
+            pub fn float_tensor(a: FLOAT, b: Tensor) -> ApiResult<Tensor> {
+                let a = scalar_tensor(a, &b.0);
+                a.$method(&b.0).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $right]
+            #[rhai_fn(name = $op, return_raw)]
+            pub fn tensor_int(a: Tensor, b: INT) -> ApiResult<Tensor> {
+                let b = int_tensor(b, &a.0);
+                a.0.$method(&b).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $left]
+            #[rhai_fn(name = $op, return_raw)]
+            pub fn int_with_tensor(a: INT, b: Tensor) -> ApiResult<Tensor> {
+                let a = int_tensor(a, &b.0);
+                a.$method(&b.0).map(Tensor).map_err(torch_error($name))
+            }
+        }
+    };
+}
+
+arithmetic_operator!(
+    add,
+    "+",
+    "add",
+    f_add,
+    "Elementwise sum, broadcasting.",
+    "Adds a number (float or int) to every element.",
+    "Adds a number (float or int) to every element."
+);
+arithmetic_operator!(
+    sub,
+    "-",
+    "sub",
+    f_sub,
+    "Elementwise difference, broadcasting.",
+    "Subtracts a number (float or int) from every element.",
+    "A number (float or int) minus every element."
+);
+arithmetic_operator!(
+    mul,
+    "*",
+    "mul",
+    f_mul,
+    "Elementwise product, broadcasting.",
+    "Multiplies every element by a number (float or int).",
+    "Multiplies every element by a number (float or int)."
+);
+arithmetic_operator!(
+    div,
+    "/",
+    "div",
+    f_div,
+    "Elementwise true division (always floating point), broadcasting.",
+    "Divides every element by a number (float or int; true division).",
+    "A number (float or int) divided by every element (true division)."
+);
+
+/// One comparison for a tensor against a tensor, a float or an int, giving
+/// a bool mask, under its operator `$op` and its name `$name`; `$tensor` and
+/// `$scalar` are tch's fallible methods.
+macro_rules! comparison_operator {
+    ($module:ident, $op:tt, $name:tt, $tensor:ident, $scalar:ident, $both:tt, $number:tt) => {
+        #[export_module]
+        pub mod $module {
+            use super::{torch_error, ApiResult, Tensor};
+            use crate::script::sizes;
+            use rhai::{FLOAT, INT};
+
+            #[doc = $both]
+            #[rhai_fn(name = $op, name = $name, return_raw)]
+            pub fn tensor_tensor(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
+                sizes::check_broadcast($name, &a.0.size(), &b.0.size())?;
+                a.0.$tensor(&b.0).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $number]
+            #[rhai_fn(name = $op, name = $name, return_raw)]
+            pub fn tensor_float(a: Tensor, x: FLOAT) -> ApiResult<Tensor> {
+                a.0.$scalar(x).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $number]
+            #[rhai_fn(name = $op, name = $name, return_raw)]
+            pub fn tensor_int(a: Tensor, n: INT) -> ApiResult<Tensor> {
+                a.0.$scalar(n).map(Tensor).map_err(torch_error($name))
+            }
+        }
+    };
+}
+
+comparison_operator!(
+    gt,
+    ">",
+    "gt",
+    f_gt_tensor,
+    f_gt,
+    "Elementwise `a > b` as a bool mask, broadcasting.",
+    "Elementwise `a > x` (a float or int) as a bool mask."
+);
+comparison_operator!(
+    ge,
+    ">=",
+    "ge",
+    f_ge_tensor,
+    f_ge,
+    "Elementwise `a >= b` as a bool mask, broadcasting.",
+    "Elementwise `a >= x` (a float or int) as a bool mask."
+);
+comparison_operator!(
+    lt,
+    "<",
+    "lt",
+    f_lt_tensor,
+    f_lt,
+    "Elementwise `a < b` as a bool mask, broadcasting.",
+    "Elementwise `a < x` (a float or int) as a bool mask."
+);
+comparison_operator!(
+    le,
+    "<=",
+    "le",
+    f_le_tensor,
+    f_le,
+    "Elementwise `a <= b` as a bool mask, broadcasting.",
+    "Elementwise `a <= x` (a float or int) as a bool mask."
+);
+
+/// Every tensor operation as one module: `tensor_module` and the operator
+/// families.
+pub fn module() -> rhai::Module {
+    let mut all = exported_module!(tensor_module);
+    for family in [
+        exported_module!(add),
+        exported_module!(sub),
+        exported_module!(mul),
+        exported_module!(div),
+        exported_module!(gt),
+        exported_module!(ge),
+        exported_module!(lt),
+        exported_module!(le),
+    ] {
+        all.combine(family);
+    }
+    all
 }

@@ -1,0 +1,23 @@
+//! Tensor handles for scripts. Every operation runs natively on the whole
+//! tensor, so autograd flows through script-defined functions.
+//!
+//! Errors from libtorch (a shape mismatch, say) become script errors that
+//! name the operation; they never panic: every call goes through tch's
+//! fallible `f_*` variants.
+//!
+//! - [`handle`]: the `Tensor` handle, dtypes and errors;
+//! - [`convert`]: script values to tensors and back, argument checks;
+//! - [`ops`]: the exported operations.
+
+mod convert;
+mod handle;
+mod ops;
+
+pub use convert::{display, from_dynamic, from_dynamic_as, new_shape, shape_arg, to_dynamic};
+pub use handle::{dtype_name, parse_dtype, torch_error, Tensor};
+
+/// Registers the `Tensor` type and its functions.
+pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<Tensor>();
+    engine.register_global_module(ops::module().into());
+}
