@@ -34,7 +34,7 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
         for _ in 0..6000 {
             let text = std::fs::read_to_string(&watch).unwrap_or_default();
             if text.matches("\"kind\":\"train\"").count() >= 2 {
-                drive::runtime::request_interrupt();
+                drive::interrupts::request_interrupt();
                 return true;
             }
             std::thread::sleep(std::time::Duration::from_millis(5));
@@ -46,7 +46,7 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
         waiter.join().unwrap(),
         "the run ended before it could be interrupted"
     );
-    drive::runtime::reset_interrupt();
+    drive::interrupts::reset_interrupt();
     let first: Vec<_> = metrics(&interrupted);
     assert!(
         first.len() < want.len(),

@@ -143,15 +143,3 @@ impl AgentConfig {
         Ok(())
     }
 }
-
-/// Parses `"cpu"`, `"cuda"` or `"cuda:N"`.
-pub fn parse_device(name: &str) -> Result<Device> {
-    match name {
-        "cpu" => Ok(Device::Cpu),
-        "cuda" => Ok(Device::Cuda(0)),
-        other => match other.strip_prefix("cuda:").map(str::parse::<usize>) {
-            Some(Ok(index)) => Ok(Device::Cuda(index)),
-            _ => bail!("unknown device '{other}' (expected cpu, cuda or cuda:N)"),
-        },
-    }
-}

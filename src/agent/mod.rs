@@ -7,7 +7,7 @@ pub mod config;
 pub mod dreamer;
 
 pub use behavior_agent::BehaviorAgent;
-pub use config::{parse_device, AgentConfig, ValueLoss};
+pub use config::{AgentConfig, ValueLoss};
 pub use dreamer::{DreamerAgent, DreamerConfig, DreamerStats};
 
 use crate::behavior::distributions::{Beta, Normal};

@@ -447,7 +447,9 @@ fn dispatch(command: Command) -> anyhow::Result<i32> {
             tracing::debug!("{} finished in {:.1?}", script.display(), started.elapsed());
             match result {
                 // A script that saved and stopped on an interrupt did not finish.
-                Ok(_) if crate::runtime::interrupted() => crate::runtime::interrupt_exit_code(),
+                Ok(_) if crate::interrupts::interrupted() => {
+                    crate::interrupts::interrupt_exit_code()
+                }
                 Ok(_) => 0,
                 Err(e) => {
                     eprintln!("{e}");

@@ -8,8 +8,6 @@ pub mod bandit;
 pub mod dmc;
 pub mod vector;
 
-use std::collections::BTreeMap;
-
 /// One named observation array, flattened, with its shape (dm_control's
 /// `observation_spec` entry).
 #[derive(Debug, Clone, PartialEq)]
@@ -59,9 +57,6 @@ impl TimeStep {
         self.step_type == StepType::Last
     }
 }
-
-/// Shape of each observation field, in order.
-pub type ObsSpec = BTreeMap<String, Vec<usize>>;
 
 /// Bounds of a continuous action vector (dm_control's `BoundedArray`).
 #[derive(Debug, Clone, PartialEq)]

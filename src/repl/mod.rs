@@ -202,12 +202,12 @@ impl Session {
 
     fn eval_named(&mut self, name: &str, text: &str) -> Result<Dynamic, ScriptError> {
         // A signal that came while waiting for input must not stop this one.
-        crate::runtime::reset_interrupt();
+        crate::interrupts::reset_interrupt();
         let ast = self.rt.compile_source(name, text, &self.scope)?;
         let mut merged = self.functions.merge(&ast);
         merged.set_source(name);
         let result = self.rt.eval_ast(&mut self.scope, &merged);
-        crate::runtime::reset_interrupt();
+        crate::interrupts::reset_interrupt();
         self.functions = merged.clone_functions_only();
         let value = result?;
         self.rt.keep_imports(&ast)?;
@@ -227,7 +227,7 @@ impl Session {
         let merged = self.functions.merge(&ast);
         let mut scope = self.scope.clone();
         let result = self.rt.eval_ast(&mut scope, &merged);
-        crate::runtime::reset_interrupt();
+        crate::interrupts::reset_interrupt();
         Ok(self.type_name(&result?))
     }
 

@@ -326,14 +326,14 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     FuncRegistration::new("interrupted")
         .with_params_info(["bool"])
         .with_comments(["/// Whether Ctrl-C (or SIGTERM) has been received."])
-        .register_into_engine(engine, crate::runtime::interrupted);
+        .register_into_engine(engine, crate::interrupts::interrupted);
     FuncRegistration::new("handle_interrupts")
         .with_params_info(["on: bool", "()"])
         .with_comments([
             "/// With `true`, the first Ctrl-C only sets `interrupted()` so the script can save and stop;",
             "/// a second Ctrl-C stops the script. With `false` (the default) the first one stops it.",
         ])
-        .register_into_engine(engine, crate::runtime::set_handles_interrupts);
+        .register_into_engine(engine, crate::interrupts::set_handles_interrupts);
     let c = ctx.clone();
     FuncRegistration::new("random")
         .with_params_info(["FLOAT"])

@@ -241,7 +241,7 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
 fn stdlib_markdown(engine: &Engine, keep: &dyn Fn(&str) -> bool) -> String {
     let mut out = String::from("\n## Standard library modules\n\n");
     out += "Script modules embedded in the binary (`stdlib/`): `import \"name\" as m;`, then `m::f(...)`.\n";
-    for (module, text) in crate::runtime::EMBEDDED_STDLIB {
+    for (module, text) in crate::stdlib::EMBEDDED_STDLIB {
         let ast = match engine.compile(text) {
             Ok(ast) => ast,
             Err(e) => {

@@ -146,7 +146,7 @@ pub mod sweep_module {
         let mut plan = sweeps::plan(&req).map_err(|e| err(format!("sweep: {e:#}")))?;
         let code = local::run(&mut plan, local);
         // The script goes on after the sweep: signals are its own again.
-        crate::runtime::set_supervising(false);
+        crate::interrupts::set_supervising(false);
         let code = code.map_err(|e| err(format!("sweep: {e:#}")))?;
         if code != 0 {
             return Err(err(format!(

@@ -10,7 +10,7 @@
 
 use super::manifest::{folder_state, RunState, SweepLock};
 use super::{last_eval, run_args, run_command, shell_line, Sweep};
-use crate::runtime::{last_signal, signal_count, signal_name};
+use crate::interrupts::{last_signal, signal_count, signal_name};
 use anyhow::{bail, Context as _, Result};
 use std::collections::VecDeque;
 use std::io::Write as _;
@@ -99,8 +99,8 @@ pub fn run(sweep: &mut Sweep, opts: LocalOptions) -> Result<i32> {
         }
     }
     sweep.materialize()?;
-    crate::runtime::install_interrupt_handler();
-    crate::runtime::set_supervising(true);
+    crate::interrupts::install_interrupt_handler();
+    crate::interrupts::set_supervising(true);
 
     let mut queue = VecDeque::new();
     for i in 0..sweep.manifest.runs.len() {
@@ -252,7 +252,7 @@ pub fn run(sweep: &mut Sweep, opts: LocalOptions) -> Result<i32> {
         );
     }
     Ok(if signal_count() > start_signals {
-        crate::runtime::interrupt_exit_code()
+        crate::interrupts::interrupt_exit_code()
     } else if bad > 0 {
         1
     } else {

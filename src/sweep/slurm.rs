@@ -389,8 +389,8 @@ pub fn run_task(dir: &Path, index: usize, requeue: bool) -> Result<i32> {
         );
         return Ok(0);
     }
-    crate::runtime::install_interrupt_handler();
-    crate::runtime::set_supervising(true);
+    crate::interrupts::install_interrupt_handler();
+    crate::interrupts::set_supervising(true);
     // SAFETY: a handler that only stores to an atomic.
     unsafe {
         libc::signal(

@@ -225,5 +225,9 @@ mod tests {
         assert!(Sigmoid::parse("bogus").is_err());
     }
 
-    include!("rewards_reference.rs");
+    // Reference values from dm_control (tools/gen_tolerance_reference.py).
+    include!(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/dmc/rewards_reference.rs"
+    ));
 }
