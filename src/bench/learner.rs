@@ -1,12 +1,15 @@
 //! `drive bench learner`: seconds per DRIVE iteration (one world-model update
 //! plus one behavior update) at the paper's sizes (Table 2: B=50, L=50,
 //! 64x64x3 pixels, belief 200, state 30, H=15, N=1, 3x300 MLPs), next to the
-//! PyTorch eager reference `ref_drive_torch.py` run in the same process tree
-//! at the same thread count.
+//! PyTorch reference `tools/bench/ref_drive.py` (our own PyTorch version of
+//! the same update) run in the same process tree at the same thread count:
+//! plain eager fp32, and `--tuned`, the fastest of the variants a PyTorch
+//! user who knows the tricks would field on this machine (channels-last,
+//! bf16 autocast where the hardware has bf16 units, torch.compile).
 //!
 //! ```text
 //! drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50]
-//!                     [--python PATH] [--reference PATH] [--no-reference]
+//!                     [--python PATH] [--reference PATH] [--no-reference] [--no-tuned]
 //! ```
 //!
 //! The reference needs a Python whose `torch` imports. The lean CPU wheel set
@@ -35,6 +38,7 @@ struct Args {
     python: Option<PathBuf>,
     reference: Option<PathBuf>,
     run_reference: bool,
+    run_tuned: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args> {
@@ -47,6 +51,7 @@ fn parse(args: &[String]) -> Result<Args> {
         python: None,
         reference: None,
         run_reference: true,
+        run_tuned: true,
     };
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -63,10 +68,11 @@ fn parse(args: &[String]) -> Result<Args> {
             "--python" => a.python = Some(PathBuf::from(value()?)),
             "--reference" => a.reference = Some(PathBuf::from(value()?)),
             "--no-reference" => a.run_reference = false,
+            "--no-tuned" => a.run_tuned = false,
             "-h" | "--help" => {
                 println!(
                     "drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50] \
-                     [--python PATH] [--reference ref_drive_torch.py] [--no-reference]"
+                     [--python PATH] [--reference tools/bench/ref_drive.py] [--no-reference] [--no-tuned]"
                 );
                 std::process::exit(0);
             }
@@ -181,61 +187,52 @@ fn find_python(a: &Args) -> Result<PathBuf> {
 }
 
 fn reference_script(a: &Args) -> Result<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let candidates = match &a.reference {
-        Some(p) => vec![p.clone()],
-        None => vec![
-            root.join("../shared/bench/ref_drive_torch.py"),
-            PathBuf::from("/work/shared/bench/ref_drive_torch.py"),
-        ],
+    let path = match &a.reference {
+        Some(p) => p.clone(),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench/ref_drive.py"),
     };
-    candidates
-        .iter()
-        .find(|p| p.exists())
-        .cloned()
-        .with_context(|| format!("bench learner: ref_drive_torch.py not found (looked at {candidates:?}); pass --reference PATH"))
+    if !path.exists() {
+        bail!(
+            "bench learner: the reference {} does not exist; pass --reference PATH",
+            path.display()
+        );
+    }
+    Ok(path)
 }
 
+/// One run of the reference: its medians and its whole result line.
 struct Reference {
-    model: Vec<f64>,
-    behavior: Vec<f64>,
+    model: f64,
+    behavior: f64,
     line: String,
 }
 
-/// Runs the PyTorch reference once per iteration (`--iters 1`, after its own
-/// warm-up) so its figures are medians like ours, parsing
-/// `spi_model=.. spi_behavior=..` from each run.
-fn bench_reference(a: &Args) -> Result<Reference> {
-    let py = find_python(a)?;
-    let script = reference_script(a)?;
-    let mut r = Reference {
-        model: Vec::new(),
-        behavior: Vec::new(),
-        line: String::new(),
-    };
-    for _ in 0..a.iters {
-        let (m, b, line) = reference_once(a, &py, &script)?;
-        r.model.push(m);
-        r.behavior.push(b);
-        r.line = line;
+impl Reference {
+    /// The value of `key=` in the result line (`variant`, `cpu_flags`, ...).
+    fn word(&self, key: &str) -> String {
+        self.line
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix(key).and_then(|w| w.strip_prefix('=')))
+            .unwrap_or("?")
+            .to_string()
     }
-    Ok(r)
 }
 
-fn reference_once(a: &Args, py: &Path, script: &Path) -> Result<(f64, f64, String)> {
+/// Runs the PyTorch reference once with `--iters N` (one warm-up, then its
+/// medians of N, like ours), plain or `--tuned`, parsing
+/// `spi_model=.. spi_behavior=..` from its line.
+fn reference_once(a: &Args, py: &Path, script: &Path, tuned: bool) -> Result<Reference> {
     let device = crate::device::device_name(a.device);
-    let out = std::process::Command::new(py)
-        .arg(script)
-        .args([
-            "--iters",
-            "1",
-            "--threads",
-            &a.threads.to_string(),
-            "--device",
-            &device,
-        ])
+    let mut cmd = std::process::Command::new(py);
+    cmd.arg(script)
+        .args(["--iters", &a.iters.to_string()])
+        .args(["--threads", &a.threads.to_string(), "--device", &device])
         .args(["--B", &a.batch.to_string(), "--L", &a.length.to_string()])
-        .env("OMP_NUM_THREADS", a.threads.to_string())
+        .env("OMP_NUM_THREADS", a.threads.to_string());
+    if tuned {
+        cmd.arg("--tuned");
+    }
+    let out = cmd
         .output()
         .with_context(|| format!("running {} {}", py.display(), script.display()))?;
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -248,6 +245,7 @@ fn reference_once(a: &Args, py: &Path, script: &Path) -> Result<(f64, f64, Strin
     }
     let line = stdout
         .lines()
+        .rev()
         .find(|l| l.contains("spi_model="))
         .context("the reference printed no spi_model= line")?;
     let field = |key: &str| -> Result<f64> {
@@ -257,11 +255,30 @@ fn reference_once(a: &Args, py: &Path, script: &Path) -> Result<(f64, f64, Strin
             .parse()
             .with_context(|| format!("parsing {key} in: {line}"))
     };
-    Ok((
-        field("spi_model=")?,
-        field("spi_behavior=")?,
-        line.to_string(),
-    ))
+    Ok(Reference {
+        model: field("spi_model=")?,
+        behavior: field("spi_behavior=")?,
+        line: line.to_string(),
+    })
+}
+
+/// Prints one reference row and drive's ratio to it against `target`.
+fn report_reference(name: &str, r: &Reference, drive: (f64, f64), target: f64) {
+    let (dm, db) = drive;
+    let rt = r.model + r.behavior;
+    println!(
+        "{name:<8}: spi_model={:.3} spi_behavior={:.3} spi_total={rt:.3} (medians, s) variant={} peak_rss_mib={}",
+        r.model,
+        r.behavior,
+        r.word("variant"),
+        r.word("peak_rss_mib")
+    );
+    println!(
+        "ratio drive/{name}: model {:.2}x, behavior {:.2}x, total {:.2}x (target <= {target:.2}x)",
+        dm / r.model,
+        db / r.behavior,
+        (dm + db) / rt
+    );
 }
 
 /// Entry point of `drive bench learner`.
@@ -287,38 +304,58 @@ pub fn run(args: &[String]) -> Result<()> {
     if !a.run_reference {
         return Ok(());
     }
-    match bench_reference(&a) {
-        Ok(r) => {
-            let totals: Vec<f64> = r
-                .model
-                .iter()
-                .zip(&r.behavior)
-                .map(|(m, b)| m + b)
-                .collect();
-            let (rm, rb, rt) = (median(&r.model), median(&r.behavior), median(&totals));
-            println!(
-                "pytorch : spi_model={rm:.3} spi_behavior={rb:.3} spi_total={rt:.3} (medians of {} runs of ref_drive_torch.py --iters 1)",
-                a.iters
-            );
-            println!("          last run: {}", r.line);
-            println!(
-                "ratio drive/pytorch: model {:.2}x, behavior {:.2}x, total {:.2}x (target <= 0.80x)",
-                dm / rm,
-                db / rb,
-                dt / rt
-            );
-            Ok(())
-        }
+    let reference = find_python(&a).and_then(|py| Ok((py, reference_script(&a)?)));
+    let (py, script) = match reference {
+        Ok(found) => found,
         Err(e) => {
             println!("pytorch : not run: {e:#}");
-            Ok(())
+            return Ok(());
+        }
+    };
+    let mut variants = vec![("plain", false, 0.5)];
+    if a.run_tuned {
+        variants.push(("tuned", true, 0.9));
+    }
+    for (name, tuned, target) in variants {
+        match reference_once(&a, &py, &script, tuned) {
+            Ok(r) => {
+                if tuned {
+                    println!(
+                        "tuned   : the fastest variant on this machine: {} (cpu_flags={} bf16={} compile={})",
+                        r.word("variant"),
+                        r.word("cpu_flags"),
+                        r.word("bf16"),
+                        r.word("compile")
+                    );
+                }
+                report_reference(name, &r, (dm, db), target);
+            }
+            Err(e) => println!("{name:<8}: not run: {e:#}"),
         }
     }
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_reference_is_in_the_repository_and_tuned_can_be_skipped() {
+        let a = parse(&["--no-tuned".into()]).unwrap();
+        assert!(a.run_reference && !a.run_tuned);
+        let script = reference_script(&a).unwrap();
+        assert!(
+            script.ends_with("tools/bench/ref_drive.py"),
+            "{}",
+            script.display()
+        );
+        let text = std::fs::read_to_string(script).unwrap();
+        assert!(text.contains("spi_model=") && text.contains("--tuned"));
+        let mut other = parse(&[]).unwrap();
+        other.reference = Some(PathBuf::from("/no/such/ref.py"));
+        assert!(reference_script(&other).is_err());
+    }
 
     #[test]
     fn arguments_and_medians() {
