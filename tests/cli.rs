@@ -1,28 +1,14 @@
 //! The `drive` binary end to end: version, check, run, --set, doc, bench.
 
+mod child;
+
+use child::{drive, text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn drive(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drive"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env_remove("RUST_LOG")
-        .env_remove("DRIVE_STDLIB")
-        .output()
-        .expect("run the drive binary")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use std::process::Command;
 
 /// A scratch folder for one test.
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("drive-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    child::scratch("cli", name)
 }
 
 fn write(dir: &Path, name: &str, body: &str) -> String {
@@ -344,7 +330,7 @@ fn bench_dispatch_reports_unknown_benches() {
 
 #[test]
 fn no_command_prints_help() {
-    let out = drive(&[]);
+    let out = drive::<&str>(&[]);
     assert_eq!(out.status.code(), Some(2));
     let all = text(&out.stdout) + text(&out.stderr).as_str();
     for command in ["run", "repl", "check", "doc", "bench", "sweep", "report"] {
@@ -355,7 +341,7 @@ fn no_command_prints_help() {
 /// Starts `drive run script`, waits for its first stdout line, sends
 /// `signal`, and returns (exit code, stdout, stderr).
 fn interrupt(script: &str, signal: &str) -> (Option<i32>, String, String) {
-    use std::io::{BufRead, BufReader, Read};
+    use std::io::{BufRead, BufReader};
     use std::process::Stdio;
     let mut child = Command::new(env!("CARGO_BIN_EXE_drive"))
         .args(["run", script])
@@ -368,22 +354,9 @@ fn interrupt(script: &str, signal: &str) -> (Option<i32>, String, String) {
     let mut first = String::new();
     stdout.read_line(&mut first).unwrap();
     assert_eq!(first, "started\n");
-    let sent = Command::new("kill")
-        .args([signal, &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
-    let status = child.wait().unwrap();
-    let mut rest = String::new();
-    stdout.read_to_string(&mut rest).unwrap();
-    let mut stderr = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut stderr)
-        .unwrap();
-    (status.code(), first + rest.as_str(), stderr)
+    child::send_signal(&child, signal);
+    let (code, rest, stderr) = child::finish(&mut child, &mut stdout);
+    (code, first + rest.as_str(), stderr)
 }
 
 #[test]

@@ -6,19 +6,19 @@
 //!
 //! Run `cargo test --test dmc_parity -- --nocapture` to see the maxima.
 
-use std::path::{Path, PathBuf};
+#[macro_use]
+mod dmc_fixtures;
+
+use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
+use dmc_fixtures::fixture_dir;
 use drive::env::dmc::physics::PhysicsState;
 use drive::env::dmc::{make, DmcOptions, ObsMode};
 use drive::env::{Env, Frame, TimeStep};
 use serde_json::Value;
 
 const TOLERANCE: f64 = 1e-6;
-
-fn fixture_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dmc")
-}
 
 fn floats(v: &Value) -> Result<Vec<f64>> {
     v.as_array()
@@ -284,23 +284,7 @@ macro_rules! parity {
     };
 }
 
-parity! {
-    walker_stand => "walker-stand",
-    walker_walk => "walker-walk",
-    walker_run => "walker-run",
-    cheetah_run => "cheetah-run",
-    cartpole_balance => "cartpole-balance",
-    cartpole_swingup => "cartpole-swingup",
-    pendulum_swingup => "pendulum-swingup",
-    reacher_easy => "reacher-easy",
-    reacher_hard => "reacher-hard",
-    finger_spin => "finger-spin",
-    finger_turn_easy => "finger-turn_easy",
-    finger_turn_hard => "finger-turn_hard",
-    ball_in_cup_catch => "ball_in_cup-catch",
-    quadruped_walk => "quadruped-walk",
-    quadruped_run => "quadruped-run",
-}
+for_every_task!(parity);
 
 /// The fixtures hold Python's shortest round-trip floats (17 digits); the
 /// replay starts from them, so they must parse to the same bits. serde_json's

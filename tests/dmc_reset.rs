@@ -24,6 +24,9 @@
 //! Besides, the domains' own definitions are checked exactly where they
 //! give hard bounds (uniform ranges, unit quaternions, contact-free starts).
 
+#[macro_use]
+mod dmc_fixtures;
+
 use std::path::Path;
 
 use drive::env::dmc::{make, DmcEnv, DmcOptions, ObsMode};
@@ -40,9 +43,7 @@ const BOOTSTRAP: usize = 400;
 const RESET_SEED: u64 = 12345;
 
 fn fixture(task: &str) -> Value {
-    let path =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("tests/fixtures/dmc/{task}.json"));
-    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    dmc_fixtures::read_fixture(task).unwrap()
 }
 
 fn floats(v: &Value) -> Vec<f64> {
@@ -280,23 +281,7 @@ macro_rules! distribution {
     };
 }
 
-distribution! {
-    walker_stand => "walker-stand",
-    walker_walk => "walker-walk",
-    walker_run => "walker-run",
-    cheetah_run => "cheetah-run",
-    cartpole_balance => "cartpole-balance",
-    cartpole_swingup => "cartpole-swingup",
-    pendulum_swingup => "pendulum-swingup",
-    reacher_easy => "reacher-easy",
-    reacher_hard => "reacher-hard",
-    finger_spin => "finger-spin",
-    finger_turn_easy => "finger-turn_easy",
-    finger_turn_hard => "finger-turn_hard",
-    ball_in_cup_catch => "ball_in_cup-catch",
-    quadruped_walk => "quadruped-walk",
-    quadruped_run => "quadruped-run",
-}
+for_every_task!(distribution);
 
 /// The tests at their stated level: on two samples of one heavy-tailed law
 /// they reject at about that rate, and they catch a 1.6x wider law.

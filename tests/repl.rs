@@ -1,5 +1,7 @@
 //! `drive repl` driven through piped stdin.
 
+mod child;
+
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -39,10 +41,7 @@ fn repl(input: &str, args: &[&str], env: &[(&str, &str)]) -> Session {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("drive-repl-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    child::scratch("repl", name)
 }
 
 #[test]
@@ -170,7 +169,7 @@ fn history_is_written_when_asked_for() {
 
 #[test]
 fn ctrl_c_stops_the_running_input_but_not_the_session() {
-    use std::io::{BufRead, BufReader, Read};
+    use std::io::{BufRead, BufReader};
     let mut child = Command::new(env!("CARGO_BIN_EXE_drive"))
         .arg("repl")
         .env_remove("RUST_LOG")
@@ -188,11 +187,7 @@ fn ctrl_c_stops_the_running_input_but_not_the_session() {
     stdout.read_line(&mut first).unwrap();
     assert_eq!(first, "go\n");
     std::thread::sleep(std::time::Duration::from_millis(200));
-    let sent = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
+    child::send_signal(&child, "-INT");
     // Twice more later: each input starts with a fresh interrupt count.
     stdin.write_all(b"1 + 1\nloop { }\n").unwrap();
     stdin.flush().unwrap();
@@ -200,23 +195,11 @@ fn ctrl_c_stops_the_running_input_but_not_the_session() {
     stdout.read_line(&mut second).unwrap();
     assert_eq!(second, "=> 2\n");
     std::thread::sleep(std::time::Duration::from_millis(200));
-    Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
+    child::send_signal(&child, "-INT");
     stdin.write_all(b"3 * 3\n").unwrap();
     drop(stdin);
-    let status = child.wait().unwrap();
-    let mut rest = String::new();
-    stdout.read_to_string(&mut rest).unwrap();
-    let mut stderr = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut stderr)
-        .unwrap();
-    assert_eq!(status.code(), Some(0), "{stderr}");
+    let (code, rest, stderr) = child::finish(&mut child, &mut stdout);
+    assert_eq!(code, Some(0), "{stderr}");
     assert_eq!(rest, "=> 9\n", "{stderr}");
     assert_eq!(
         stderr.matches("interrupted (Ctrl-C / SIGTERM)").count(),

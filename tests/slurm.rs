@@ -10,8 +10,10 @@
 //! Needs Debian's `slurm-wlm` and `munge` (tools/setup.sh installs them).
 //! Without them the test fails, loudly: it is never skipped.
 
+mod child;
 mod train;
 
+use child::text;
 use std::io::Read as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -28,10 +30,6 @@ const TOOLS: &[&str] = &[
     "scancel",
     "sinfo",
 ];
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 /// Where `tool` is: on PATH, or in /usr/sbin (the daemons, off a user's PATH).
 fn find_tool(tool: &str) -> Option<PathBuf> {
@@ -301,12 +299,9 @@ fn sweep_args() -> Vec<String> {
 }
 
 fn drive(cluster: &Cluster, cwd: &Path, args: &[String]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drive"))
+    child::drive_command(cwd)
         .args(args)
-        .current_dir(cwd)
         .env("SLURM_CONF", &cluster.conf)
-        .env_remove("RUST_LOG")
-        .env_remove("DRIVE_STDLIB")
         .output()
         .expect("run the drive binary")
 }
@@ -472,22 +467,7 @@ fn a_sweep_on_slurm_survives_requeue_and_the_time_limit() {
     // Every run, stopped or not, ends as an uninterrupted local run of its settings.
     for (i, run) in runs.iter().enumerate() {
         let reference = dir.join(format!("reference-{i}"));
-        let mut args = vec![
-            "run".to_string(),
-            quick(),
-            "--device".into(),
-            "cpu".into(),
-            "--threads".into(),
-            "1".into(),
-            "--seed".into(),
-            run["seed"].to_string(),
-            "--run-dir".into(),
-            reference.display().to_string(),
-        ];
-        for s in run["settings"].as_array().unwrap() {
-            args.push("--set".into());
-            args.push(s.as_str().unwrap().to_string());
-        }
+        let args = child::run_args(&quick(), run, &reference, &[]);
         let out = drive(&cluster, &work, &args);
         assert!(out.status.success(), "{}", text(&out.stderr));
         assert_eq!(

@@ -4,31 +4,20 @@
 //! resumes them to the same metrics as uninterrupted runs, the report's
 //! tables and curves, and the clear errors that change nothing.
 
+mod child;
 mod train;
 
+use child::text;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use train::{metrics, repo, reproducible, TINY};
 
 fn drive(dir: &Path, args: &[String]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drive"))
-        .args(args)
-        .current_dir(dir)
-        .env_remove("RUST_LOG")
-        .env_remove("DRIVE_STDLIB")
-        .output()
-        .expect("run the drive binary")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
+    child::drive_in(dir, args)
 }
 
 fn scratch(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("drive-sweep-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    child::scratch("sweep", tag)
 }
 
 fn quick() -> String {
@@ -66,26 +55,7 @@ fn manifest(dir: &Path) -> serde_json::Value {
 
 /// `drive run` of one run's settings into `out`, uninterrupted: the reference.
 fn reference_run(cwd: &Path, run: &serde_json::Value, out: &Path, extra: &[&str]) {
-    let mut args = vec![
-        "run".to_string(),
-        quick(),
-        "--device".into(),
-        "cpu".into(),
-        "--threads".into(),
-        "1".into(),
-        "--seed".into(),
-        run["seed"].to_string(),
-        "--run-dir".into(),
-        out.display().to_string(),
-    ];
-    for s in run["settings"].as_array().unwrap() {
-        args.push("--set".into());
-        args.push(s.as_str().unwrap().to_string());
-    }
-    for e in extra {
-        args.push("--set".into());
-        args.push(e.to_string());
-    }
+    let args = child::run_args(&quick(), run, out, extra);
     let o = drive(cwd, &args);
     assert!(o.status.success(), "{}", text(&o.stderr));
 }
