@@ -17,31 +17,25 @@ use crate::agent::{
     ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig, ValueLoss,
 };
 use rhai::plugin::*;
-use rhai::{CustomType, Dynamic, Map, NativeCallContext, TypeBuilder};
+use rhai::{CustomType, Dynamic, Map, NativeCallContext};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
 
-/// A script handle to an agent (DRIVE or the Dreamer control) and, for
-/// DRIVE, the likelihood model it optimises.
-#[derive(Clone)]
+/// A behavior learner on a world model, `kind` "drive" or "dreamer". DRIVE: Beta posterior
+/// q_phi(a|O=1,x) and policy pi_theta(a|x), Normal value distribution p_psi(U|x,a), their Adams,
+/// and the likelihood model of J_U (`agent(wm, cfg)`). Dreamer v1, the control: tanh-Normal
+/// actor and value learned on λ-returns (`agent(wm, #{kind: "dreamer"})`, `dreamer_agent`).
+/// Both take `act`, `behavior_step`, `imagine`, `save`, `load`, `parameters`, `horizon`, `gamma`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Agent")]
 pub struct AgentHandle {
     /// The agent.
+    #[rhai_type(skip)]
     pub agent: Rc<RefCell<BehaviorAgent>>,
     /// The likelihood model `p(O=1|U) ∝ u(U)` of J_U (unused by a Dreamer agent).
+    #[rhai_type(skip)]
     pub utility: Rc<RefCell<UtilityHandle>>,
-}
-
-impl CustomType for AgentHandle {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Agent").with_comments(&[
-            "/// A behavior learner on a world model, `kind` \"drive\" or \"dreamer\". DRIVE: Beta posterior",
-            "/// q_phi(a|O=1,x) and policy pi_theta(a|x), Normal value distribution p_psi(U|x,a), their Adams,",
-            "/// and the likelihood model of J_U (`agent(wm, cfg)`). Dreamer v1, the control: tanh-Normal",
-            "/// actor and value learned on λ-returns (`agent(wm, #{kind: \"dreamer\"})`, `dreamer_agent`).",
-            "/// Both take `act`, `behavior_step`, `imagine`, `save`, `load`, `parameters`, `horizon`, `gamma`.",
-        ]);
-    }
 }
 
 impl AgentHandle {

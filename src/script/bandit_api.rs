@@ -14,20 +14,13 @@ use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
 use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};
 use crate::behavior::utility::Utility;
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext, TypeBuilder};
+use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext};
 use std::rc::Rc;
 
-/// The curves and figures of one bandit experiment.
-#[derive(Clone)]
-pub struct BanditResult(pub Rc<ExperimentResult>);
-
-impl CustomType for BanditResult {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("BanditResult").with_comments(&[
-            "/// The curves of one bandit experiment (Fig. 3): per-step averages over seeds.",
-        ]);
-    }
-}
+/// The curves of one bandit experiment (Fig. 3): per-step averages over seeds.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "BanditResult")]
+pub struct BanditResult(#[rhai_type(skip)] pub Rc<ExperimentResult>);
 
 const KEYS: [&str; 16] = [
     "critic",

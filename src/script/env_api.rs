@@ -17,7 +17,7 @@ use std::path::Path;
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, Map, TypeBuilder, INT};
+use rhai::{Array, CustomType, Dynamic, Map, INT};
 use tch::Kind;
 
 use super::args::{anyhow_err, err, ApiResult, Options};
@@ -342,23 +342,16 @@ fn frame_of_tensor(frame: &Tensor) -> ApiResult<Frame> {
 
 // ---- handles --------------------------------------------------------------------
 
-/// One suite task as a script handle (copies share the environment).
-#[derive(Clone)]
-pub struct ScriptEnv(Rc<RefCell<EnvState>>);
+/// A DeepMind Control Suite task (dm_control 1.0.50 semantics), made by `env(name, opts)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Env")]
+pub struct ScriptEnv(#[rhai_type(skip)] Rc<RefCell<EnvState>>);
 
 struct EnvState {
     env: DmcEnv,
     pixels: bool,
     /// The latest observation, for `obs_map`.
     last: Option<Observation>,
-}
-
-impl CustomType for ScriptEnv {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Env").with_comments(&[
-            "/// A DeepMind Control Suite task (dm_control 1.0.50 semantics), made by `env(name, opts)`.",
-        ]);
-    }
 }
 
 impl ScriptEnv {
@@ -371,22 +364,15 @@ impl ScriptEnv {
     }
 }
 
-/// A vector of suite tasks stepped on threads (copies share it).
-#[derive(Clone)]
-pub struct ScriptVecEnv(Rc<RefCell<VecState>>);
+/// `n` copies of a suite task stepped in parallel, made by `envs(name, n, opts)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "VecEnv")]
+pub struct ScriptVecEnv(#[rhai_type(skip)] Rc<RefCell<VecState>>);
 
 struct VecState {
     envs: VecEnv,
     options: DmcOptions,
     pixels: bool,
-}
-
-impl CustomType for ScriptVecEnv {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("VecEnv").with_comments(&[
-            "/// `n` copies of a suite task stepped in parallel, made by `envs(name, n, opts)`.",
-        ]);
-    }
 }
 
 impl ScriptVecEnv {
@@ -430,17 +416,10 @@ impl ScriptVecEnv {
     }
 }
 
-/// The bandit of Fig. 3 / App. C.3 as a script handle (copies share it).
-#[derive(Clone)]
-pub struct ScriptBandit(Rc<RefCell<Bandit>>);
-
-impl CustomType for ScriptBandit {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Bandit").with_comments(&[
-            "/// The six-armed truncated-Normal bandit of the paper's Fig. 3 / App. C.3, made by `bandit(opts)`.",
-        ]);
-    }
-}
+/// The six-armed truncated-Normal bandit of the paper's Fig. 3 / App. C.3, made by `bandit(opts)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Bandit")]
+pub struct ScriptBandit(#[rhai_type(skip)] Rc<RefCell<Bandit>>);
 
 fn arm_index(b: &Bandit, arm: INT) -> ApiResult<usize> {
     if arm < 0 || arm as usize >= b.num_arms() {

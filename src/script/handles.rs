@@ -17,37 +17,25 @@ use crate::world_model::WorldModel;
 
 // ---- the world model and its latent states ------------------------------------
 
-/// A script handle to a world model (shared by every copy of the value).
-#[derive(Clone)]
+/// Dreamer's RSSM world model (eq. 16) with its encoder, decoder, Normal reward head and Adam,
+/// made by `world_model(cfg)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "WorldModel")]
 pub struct WorldModelHandle {
     /// The model.
+    #[rhai_type(skip)]
     pub model: Rc<RefCell<WorldModel>>,
     /// The posterior states of the latest `train_step`.
+    #[rhai_type(skip)]
     pub last_posterior: Rc<RefCell<Option<Latent>>>,
 }
 
-impl CustomType for WorldModelHandle {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("WorldModel").with_comments(&[
-            "/// Dreamer's RSSM world model (eq. 16) with its encoder, decoder, Normal reward head and Adam,",
-            "/// made by `world_model(cfg)`.",
-        ]);
-    }
-}
-
-/// A batch of latent states `x = (h, s)`, each `[n, ..]`.
-#[derive(Clone)]
-pub struct LatentHandle(pub Latent);
-
-impl CustomType for LatentHandle {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Latent").with_comments(&[
-            "/// Latent states x = (h, s) of the world model: the deterministic belief h and the",
-            "/// stochastic state s, one row per state. Start states of behavior learning, or the",
-            "/// filtered state of acting environments.",
-        ]);
-    }
-}
+/// Latent states x = (h, s) of the world model: the deterministic belief h and the
+/// stochastic state s, one row per state. Start states of behavior learning, or the
+/// filtered state of acting environments.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Latent")]
+pub struct LatentHandle(#[rhai_type(skip)] pub Latent);
 
 impl WorldModelHandle {
     /// Borrows the model, or a script error when it is in use (a script
@@ -83,6 +71,7 @@ pub enum UtilityHandle {
     },
 }
 
+// Written out: rhai's `#[derive(CustomType)]` does not take enums yet.
 impl CustomType for UtilityHandle {
     fn build(mut builder: TypeBuilder<Self>) {
         builder.with_name("Utility").with_comments(&[
@@ -185,17 +174,10 @@ pub fn builtin(name: &str, opts: &Map) -> ApiResult<Utility> {
 
 // ---- replay ----------------------------------------------------------------------
 
-/// A shared handle to a replay buffer (copies of it are the same buffer).
-#[derive(Clone)]
-pub struct Replay(pub Rc<RefCell<ReplayBuffer>>);
-
-impl CustomType for Replay {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Replay").with_comments(&[
-            "/// A FIFO replay buffer of whole episodes (pixels stored once as uint8), made by `replay(opts)`.",
-        ]);
-    }
-}
+/// A FIFO replay buffer of whole episodes (pixels stored once as uint8), made by `replay(opts)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Replay")]
+pub struct Replay(#[rhai_type(skip)] pub Rc<RefCell<ReplayBuffer>>);
 
 impl Replay {
     /// Wraps a native buffer.

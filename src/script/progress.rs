@@ -12,15 +12,16 @@
 //! logs of batch jobs stay readable.
 
 use rhai::plugin::*;
-use rhai::{CustomType, TypeBuilder};
+use rhai::CustomType;
 use std::cell::RefCell;
 use std::io::IsTerminal;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
-/// A progress counter shared by every copy of the script value.
-#[derive(Clone)]
-pub struct Progress(Rc<RefCell<State>>);
+/// A progress bar (on a terminal) or periodic log lines (otherwise), made by `progress(total, label)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Progress")]
+pub struct Progress(#[rhai_type(skip)] Rc<RefCell<State>>);
 
 struct State {
     label: String,
@@ -35,14 +36,6 @@ struct State {
 enum Display {
     Bar(indicatif::ProgressBar),
     Lines { every: Duration, last: Instant },
-}
-
-impl CustomType for Progress {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Progress").with_comments(&[
-            "/// A progress bar (on a terminal) or periodic log lines (otherwise), made by `progress(total, label)`.",
-        ]);
-    }
 }
 
 impl Progress {

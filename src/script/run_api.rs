@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, FnPtr, Map, TypeBuilder, FLOAT, INT};
+use rhai::{Array, CustomType, Dynamic, FnPtr, Map, FLOAT, INT};
 use serde_json::{json, Value};
 use tch::Kind;
 
@@ -139,29 +139,15 @@ fn first_non_finite(map: &Map) -> ApiResult<Option<(String, f64)>> {
 
 // ---- handles --------------------------------------------------------------------
 
-/// An open run folder.
-#[derive(Clone)]
-pub struct Run(pub Rc<RefCell<RunDir>>);
+/// A run folder (config.json, metrics.jsonl, checkpoints/, plots/, videos/), made by `open_run(dir, settings)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Run")]
+pub struct Run(#[rhai_type(skip)] pub Rc<RefCell<RunDir>>);
 
-impl CustomType for Run {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Run").with_comments(&[
-            "/// A run folder (config.json, metrics.jsonl, checkpoints/, plots/, videos/), made by `open_run(dir, settings)`.",
-        ]);
-    }
-}
-
-/// A checkpoint being written; nothing is visible until `commit()`.
-#[derive(Clone)]
-pub struct CheckpointDraft(Rc<RefCell<Option<CheckpointWriter>>>);
-
-impl CustomType for CheckpointDraft {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("CheckpointDraft").with_comments(&[
-            "/// A checkpoint being written (`run.begin_checkpoint(meta)`); `commit()` publishes it atomically.",
-        ]);
-    }
-}
+/// A checkpoint being written (`run.begin_checkpoint(meta)`); `commit()` publishes it atomically.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "CheckpointDraft")]
+pub struct CheckpointDraft(#[rhai_type(skip)] Rc<RefCell<Option<CheckpointWriter>>>);
 
 impl CheckpointDraft {
     fn with<T>(
@@ -179,30 +165,15 @@ impl CheckpointDraft {
     }
 }
 
-/// A published checkpoint whose files all verified against its manifest.
-#[derive(Clone)]
-pub struct CheckpointHandle(pub Rc<Checkpoint>);
+/// A verified checkpoint (`run.resume_point()`, `open_checkpoint(path)`): its parts, meta and replay.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Checkpoint")]
+pub struct CheckpointHandle(#[rhai_type(skip)] pub Rc<Checkpoint>);
 
-impl CustomType for CheckpointHandle {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Checkpoint").with_comments(&[
-            "/// A verified checkpoint (`run.resume_point()`, `open_checkpoint(path)`): its parts, meta and replay.",
-        ]);
-    }
-}
-
-/// A small random generator whose whole state is one int, so it can be
-/// saved in a checkpoint (SplitMix64).
-#[derive(Clone)]
-pub struct Rng(Rc<RefCell<SplitMix64>>);
-
-impl CustomType for Rng {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Rng").with_comments(&[
-            "/// A seeded random generator with a savable state (`rng(seed)`, `.state`, `.set_state(s)`).",
-        ]);
-    }
-}
+/// A seeded random generator with a savable state (`rng(seed)`, `.state`, `.set_state(s)`).
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Rng")]
+pub struct Rng(#[rhai_type(skip)] Rc<RefCell<SplitMix64>>);
 
 impl Rng {
     fn next_f64(&self) -> f64 {

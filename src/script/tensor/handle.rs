@@ -3,15 +3,18 @@
 //! operation, and numbers are checked before tch sees them (its Scalar
 //! conversion panics on a value the dtype cannot hold).
 
-use rhai::{CustomType, EvalAltResult, TypeBuilder};
+use rhai::{CustomType, EvalAltResult};
 use tch::{Kind, TchError};
 
 use crate::script::args::ApiResult;
 
-/// An opaque handle to a libtorch tensor. Cloning shares storage and the
-/// autograd graph (a shallow clone), as Python's references do.
-#[derive(Debug)]
-pub struct Tensor(pub tch::Tensor);
+/// A handle to a native libtorch tensor (float32 unless made otherwise).
+/// Arithmetic (`+ - * /`, unary `-`) broadcasts and mixes tensors and numbers;
+/// `< <= > >=` give boolean masks. Operations run on the whole tensor and keep
+/// the autograd graph, so script functions of tensors can be differentiated.
+#[derive(Debug, CustomType)]
+#[rhai_type(name = "Tensor")]
+pub struct Tensor(#[rhai_type(skip)] pub tch::Tensor);
 
 impl Clone for Tensor {
     fn clone(&self) -> Self {
@@ -22,17 +25,6 @@ impl Clone for Tensor {
 impl From<tch::Tensor> for Tensor {
     fn from(t: tch::Tensor) -> Self {
         Tensor(t)
-    }
-}
-
-impl CustomType for Tensor {
-    fn build(mut builder: TypeBuilder<Self>) {
-        builder.with_name("Tensor").with_comments(&[
-            "/// A handle to a native libtorch tensor (float32 unless made otherwise).",
-            "/// Arithmetic (`+ - * /`, unary `-`) broadcasts and mixes tensors and numbers;",
-            "/// `< <= > >=` give boolean masks. Operations run on the whole tensor and keep",
-            "/// the autograd graph, so script functions of tensors can be differentiated.",
-        ]);
     }
 }
 
