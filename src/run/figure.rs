@@ -131,6 +131,8 @@ pub fn plot_figure(out: &Path, fig: &Figure) -> Result<()> {
             .y_desc(panel.y_label.as_str())
             .x_labels(6)
             .y_labels(6)
+            .x_label_formatter(&|v| super::plot::tick(*v))
+            .y_label_formatter(&|v| super::plot::tick(*v))
             .draw()
             .map_err(|e| err(&e))?;
         for (i, s) in panel.series.iter().enumerate() {
