@@ -300,9 +300,21 @@ fn doc_lists_every_registered_function_with_its_docs() {
     ] {
         assert!(doc.contains(expected), "`drive doc` lacks {expected}");
     }
+    for rust_name in [
+        "ApiResult",
+        "ScriptEnv",
+        "AgentHandle",
+        "WorldModelHandle",
+        "CheckpointHandle",
+    ] {
+        assert!(
+            !doc.contains(rust_name),
+            "the Rust type name {rust_name} leaks into the docs"
+        );
+    }
     assert!(
-        !doc.contains("ApiResult"),
-        "Rust type names leak into the docs"
+        doc.contains("`reset(e: Env) -> map`"),
+        "handles go by their script names"
     );
 
     let out = drive(&["doc", "logsumexp"]);

@@ -20,6 +20,10 @@ pub struct FnDoc {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(rename_all = "camelCase")]
 pub struct TypeDoc {
+    /// The Rust path (`drive::script::env_api::ScriptEnv`).
+    #[serde(default)]
+    pub type_name: String,
+    /// The name scripts see (`Env`).
     pub display_name: String,
     #[serde(default)]
     pub doc_comments: Vec<String>,
@@ -233,6 +237,35 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
         }
     }
     out += &stdlib_markdown(engine, &keep);
+    script_type_names(&out, &meta.custom_types)
+}
+
+/// `text` with the Rust names of the handle types in signatures
+/// (`e: ScriptEnv`) replaced by the names scripts see (`e: Env`).
+fn script_type_names(text: &str, types: &[TypeDoc]) -> String {
+    let renames: Vec<(&str, &str)> = types
+        .iter()
+        .filter_map(|t| {
+            let rust = t.type_name.rsplit("::").next()?;
+            (rust != t.display_name && !rust.is_empty()).then_some((rust, t.display_name.as_str()))
+        })
+        .collect();
+    let is_ident = |c: char| c.is_alphanumeric() || c == '_';
+    let mut out = String::with_capacity(text.len());
+    let mut word = String::new();
+    for c in text.chars().chain(std::iter::once('\n')) {
+        if is_ident(c) {
+            word.push(c);
+            continue;
+        }
+        match renames.iter().find(|(rust, _)| *rust == word) {
+            Some((_, shown)) => out += shown,
+            None => out += &word,
+        }
+        word.clear();
+        out.push(c);
+    }
+    out.pop();
     out
 }
 
