@@ -67,9 +67,24 @@ fn doc_text(comments: &[String]) -> Vec<String> {
         .collect()
 }
 
+/// The script names of the handle types whose Rust names differ
+/// (`ScriptEnv` -> `Env`), from the engine's registrations.
+type TypeNames = BTreeMap<String, String>;
+
+fn type_names(types: &[TypeDoc]) -> TypeNames {
+    types
+        .iter()
+        .filter_map(|t| {
+            let rust = t.type_name.rsplit("::").next()?;
+            (!rust.is_empty() && rust != t.display_name)
+                .then(|| (rust.to_string(), t.display_name.clone()))
+        })
+        .collect()
+}
+
 /// A Rust type as scripts see it: fallible results by their value type,
 /// Rhai's aliases by their script names.
-fn script_type(rust: &str) -> String {
+fn script_type(rust: &str, names: &TypeNames) -> String {
     let t = rust.trim();
     for wrapper in ["ApiResult<", "RhaiResultOf<", "Result<"] {
         if let Some(inner) = t.strip_prefix(wrapper).and_then(|r| r.strip_suffix('>')) {
@@ -88,7 +103,7 @@ fn script_type(rust: &str) -> String {
                 })
                 .map(|(i, _)| i)
                 .unwrap_or(inner.len());
-            return script_type(&inner[..end]);
+            return script_type(&inner[..end], names);
         }
     }
     match t {
@@ -99,12 +114,15 @@ fn script_type(rust: &str) -> String {
         "Map" => "map".into(),
         "Dynamic" => "any".into(),
         "FnPtr" => "Fn".into(),
-        other => other.to_string(),
+        other => names
+            .get(other)
+            .cloned()
+            .unwrap_or_else(|| other.to_string()),
     }
 }
 
 /// `name(a: T, ...) -> R` with every type in script terms.
-fn clean_signature(sig: &str) -> String {
+fn clean_signature(sig: &str, names: &TypeNames) -> String {
     let sig = sig.replace("&mut ", "");
     let (head, ret) = match sig.rsplit_once(") -> ") {
         Some((h, r)) => (format!("{h})"), Some(r.to_string())),
@@ -118,13 +136,13 @@ fn clean_signature(sig: &str) -> String {
         split_top(params)
             .into_iter()
             .map(|p| match p.split_once(':') {
-                Some((n, t)) => format!("{}: {}", n.trim(), script_type(t)),
-                None => script_type(p),
+                Some((n, t)) => format!("{}: {}", n.trim(), script_type(t, names)),
+                None => script_type(p, names),
             })
             .collect()
     };
     let mut out = format!("{name}({})", params.join(", "));
-    if let Some(ret) = ret.map(|r| script_type(&r)).filter(|r| r != "()") {
+    if let Some(ret) = ret.map(|r| script_type(&r, names)).filter(|r| r != "()") {
         out += &format!(" -> {ret}");
     }
     out
@@ -151,12 +169,12 @@ fn split_top(text: &str) -> Vec<&str> {
 
 /// How a function is called from a script: properties and indexers read
 /// as `t.shape` and `t[i]`, the rest as written.
-fn display_signature(f: &FnDoc) -> String {
+fn display_signature(f: &FnDoc, names: &TypeNames) -> String {
     if let Some(prop) = f.name.strip_prefix("get$") {
         let ret = f
             .signature
             .rsplit_once("->")
-            .map(|(_, r)| script_type(r))
+            .map(|(_, r)| script_type(r, names))
             .unwrap_or("?".into());
         return format!(".{prop} -> {ret}  (property)");
     }
@@ -167,11 +185,11 @@ fn display_signature(f: &FnDoc) -> String {
         let ret = f
             .signature
             .rsplit_once("->")
-            .map(|(_, r)| script_type(r))
+            .map(|(_, r)| script_type(r, names))
             .unwrap_or("?".into());
         return format!("[index] -> {ret}  (indexer)");
     }
-    clean_signature(&f.signature)
+    clean_signature(&f.signature, names)
 }
 
 fn is_operator(name: &str) -> bool {
@@ -181,6 +199,7 @@ fn is_operator(name: &str) -> bool {
 /// The reference as Markdown; `filter` keeps entries whose name contains it.
 pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
     let meta = metadata(engine);
+    let names = type_names(&meta.custom_types);
     let keep = |name: &str| filter.is_none_or(|f| name.contains(f));
     let mut by_name: BTreeMap<String, Vec<&FnDoc>> = BTreeMap::new();
     for f in &meta.functions {
@@ -193,7 +212,7 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
     }
     // Overloads in a fixed order (the engine's own order follows hashing).
     for overloads in by_name.values_mut() {
-        overloads.sort_by_cached_key(|f| (display_signature(f), f.signature.clone()));
+        overloads.sort_by_cached_key(|f| (display_signature(f, &names), f.signature.clone()));
     }
     let mut out = String::new();
     out += "# drive script API\n\n";
@@ -223,7 +242,7 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
             out += &format!("\n### `{name}`\n\n");
             for f in overloads {
                 let docs = doc_text(&f.doc_comments);
-                out += &format!("- `{}`", display_signature(f));
+                out += &format!("- `{}`", display_signature(f, &names));
                 match docs.split_first() {
                     Some((first, rest)) => {
                         out += &format!(": {first}\n");
@@ -237,35 +256,6 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
         }
     }
     out += &stdlib_markdown(engine, &keep);
-    script_type_names(&out, &meta.custom_types)
-}
-
-/// `text` with the Rust names of the handle types in signatures
-/// (`e: ScriptEnv`) replaced by the names scripts see (`e: Env`).
-fn script_type_names(text: &str, types: &[TypeDoc]) -> String {
-    let renames: Vec<(&str, &str)> = types
-        .iter()
-        .filter_map(|t| {
-            let rust = t.type_name.rsplit("::").next()?;
-            (rust != t.display_name && !rust.is_empty()).then_some((rust, t.display_name.as_str()))
-        })
-        .collect();
-    let is_ident = |c: char| c.is_alphanumeric() || c == '_';
-    let mut out = String::with_capacity(text.len());
-    let mut word = String::new();
-    for c in text.chars().chain(std::iter::once('\n')) {
-        if is_ident(c) {
-            word.push(c);
-            continue;
-        }
-        match renames.iter().find(|(rust, _)| *rust == word) {
-            Some((_, shown)) => out += shown,
-            None => out += &word,
-        }
-        word.clear();
-        out.push(c);
-    }
-    out.pop();
     out
 }
 
@@ -330,20 +320,29 @@ mod tests {
     #[test]
     fn signatures_read_in_script_terms() {
         assert_eq!(
-            clean_signature("sum(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor>"),
+            clean_signature(
+                "sum(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor>",
+                &TypeNames::new()
+            ),
             "sum(t: Tensor, dim: any, keepdim: bool) -> Tensor"
         );
         assert_eq!(
-            clean_signature("assert_err(f: FnPtr, expected: &str) -> ApiResult<String>"),
+            clean_signature(
+                "assert_err(f: FnPtr, expected: &str) -> ApiResult<String>",
+                &TypeNames::new()
+            ),
             "assert_err(f: Fn, expected: string) -> string"
         );
         assert_eq!(
-            clean_signature("finish(p: &mut Progress)"),
+            clean_signature("finish(p: &mut Progress)", &TypeNames::new()),
             "finish(p: Progress)"
         );
-        assert_eq!(clean_signature("seed() -> INT"), "seed() -> int");
         assert_eq!(
-            clean_signature("backward(t: Tensor) -> ApiResult<()>"),
+            clean_signature("seed() -> INT", &TypeNames::new()),
+            "seed() -> int"
+        );
+        assert_eq!(
+            clean_signature("backward(t: Tensor) -> ApiResult<()>", &TypeNames::new()),
             "backward(t: Tensor)"
         );
     }
