@@ -13,6 +13,8 @@
 //!
 //! A failure prints the case's seed; `DRIVE_FUZZ_SEED=N` replays it.
 
+mod train;
+
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -20,6 +22,7 @@ use std::time::{Duration, Instant};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
+use train::copy_dir;
 
 fn scratch(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("drive-fuzz-{tag}-{}", std::process::id()));
@@ -285,19 +288,6 @@ fn base_checkpoint(root: &Path) -> PathBuf {
         .unwrap();
     w.put_replay(&rb).unwrap();
     w.commit().unwrap().path().to_path_buf()
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), &target).unwrap();
-        }
-    }
 }
 
 /// Rewrites the manifest entry of part `name` to the file's current size and CRC.

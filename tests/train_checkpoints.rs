@@ -9,20 +9,7 @@ mod train;
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
-use train::{metrics, reproducible, run_with, scratch, tiny_with};
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), &target).unwrap();
-        }
-    }
-}
+use train::{copy_dir, metrics, reproducible, run_with, scratch, tiny_with};
 
 /// The published checkpoints of a run folder, oldest first.
 fn checkpoints(run: &Path) -> Vec<PathBuf> {

@@ -5,7 +5,7 @@
 
 mod train;
 
-use train::{metrics, repo, reproducible, run_with, scratch, tiny_with};
+use train::{copy_dir, metrics, repo, reproducible, run_with, scratch, tiny_with};
 
 #[test]
 fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
@@ -86,17 +86,4 @@ fn interrupted_and_continued_runs_match_an_uninterrupted_one() {
         "run resumed after a crash differs"
     );
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), &target).unwrap();
-        }
-    }
 }

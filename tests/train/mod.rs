@@ -134,3 +134,17 @@ pub fn run_with(
     let refs: Vec<&str> = settings.iter().map(String::as_str).collect();
     run_script(script, &refs, run_dir)
 }
+
+/// Copies folder `from` (recursively) to `to`: a run folder to doctor.
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
