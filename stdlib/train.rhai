@@ -91,10 +91,13 @@ fn defaults() {
         utility_opts: #{},
         behavior: (),             // () uses ag.behavior_step
         after_phase: (),          // a closure |wm, ag, starts| -> map, run after each training phase; its map is logged (kind "analysis")
+        // The model's and the behavior's settings, each default written once in Rust:
+        // `world_model_defaults()` and `agent_defaults()`. Behavior "dreamer" takes the
+        // keys of `agent` that `dreamer_defaults()` has (the others at their defaults).
         // kappa () takes Table 2's reward noise for the task (`task_kappa(task)`: 0.3 sparse,
         // 0.1 walker-stand, 0 dense); a number given by the script or --set wins.
-        wm: #{ stoch: 30, belief: 200, hidden: 200, units: 300, layers: 3, free_nats: 3.0, kappa: (), lr: 6e-4, clip: 150.0 },
-        agent: #{ horizon: 15, n: 1, gamma: 0.99, branching: true, regularizer: true, sample_rewards: true, units: 300, layers: 3, actor_lr: 8e-5, value_lr: 8e-5 },
+        wm: world_model_defaults() + #{ kappa: () },
+        agent: agent_defaults(),
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
     }
@@ -211,20 +214,13 @@ fn behavior_kind(cfg) {
     }
 }
 
-/// The `agent` settings the Dreamer control takes (`dreamer_agent`'s keys
-/// other than the seed and sizes).
-private fn dreamer_agent_keys() {
-    ["horizon", "gamma", "lambda", "layers", "units", "actor_lr", "value_lr",
-     "actor_clip", "value_clip", "adam_eps", "init_std", "min_std", "mean_scale"]
-}
-
 /// The options of `dreamer_agent` from `cfg.agent`: the Dreamer keys pass;
 /// DRIVE's own settings (`n`, `branching`, ...) are dropped at their
 /// defaults and an error otherwise, as is a utility other than "exp".
 private fn dreamer_options(cfg) {
     let d = defaults().agent;
     let opts = #{};
-    let known = dreamer_agent_keys();
+    let known = dreamer_defaults().keys();
     for k in cfg.agent.keys() {
         let v = cfg.agent[k];
         if k in known {

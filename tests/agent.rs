@@ -125,7 +125,7 @@ fn gradients_pass_through_the_frozen_world_model_into_the_first_action() {
 fn posterior_equal_to_policy_gives_zero_kl1_and_policy_first_actions() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = AgentConfig {
-        posterior_is_policy: true,
+        branching: false,
         ..small_config()
     };
     let (mut agent, world) = setup(3, cfg);
@@ -146,7 +146,7 @@ fn posterior_equal_to_policy_gives_zero_kl1_and_policy_first_actions() {
     assert!(group_grad(&agent, "policy.") > 0.0);
 
     // With the posterior on, the same seed draws a different first action.
-    agent.cfg.posterior_is_policy = false;
+    agent.cfg.branching = true;
     tch::manual_seed(30);
     let branched = agent.imagine(&world, &starts).unwrap();
     assert!(!branched.first_action.equal(&from_policy));

@@ -126,7 +126,7 @@ fn drive_learns_a_known_optimum() {
 #[test]
 fn drive_without_branching_or_regularizer_learns_too() {
     learns_to_return_to_the_origin(small(AgentConfig {
-        posterior_is_policy: true,
+        branching: false,
         regularizer: false,
         ..AgentConfig::default()
     }));

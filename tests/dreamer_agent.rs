@@ -317,3 +317,41 @@ fn bad_settings_are_errors_naming_the_key() {
         assert!(err.contains(key), "{err}");
     }
 }
+
+/// A Dreamer checkpoint whose value-optimiser state is missing is refused,
+/// and the agent keeps its own parameters: the load checks every part
+/// before it writes any (it shares DRIVE's transactional load).
+#[test]
+fn a_failed_load_leaves_the_dreamer_agent_untouched() {
+    use drive::nn::checkpoint;
+    let _lock = lock();
+    let dir = std::env::temp_dir().join(format!("drive-dreamer-tx-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let saved = DreamerAgent::new_seeded(small_config(), 1).unwrap();
+    saved.save(&dir.join("good.ckpt")).unwrap();
+    let what = drive::agent::dreamer::CHECKPOINT_WHAT;
+    let mut tensors: Vec<(String, Tensor)> =
+        checkpoint::load_tensors(&dir.join("good.ckpt"), what, Device::Cpu)
+            .unwrap()
+            .into_iter()
+            .filter(|(name, _)| !name.starts_with("value_opt"))
+            .collect();
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    checkpoint::save_tensors(&dir.join("bad.ckpt"), what, &tensors).unwrap();
+    let mut agent = DreamerAgent::new_seeded(small_config(), 2).unwrap();
+    let before = bits(agent.named_parameters());
+    let counters = agent.counters().clone();
+    assert!(agent.load(&dir.join("bad.ckpt")).is_err());
+    assert_eq!(
+        bits(agent.named_parameters()),
+        before,
+        "a failed load changed parameters"
+    );
+    assert_eq!(agent.counters(), &counters);
+    agent.load(&dir.join("good.ckpt")).unwrap();
+    assert_eq!(
+        bits(agent.named_parameters()),
+        bits(saved.named_parameters())
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -2,10 +2,12 @@
 //! of Table 2, and the ablation switches of Fig. 4.
 
 use anyhow::{bail, Result};
+use serde::{Deserialize, Serialize};
 use tch::Device;
 
 /// How the value distribution p_psi(U|x,a) is fitted (eq. 13).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ValueLoss {
     /// The exact cross-entropy `E_q[-log p_psi]` for the Normal q of eq. 12.
     #[default]
@@ -15,32 +17,18 @@ pub enum ValueLoss {
     Sample,
 }
 
-impl ValueLoss {
-    /// Parses the script-facing names `"closed_form"` and `"sample"`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "closed_form" => Ok(ValueLoss::ClosedForm),
-            "sample" => Ok(ValueLoss::Sample),
-            other => bail!("unknown value_loss '{other}' (expected closed_form or sample)"),
-        }
-    }
-
-    /// The script-facing name.
-    pub fn name(&self) -> &'static str {
-        match self {
-            ValueLoss::ClosedForm => "closed_form",
-            ValueLoss::Sample => "sample",
-        }
-    }
-}
-
 /// Everything that shapes a DRIVE agent. Defaults are the paper's (Table 2,
-/// App. B.1); sizes other than the features and actions are configurable.
-#[derive(Debug, Clone, PartialEq)]
+/// App. B.1), written here only: a script's `agent(wm, #{..})` map has the
+/// serde names of these fields as keys, and `agent_defaults()` shows them.
+/// The feature and action widths come from the world model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AgentConfig {
     /// Width of the latent features `x = [h, s]` the heads read.
+    #[serde(skip)]
     pub feature_size: i64,
     /// Width of the action.
+    #[serde(skip)]
     pub action_size: i64,
     /// Hidden layers of each head (3).
     pub layers: usize,
@@ -49,6 +37,7 @@ pub struct AgentConfig {
     /// Imagination horizon H (15).
     pub horizon: i64,
     /// Trajectories per start state N (1).
+    #[serde(rename = "n")]
     pub trajectories: i64,
     /// Discount gamma (0.99).
     pub gamma: f64,
@@ -64,9 +53,10 @@ pub struct AgentConfig {
     pub adam_eps: f64,
     /// Added to softplus of the value head's std output (1e-3).
     pub value_min_std: f64,
-    /// Ablation: draw the first action from the policy, not the posterior
-    /// (no branching, J_KL1 = 0).
-    pub posterior_is_policy: bool,
+    /// Branching (true): the first action of each imagined trajectory is
+    /// drawn from the posterior q_phi(a|O=1,x). The ablation `false` draws
+    /// it from the policy (posterior = policy, J_KL1 = 0; Fig. 4).
+    pub branching: bool,
     /// Ablation: keep the regularizer J_KL2 in the loss (`false` sets it to 0).
     pub regularizer: bool,
     /// Sample imagined rewards from the reward head's Normal, `r ~ p(r|x)`
@@ -77,7 +67,13 @@ pub struct AgentConfig {
     /// How the value distribution is fitted.
     pub value_loss: ValueLoss,
     /// Where the networks live.
+    #[serde(skip, default = "cpu")]
     pub device: Device,
+}
+
+/// The device a deserialised config starts on (the caller sets the run's).
+pub(crate) fn cpu() -> Device {
+    Device::Cpu
 }
 
 impl Default for AgentConfig {
@@ -96,7 +92,7 @@ impl Default for AgentConfig {
             value_clip: 100.0,
             adam_eps: 1e-7,
             value_min_std: 1e-3,
-            posterior_is_policy: false,
+            branching: true,
             regularizer: true,
             sample_rewards: true,
             value_loss: ValueLoss::ClosedForm,
@@ -128,18 +124,16 @@ impl AgentConfig {
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
             bail!("agent config: gamma must be in (0, 1], got {}", self.gamma);
         }
-        for (key, v) in [
-            ("actor_lr", self.actor_lr),
-            ("value_lr", self.value_lr),
-            ("actor_clip", self.actor_clip),
-            ("value_clip", self.value_clip),
-            ("adam_eps", self.adam_eps),
-            ("value_min_std", self.value_min_std),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("agent config: {key} must be a positive finite number, got {v}");
-            }
-        }
-        Ok(())
+        super::actor_critic::check_positive_finite(
+            "agent config",
+            &[
+                ("actor_lr", self.actor_lr),
+                ("value_lr", self.value_lr),
+                ("actor_clip", self.actor_clip),
+                ("value_clip", self.value_clip),
+                ("adam_eps", self.adam_eps),
+                ("value_min_std", self.value_min_std),
+            ],
+        )
     }
 }

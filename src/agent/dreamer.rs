@@ -6,26 +6,31 @@
 //! behavior (world model, replay, schedule, evaluation) is shared with DRIVE,
 //! so a comparison of the two isolates behavior learning.
 
-use super::config::AgentConfig;
+use super::actor_critic::{check_features, check_positive_finite, ActorCritic, Optimisers};
+use super::config::{cpu, AgentConfig};
 use super::ActMode;
 use crate::behavior::dreamer::{self as terms, mean_value, TanhNormal};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
-use crate::nn::checkpoint;
-use crate::nn::{Adam, AdamConfig, LayerNormAt, Mlp, MlpConfig, StepCounters};
-use anyhow::{bail, Context, Result};
+use crate::nn::{LayerNormAt, Mlp, MlpConfig, StepCounters};
+use anyhow::{bail, Result};
+use serde::{Deserialize, Serialize};
 use std::path::Path;
-use tch::nn::{Module, VarStore};
+use tch::nn::Module;
 use tch::{Device, Kind, Tensor};
 
 /// Everything that shapes a Dreamer agent. Defaults are Dreamer v1's
 /// (its `define_config`), with the network sizes of this project's DRIVE
 /// agent ([`AgentConfig`]'s `layers` x `units`) so both behaviors get the
-/// same capacity.
-#[derive(Debug, Clone, PartialEq)]
+/// same capacity. A script's `dreamer_agent(wm, #{..})` map has these
+/// fields' names as keys; `dreamer_defaults()` shows them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DreamerConfig {
     /// Width of the latent features `x = [h, s]` the networks read.
+    #[serde(skip)]
     pub feature_size: i64,
     /// Width of the action.
+    #[serde(skip)]
     pub action_size: i64,
     /// Hidden ELU layers of the actor and of the value (AgentConfig's, 3).
     pub layers: usize,
@@ -54,6 +59,7 @@ pub struct DreamerConfig {
     /// Bound of the actor's pre-tanh mean, `mean_scale * tanh(mu / mean_scale)` (5).
     pub mean_scale: f64,
     /// Where the networks live.
+    #[serde(skip, default = "cpu")]
     pub device: Device,
 }
 
@@ -117,21 +123,19 @@ impl DreamerConfig {
                 self.lambda
             );
         }
-        for (key, v) in [
-            ("actor_lr", self.actor_lr),
-            ("value_lr", self.value_lr),
-            ("actor_clip", self.actor_clip),
-            ("value_clip", self.value_clip),
-            ("adam_eps", self.adam_eps),
-            ("init_std", self.init_std),
-            ("min_std", self.min_std),
-            ("mean_scale", self.mean_scale),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("dreamer agent config: {key} must be a positive finite number, got {v}");
-            }
-        }
-        Ok(())
+        check_positive_finite(
+            "dreamer agent config",
+            &[
+                ("actor_lr", self.actor_lr),
+                ("value_lr", self.value_lr),
+                ("actor_clip", self.actor_clip),
+                ("value_clip", self.value_clip),
+                ("adam_eps", self.adam_eps),
+                ("init_std", self.init_std),
+                ("min_std", self.min_std),
+                ("mean_scale", self.mean_scale),
+            ],
+        )
     }
 }
 
@@ -177,22 +181,17 @@ impl DreamerStats {
 
 /// The checkpoint tag of Dreamer agent files (DRIVE's is `drive_agent`).
 pub const CHECKPOINT_WHAT: &str = "dreamer_agent";
-/// The sampling steps the agent counts, each reseeding libtorch first (see
-/// [`crate::nn::seeding`]), as the DRIVE agent does.
-const STEP_KINDS: [&str; 2] = ["behavior", "act"];
 
 /// The Dreamer v1 agent.
 pub struct DreamerAgent {
     /// The settings it was built with; `horizon`, `gamma` and `lambda` may
     /// be changed between updates.
     pub cfg: DreamerConfig,
-    actor_vars: VarStore,
-    value_vars: VarStore,
     actor: Mlp,
     value: Mlp,
-    actor_opt: Adam,
-    value_opt: Adam,
-    counters: StepCounters,
+    /// The var stores of actor and value, their Adams and the step counters
+    /// (each sampling step reseeds libtorch first, as the DRIVE agent does).
+    params: ActorCritic,
 }
 
 impl std::fmt::Debug for DreamerAgent {
@@ -220,42 +219,34 @@ impl DreamerAgent {
 
     /// The seed and step counters behind every sampling step.
     pub fn counters(&self) -> &StepCounters {
-        &self.counters
+        &self.params.counters
     }
 
     fn build(cfg: DreamerConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let actor_vars = VarStore::new(cfg.device);
-        let value_vars = VarStore::new(cfg.device);
         let mlp = MlpConfig {
             layers: cfg.layers,
             units: cfg.units,
             layer_norm: LayerNormAt::None,
         };
-        let actor = Mlp::new(
-            actor_vars.root() / "actor",
-            cfg.feature_size,
-            2 * cfg.action_size,
-            &mlp,
-        );
-        let value = Mlp::new(value_vars.root() / "value", cfg.feature_size, 1, &mlp);
-        let adam = |lr, clip| AdamConfig {
-            lr,
+        let (features, actions) = (cfg.feature_size, cfg.action_size);
+        let optimisers = Optimisers {
+            actor: (cfg.actor_lr, cfg.actor_clip),
+            value: (cfg.value_lr, cfg.value_clip),
             eps: cfg.adam_eps,
-            clip_norm: Some(clip),
-            ..Default::default()
         };
-        let actor_opt = Adam::new(&actor_vars, adam(cfg.actor_lr, cfg.actor_clip));
-        let value_opt = Adam::new(&value_vars, adam(cfg.value_lr, cfg.value_clip));
+        let (params, (actor, value)) =
+            ActorCritic::build(cfg.device, optimisers, seed, |actor, value| {
+                (
+                    Mlp::new(actor / "actor", features, 2 * actions, &mlp),
+                    Mlp::new(value / "value", features, 1, &mlp),
+                )
+            });
         Ok(DreamerAgent {
             cfg,
-            actor_vars,
-            value_vars,
             actor,
             value,
-            actor_opt,
-            value_opt,
-            counters: StepCounters::new(seed, &STEP_KINDS),
+            params,
         })
     }
 
@@ -276,21 +267,7 @@ impl DreamerAgent {
     }
 
     fn check_features(&self, features: &Tensor, what: &str) -> Result<()> {
-        let size = features.size();
-        if size.len() < 2 || size[size.len() - 1] != self.cfg.feature_size {
-            bail!(
-                "{what}: expected features of shape [batch, {}], got {size:?}",
-                self.cfg.feature_size
-            );
-        }
-        if features.device() != self.cfg.device {
-            bail!(
-                "{what}: features are on {:?}, the agent on {:?}",
-                features.device(),
-                self.cfg.device
-            );
-        }
-        Ok(())
+        check_features(features, self.cfg.feature_size, self.cfg.device, what)
     }
 
     /// An action for each row of `features`, in [-1, 1], without gradients:
@@ -300,7 +277,7 @@ impl DreamerAgent {
         self.check_features(features, "dreamer agent.act")?;
         let features = features.to_kind(Kind::Float);
         if mode == ActMode::Sample {
-            self.counters.seed_next("act");
+            self.params.counters.seed_next("act");
         }
         Ok(tch::no_grad(|| {
             let dist = self.actor_dist(&features);
@@ -344,7 +321,7 @@ impl DreamerAgent {
         }
         let starts = starts.detach();
         self.check_features(&starts.features(), "dreamer agent: start states")?;
-        self.counters.seed_next("behavior");
+        self.params.counters.seed_next("behavior");
         let frozen_world = FrozenParameters::new(world.parameters());
 
         let horizon = cfg.horizon;
@@ -369,7 +346,7 @@ impl DreamerAgent {
 
         // The value's parameters are frozen for the actor's loss: gradients
         // pass through v into the imagined states.
-        let frozen_value = FrozenParameters::new(self.value_vars.trainable_variables());
+        let frozen_value = FrozenParameters::new(self.params.value_vars.trainable_variables());
         let values = self.value(&features); // [H, B]
         let targets = horizon - 1;
         let returns = terms::lambda_return(
@@ -380,13 +357,13 @@ impl DreamerAgent {
         ); // eq. 6
         let weights = terms::discount_weights(targets, cfg.gamma, &returns);
         let policy_loss = terms::actor_loss(&returns, &weights); // eq. 7
-        let actor_grad_norm = self.actor_opt.backward_step(&policy_loss);
+        let actor_grad_norm = self.params.actor_opt.backward_step(&policy_loss);
         drop(frozen_value);
         drop(frozen_world);
 
         let predicted = self.value(&features.narrow(0, 0, targets).detach());
         let value_loss = terms::value_loss(&predicted, &returns, &weights); // eq. 8
-        let value_grad_norm = self.value_opt.backward_step(&value_loss);
+        let value_grad_norm = self.params.value_opt.backward_step(&value_loss);
 
         let policy_entropy = tch::no_grad(|| {
             let dist = TanhNormal::new(Tensor::stack(&means, 0), Tensor::stack(&stds, 0));
@@ -415,46 +392,22 @@ impl DreamerAgent {
     }
 
     /// All parameters, both optimisers' states and the step counters as named tensors.
-    fn state_tensors(&self) -> Vec<(String, Tensor)> {
-        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "actor.");
-        out.extend(checkpoint::var_store_tensors(&self.value_vars, "value."));
-        out.extend(self.actor_opt.state_tensors("actor_opt"));
-        out.extend(self.value_opt.state_tensors("value_opt"));
-        out.extend(self.counters.state_tensors("counter"));
-        out
-    }
-
     /// Writes parameters, optimiser states and counters to `path` (tag
     /// `dreamer_agent`, so a DRIVE agent refuses the file).
     pub fn save(&self, path: &Path) -> Result<()> {
-        checkpoint::save_tensors(path, CHECKPOINT_WHAT, &self.state_tensors())
-            .with_context(|| format!("saving the Dreamer agent to {}", path.display()))
+        self.params.save(path, CHECKPOINT_WHAT, "Dreamer agent")
     }
 
     /// Restores what [`DreamerAgent::save`] wrote for an agent of the same
-    /// sizes. A DRIVE agent's file is an error naming both kinds.
+    /// sizes; a DRIVE agent's file is an error naming both kinds, and a
+    /// failed load leaves the agent as it was.
     pub fn load(&mut self, path: &Path) -> Result<()> {
-        let ctx = || format!("loading the Dreamer agent from {}", path.display());
-        let tensors =
-            checkpoint::load_tensors(path, CHECKPOINT_WHAT, self.cfg.device).with_context(ctx)?;
-        let mut counters = self.counters.clone();
-        counters.load_state(&tensors, "counter").with_context(ctx)?;
-        checkpoint::copy_into_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
-        checkpoint::copy_into_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
-        self.actor_opt
-            .load_state(&tensors, "actor_opt")
-            .with_context(ctx)?;
-        self.value_opt
-            .load_state(&tensors, "value_opt")
-            .with_context(ctx)?;
-        self.counters = counters;
-        Ok(())
+        self.params
+            .load(path, CHECKPOINT_WHAT, "Dreamer agent", self.cfg.device)
     }
 
     /// The trainable parameters of the actor (`actor.*`) and the value (`value.*`).
     pub fn named_parameters(&self) -> Vec<(String, Tensor)> {
-        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "");
-        out.extend(checkpoint::var_store_tensors(&self.value_vars, ""));
-        out
+        self.params.named_parameters()
     }
 }

@@ -2,6 +2,7 @@
 //! pi_theta(a|x) and value distribution p_psi(U|x,a), with behavior learning
 //! as in Algorithm 1 of the paper.
 
+pub mod actor_critic;
 pub mod behavior_agent;
 pub mod config;
 pub mod dreamer;
@@ -14,11 +15,11 @@ use crate::behavior::distributions::{Beta, Normal};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
 use crate::behavior::objective;
 use crate::behavior::utility::{LogUtility, Utility};
-use crate::nn::checkpoint;
-use crate::nn::{Adam, AdamConfig, LayerNormAt, Mlp, MlpConfig, StepCounters};
-use anyhow::{bail, Context, Result};
+use crate::nn::{LayerNormAt, Mlp, MlpConfig, StepCounters};
+use actor_critic::{check_features, ActorCritic, Optimisers};
+use anyhow::{bail, Result};
 use std::path::Path;
-use tch::nn::{Module, VarStore};
+use tch::nn::Module;
 use tch::{Kind, Tensor};
 
 /// What one behavior update measured (all means over the start states).
@@ -149,9 +150,6 @@ fn summed_entropy(dist: &Beta) -> Tensor {
 
 /// The checkpoint tag of agent files.
 const CHECKPOINT_WHAT: &str = "drive_agent";
-/// The sampling steps the agent counts, each reseeding libtorch first (see
-/// [`crate::nn::seeding`]): behavior updates and sampled actions.
-const STEP_KINDS: [&str; 2] = ["behavior", "act"];
 
 /// The DRIVE agent.
 pub struct Agent {
@@ -160,14 +158,13 @@ pub struct Agent {
     pub cfg: AgentConfig,
     /// The likelihood model `p(O=1|U) ∝ u(U)` used in J_U.
     pub utility: Utility,
-    actor_vars: VarStore,
-    value_vars: VarStore,
     policy: Mlp,
     posterior: Mlp,
     value: Mlp,
-    actor_opt: Adam,
-    value_opt: Adam,
-    counters: StepCounters,
+    /// The var stores of posterior+policy (`actor`) and value, their Adams
+    /// and the step counters (behavior updates and sampled actions, each
+    /// reseeding libtorch first; see [`crate::nn::seeding`]).
+    params: ActorCritic,
 }
 
 impl std::fmt::Debug for Agent {
@@ -197,13 +194,11 @@ impl Agent {
 
     /// The seed and step counters behind every sampling step.
     pub fn counters(&self) -> &StepCounters {
-        &self.counters
+        &self.params.counters
     }
 
     fn build(cfg: AgentConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let actor_vars = VarStore::new(cfg.device);
-        let value_vars = VarStore::new(cfg.device);
         let beta_head = MlpConfig {
             layers: cfg.layers,
             units: cfg.units,
@@ -215,43 +210,26 @@ impl Agent {
             layer_norm: LayerNormAt::First,
         };
         let (features, actions) = (cfg.feature_size, cfg.action_size);
-        let policy = Mlp::new(
-            actor_vars.root() / "policy",
-            features,
-            2 * actions,
-            &beta_head,
-        );
-        let posterior = Mlp::new(
-            actor_vars.root() / "posterior",
-            features,
-            2 * actions,
-            &beta_head,
-        );
-        let value = Mlp::new(
-            value_vars.root() / "value",
-            features + actions,
-            2,
-            &value_head,
-        );
-        let adam = |lr, clip| AdamConfig {
-            lr,
+        let optimisers = Optimisers {
+            actor: (cfg.actor_lr, cfg.actor_clip),
+            value: (cfg.value_lr, cfg.value_clip),
             eps: cfg.adam_eps,
-            clip_norm: Some(clip),
-            ..Default::default()
         };
-        let actor_opt = Adam::new(&actor_vars, adam(cfg.actor_lr, cfg.actor_clip));
-        let value_opt = Adam::new(&value_vars, adam(cfg.value_lr, cfg.value_clip));
+        let (params, (policy, posterior, value)) =
+            ActorCritic::build(cfg.device, optimisers, seed, |actor, value| {
+                (
+                    Mlp::new(&actor / "policy", features, 2 * actions, &beta_head),
+                    Mlp::new(&actor / "posterior", features, 2 * actions, &beta_head),
+                    Mlp::new(value / "value", features + actions, 2, &value_head),
+                )
+            });
         Ok(Agent {
             cfg,
             utility: Utility::Exp,
-            actor_vars,
-            value_vars,
             policy,
             posterior,
             value,
-            actor_opt,
-            value_opt,
-            counters: StepCounters::new(seed, &STEP_KINDS),
+            params,
         })
     }
 
@@ -272,21 +250,7 @@ impl Agent {
     }
 
     fn check_features(&self, features: &Tensor, what: &str) -> Result<()> {
-        let size = features.size();
-        if size.len() < 2 || size[size.len() - 1] != self.cfg.feature_size {
-            bail!(
-                "{what}: expected features of shape [batch, {}], got {size:?}",
-                self.cfg.feature_size
-            );
-        }
-        if features.device() != self.cfg.device {
-            bail!(
-                "{what}: features are on {:?}, the agent on {:?}",
-                features.device(),
-                self.cfg.device
-            );
-        }
-        Ok(())
+        check_features(features, self.cfg.feature_size, self.cfg.device, what)
     }
 
     fn check_action(&self, action: &Tensor, features: &Tensor, what: &str) -> Result<()> {
@@ -308,7 +272,7 @@ impl Agent {
         self.check_features(features, "agent.act")?;
         let features = features.to_kind(Kind::Float);
         if mode == ActMode::Sample {
-            self.counters.seed_next("act");
+            self.params.counters.seed_next("act");
         }
         Ok(tch::no_grad(|| {
             let dist = self.policy_dist(&features);
@@ -369,7 +333,7 @@ impl Agent {
         let (batch, n, horizon) = (starts.batch_size(), cfg.trajectories, cfg.horizon);
 
         let first_policy = self.policy_dist(&start_features);
-        let (first_action, kl1, first_entropy) = if cfg.posterior_is_policy {
+        let (first_action, kl1, first_entropy) = if !cfg.branching {
             let entropy = summed_entropy(&first_policy);
             (first_policy.rsample(), entropy.zeros_like(), entropy)
         } else {
@@ -513,18 +477,18 @@ impl Agent {
         starts: &Latent,
         utility: &dyn LogUtility,
     ) -> Result<BehaviorStats> {
-        self.counters.seed_next("behavior");
+        self.params.counters.seed_next("behavior");
         let frozen_world = FrozenParameters::new(world.parameters());
         // psi is frozen for the actor's loss: gradients pass through p_psi into the actions.
-        let frozen_value = FrozenParameters::new(self.value_vars.trainable_variables());
+        let frozen_value = FrozenParameters::new(self.params.value_vars.trainable_variables());
         let terms = self.behavior_terms(world, starts, utility)?;
-        let actor_grad_norm = self.actor_opt.backward_step(&terms.policy_loss);
+        let actor_grad_norm = self.params.actor_opt.backward_step(&terms.policy_loss);
         drop(frozen_value);
         drop(frozen_world);
 
         // The value distribution fits q(U|x_t, a_t) at the action taken (eq. 13).
         let value_loss = self.value_loss(&terms);
-        let value_grad_norm = self.value_opt.backward_step(&value_loss);
+        let value_grad_norm = self.params.value_opt.backward_step(&value_loss);
         let BehaviorTerms {
             rollout,
             bootstrapped,
@@ -562,54 +526,21 @@ impl Agent {
     }
 
     /// All parameters and both optimisers' states as named tensors.
-    fn state_tensors(&self) -> Vec<(String, Tensor)> {
-        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "actor.");
-        out.extend(checkpoint::var_store_tensors(&self.value_vars, "value."));
-        out.extend(self.actor_opt.state_tensors("actor_opt"));
-        out.extend(self.value_opt.state_tensors("value_opt"));
-        out.extend(self.counters.state_tensors("counter"));
-        out
-    }
-
     /// Writes parameters and optimiser states to `path`.
     pub fn save(&self, path: &Path) -> Result<()> {
-        checkpoint::save_tensors(path, CHECKPOINT_WHAT, &self.state_tensors())
-            .with_context(|| format!("saving the agent to {}", path.display()))
+        self.params.save(path, CHECKPOINT_WHAT, "agent")
     }
 
     /// Restores parameters and optimiser states written by [`Agent::save`]
-    /// for an agent of the same sizes.
+    /// for an agent of the same sizes; a failed load leaves it as it was.
     pub fn load(&mut self, path: &Path) -> Result<()> {
-        let tensors = checkpoint::load_tensors(path, CHECKPOINT_WHAT, self.cfg.device)
-            .with_context(|| format!("loading the agent from {}", path.display()))?;
-        let ctx = || format!("loading the agent from {}", path.display());
-        // Every part is validated before any is written: a failed load
-        // leaves the agent as it was.
-        let mut counters = self.counters.clone();
-        counters.load_state(&tensors, "counter").with_context(ctx)?;
-        checkpoint::check_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
-        checkpoint::check_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
-        let actor_opt = self
-            .actor_opt
-            .stage_state(&tensors, "actor_opt")
-            .with_context(ctx)?;
-        let value_opt = self
-            .value_opt
-            .stage_state(&tensors, "value_opt")
-            .with_context(ctx)?;
-        checkpoint::copy_into_var_store(&self.actor_vars, &tensors, "actor.").with_context(ctx)?;
-        checkpoint::copy_into_var_store(&self.value_vars, &tensors, "value.").with_context(ctx)?;
-        self.actor_opt.apply_state(actor_opt);
-        self.value_opt.apply_state(value_opt);
-        self.counters = counters;
-        Ok(())
+        self.params
+            .load(path, CHECKPOINT_WHAT, "agent", self.cfg.device)
     }
 
     /// The trainable parameters of posterior and policy (names `policy.*`,
     /// `posterior.*`) and of the value distribution (`value.*`).
     pub fn named_parameters(&self) -> Vec<(String, Tensor)> {
-        let mut out = checkpoint::var_store_tensors(&self.actor_vars, "");
-        out.extend(checkpoint::var_store_tensors(&self.value_vars, ""));
-        out
+        self.params.named_parameters()
     }
 }

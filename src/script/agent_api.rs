@@ -10,12 +10,10 @@
 //! let t = dr.behavior_step(wm, out.starts);       // policy_loss, value_loss, lambda_return, ...
 //! ```
 
-use super::args::{anyhow_err, err, ApiResult, Options};
+use super::args::{anyhow_err, err, settings_from_map, settings_map, ApiResult, Options};
 use super::handles::{builtin, LatentHandle, UtilityHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
-use crate::agent::{
-    ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig, ValueLoss,
-};
+use crate::agent::{ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig};
 use rhai::plugin::*;
 use rhai::{CustomType, Dynamic, Map, NativeCallContext};
 use std::cell::RefCell;
@@ -64,49 +62,20 @@ impl AgentHandle {
     }
 }
 
-const AGENT_KEYS: [&str; 21] = [
+/// The keys of `agent` read here rather than from [`AgentConfig`]: the kind,
+/// the likelihood model, kappa (the world model's), the seed and the sizes
+/// that must match the world model's.
+const DRIVE_OTHER_KEYS: [&str; 6] = [
     "kind",
     "utility",
-    "horizon",
-    "n",
-    "gamma",
     "kappa",
-    "branching",
-    "regularizer",
-    "layers",
-    "units",
-    "actor_lr",
-    "value_lr",
-    "actor_clip",
-    "value_clip",
-    "adam_eps",
-    "value_min_std",
-    "sample_rewards",
-    "value_loss",
     "seed",
     "feature_size",
     "action_size",
 ];
 
-/// The keys of `dreamer_agent` (Dreamer v1's settings, defaults in [`DreamerConfig`]).
-const DREAMER_KEYS: [&str; 16] = [
-    "horizon",
-    "gamma",
-    "lambda",
-    "layers",
-    "units",
-    "actor_lr",
-    "value_lr",
-    "actor_clip",
-    "value_clip",
-    "adam_eps",
-    "init_std",
-    "min_std",
-    "mean_scale",
-    "seed",
-    "feature_size",
-    "action_size",
-];
+/// The keys of `dreamer_agent` besides [`DreamerConfig`]'s.
+const DREAMER_OTHER_KEYS: [&str; 3] = ["seed", "feature_size", "action_size"];
 
 /// The feature and action sizes of `wm`, checked against `feature_size` and
 /// `action_size` when the options give them.
@@ -128,52 +97,51 @@ fn world_sizes(wm: &WorldModelHandle, o: &Options, what: &str) -> ApiResult<(i64
     Ok((features, actions))
 }
 
-/// A Dreamer v1 agent for `wm` from the keys of [`DREAMER_KEYS`]; a DRIVE-only
+/// A Dreamer v1 agent for `wm` from the keys of [`DreamerConfig`]; a DRIVE-only
 /// key is an error saying so.
 fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> {
     const WHAT: &str = "dreamer_agent";
+    let dreamer_keys = settings_map(&DreamerConfig::default())?;
+    let drive_keys = settings_map(&AgentConfig::default())?;
     for key in cfg.keys() {
         let key = key.as_str();
-        if !DREAMER_KEYS.contains(&key) && AGENT_KEYS.contains(&key) && key != "kind" {
+        let drives = drive_keys.contains_key(key) || DRIVE_OTHER_KEYS.contains(&key);
+        if drives
+            && !dreamer_keys.contains_key(key)
+            && !DREAMER_OTHER_KEYS.contains(&key)
+            && key != "kind"
+        {
+            let mut takes: Vec<&str> = dreamer_keys.keys().map(|k| k.as_str()).collect();
+            takes.extend_from_slice(&DREAMER_OTHER_KEYS);
             return Err(err(format!(
                 "{WHAT}: `{key}` is a DRIVE setting; the Dreamer agent takes {}",
-                DREAMER_KEYS.join(", ")
+                takes.join(", ")
             )));
         }
     }
-    let o = Options::new(cfg, WHAT, &DREAMER_KEYS)?;
-    let (features, actions) = world_sizes(wm, &o, WHAT)?;
-    let d = DreamerConfig::default();
-    let layers = o.int("layers", d.layers as i64)?;
-    if layers < 1 {
-        return Err(err(format!(
-            "{WHAT}: `layers` must be at least 1, got {layers}"
-        )));
-    }
-    let cfg = DreamerConfig {
-        feature_size: features,
-        action_size: actions,
-        layers: layers as usize,
-        units: o.int("units", d.units)?,
-        horizon: o.int("horizon", d.horizon)?,
-        gamma: o.float("gamma", d.gamma)?,
-        lambda: o.float("lambda", d.lambda)?,
-        actor_lr: o.float("actor_lr", d.actor_lr)?,
-        value_lr: o.float("value_lr", d.value_lr)?,
-        actor_clip: o.float("actor_clip", d.actor_clip)?,
-        value_clip: o.float("value_clip", d.value_clip)?,
-        adam_eps: o.float("adam_eps", d.adam_eps)?,
-        init_std: o.float("init_std", d.init_std)?,
-        min_std: o.float("min_std", d.min_std)?,
-        mean_scale: o.float("mean_scale", d.mean_scale)?,
-        device: crate::device::default_device(),
-    };
+    let o = Options::checked(cfg, WHAT);
+    check_layers(&o)?;
+    let mut dreamer: DreamerConfig =
+        settings_from_map(cfg, WHAT, &DreamerConfig::default(), &DREAMER_OTHER_KEYS)?;
+    (dreamer.feature_size, dreamer.action_size) = world_sizes(wm, &o, WHAT)?;
+    dreamer.device = crate::device::default_device();
     let seed = o.int("seed", crate::device::seed() as i64)? as u64;
-    let agent = DreamerAgent::new_seeded(cfg, seed).map_err(anyhow_err)?;
+    let agent = DreamerAgent::new_seeded(dreamer, seed).map_err(anyhow_err)?;
     Ok(AgentHandle::new(
         BehaviorAgent::Dreamer(agent),
         UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
     ))
+}
+
+/// `layers` must be at least 1 (checked before serde turns it into a usize).
+fn check_layers(o: &Options) -> ApiResult<()> {
+    match o.opt_int("layers") {
+        Ok(Some(layers)) if layers < 1 => Err(err(format!(
+            "{}: `layers` must be at least 1, got {layers}",
+            o.what()
+        ))),
+        _ => Ok(()),
+    }
 }
 
 fn utility_arg(value: &Dynamic) -> ApiResult<UtilityHandle> {
@@ -252,16 +220,16 @@ pub mod agent_module {
     use rhai::{FLOAT, INT};
 
     /// An agent for the world model `wm` (feature and action sizes come from it): DRIVE, or with
-    /// `kind: "dreamer"` the Dreamer v1 control (the keys of `dreamer_agent`). DRIVE's keys (paper
-    /// values by default): `utility` (a Utility, a built-in name, or a function
-    /// returning log u; default "exp"), `horizon` H 15, `n` trajectories per start N 1,
-    /// `gamma` 0.99, `branching` true (false: the posterior = policy ablation, first action from
-    /// pi_theta and KL1 = 0), `regularizer` true (false: KL2 = 0), `kappa` (the reward-noise std;
-    /// it lives in the world model's reward targets, so this sets `wm.kappa`), `layers` 3,
-    /// `units` 300, `actor_lr` and `value_lr` 8e-5, `actor_clip` and `value_clip` 100,
-    /// `adam_eps` 1e-7, `value_min_std` 1e-3, `sample_rewards` true (Algorithm 1: imagined rewards
-    /// are drawn from the reward head's Normal; false: its mean), `value_loss` "closed_form" (eq. 13) or "sample",
-    /// `seed` (default: the run's seed).
+    /// `kind: "dreamer"` the Dreamer v1 control (the keys of `dreamer_agent`). DRIVE's keys are
+    /// `agent_defaults()`'s, whose values are the defaults (the paper's; listed under "Option maps"
+    /// below): `horizon` H, `n` trajectories per start N, `gamma`, `branching` (false: the
+    /// posterior = policy ablation, first action from pi_theta and KL1 = 0), `regularizer`
+    /// (false: KL2 = 0), `layers` x `units` of each head, `actor_lr`, `value_lr`, `actor_clip`,
+    /// `value_clip`, `adam_eps`, `value_min_std`, `sample_rewards` (Algorithm 1: imagined rewards
+    /// are drawn from the reward head's Normal; false: its mean), `value_loss` "closed_form"
+    /// (eq. 13) or "sample". Besides them: `utility` (a Utility, a built-in name, or a function
+    /// returning log u; default "exp"), `kappa` (the reward-noise std; it lives in the world
+    /// model's reward targets, so this sets `wm.kappa`), `seed` (default: the run's seed).
     #[rhai_fn(return_raw)]
     pub fn agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
         let kind = match cfg.get("kind") {
@@ -284,37 +252,12 @@ pub mod agent_module {
                 )))
             }
         }
-        let o = Options::new(&cfg, "agent", &AGENT_KEYS)?;
-        let (features, actions) = world_sizes(&wm, &o, "agent")?;
-        let d = AgentConfig::default();
-        let layers = o.int("layers", d.layers as i64)?;
-        if layers < 1 {
-            return Err(err(format!(
-                "agent: `layers` must be at least 1, got {layers}"
-            )));
-        }
-        let value_loss =
-            ValueLoss::parse(&o.string("value_loss", d.value_loss.name())?).map_err(anyhow_err)?;
-        let cfg = AgentConfig {
-            feature_size: features,
-            action_size: actions,
-            layers: layers as usize,
-            units: o.int("units", d.units)?,
-            horizon: o.int("horizon", d.horizon)?,
-            trajectories: o.int("n", d.trajectories)?,
-            gamma: o.float("gamma", d.gamma)?,
-            actor_lr: o.float("actor_lr", d.actor_lr)?,
-            value_lr: o.float("value_lr", d.value_lr)?,
-            actor_clip: o.float("actor_clip", d.actor_clip)?,
-            value_clip: o.float("value_clip", d.value_clip)?,
-            adam_eps: o.float("adam_eps", d.adam_eps)?,
-            value_min_std: o.float("value_min_std", d.value_min_std)?,
-            posterior_is_policy: !o.bool("branching", true)?,
-            regularizer: o.bool("regularizer", d.regularizer)?,
-            sample_rewards: o.bool("sample_rewards", d.sample_rewards)?,
-            value_loss,
-            device: crate::device::default_device(),
-        };
+        let o = Options::checked(&cfg, "agent");
+        check_layers(&o)?;
+        let mut drive: AgentConfig =
+            settings_from_map(&cfg, "agent", &AgentConfig::default(), &DRIVE_OTHER_KEYS)?;
+        (drive.feature_size, drive.action_size) = world_sizes(&wm, &o, "agent")?;
+        drive.device = crate::device::default_device();
         let utility = match o.get("utility") {
             Some(v) => utility_arg(v)?,
             None => UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
@@ -328,23 +271,35 @@ pub mod agent_module {
         crate::script::sizes::check_network(
             "agent",
             &[
-                ("feature_size", cfg.feature_size),
-                ("action_size", cfg.action_size),
-                ("units", cfg.units),
+                ("feature_size", drive.feature_size),
+                ("action_size", drive.action_size),
+                ("units", drive.units),
             ],
-            cfg.layers as i64,
+            drive.layers as i64,
         )?;
-        let agent = Agent::new_seeded(cfg, seed).map_err(anyhow_err)?;
+        let agent = Agent::new_seeded(drive, seed).map_err(anyhow_err)?;
         Ok(AgentHandle::new(BehaviorAgent::Drive(agent), utility))
     }
+    /// DRIVE's behavior settings with their defaults (Table 2, App. B.1): the keys `agent`
+    /// takes besides `kind`, `utility`, `kappa`, `seed` and the sizes, as
+    /// `train::defaults().agent` uses them.
+    #[rhai_fn(return_raw)]
+    pub fn agent_defaults() -> ApiResult<Map> {
+        settings_map(&AgentConfig::default())
+    }
+    /// The Dreamer v1 control's settings with their defaults (Dreamer's `define_config`, with
+    /// DRIVE's network sizes): the keys `dreamer_agent` takes besides `seed` and the sizes.
+    #[rhai_fn(return_raw)]
+    pub fn dreamer_defaults() -> ApiResult<Map> {
+        settings_map(&DreamerConfig::default())
+    }
     /// A Dreamer v1 agent (Hafner et al. 2020), the control beside DRIVE on the same world model
-    /// `wm`: a tanh-Normal actor (mean `5 tanh(mu / 5)`, std `softplus(raw + c) + 1e-4` starting at
-    /// 5, squashed by tanh) and a value, `layers` x `units` ELU MLPs, trained in imagination on the
-    /// λ-return. Keys (Dreamer v1's values by default, the project's network sizes): `horizon` H 15
-    /// (>= 2), `gamma` 0.99, `lambda` 0.95, `layers` 3, `units` 300, `actor_lr` and `value_lr` 8e-5,
-    /// `actor_clip` and `value_clip` 100, `adam_eps` 1e-7, `init_std` 5, `min_std` 1e-4,
-    /// `mean_scale` 5, `seed` (default: the run's seed). DRIVE's keys (`utility`, `n`, ...) are an
-    /// error. Same as `agent(wm, #{kind: "dreamer", ...})`.
+    /// `wm`: a tanh-Normal actor (mean `mean_scale tanh(mu / mean_scale)`, std
+    /// `softplus(raw + c) + min_std` starting at `init_std`, squashed by tanh) and a value,
+    /// `layers` x `units` ELU MLPs, trained in imagination on the λ-return. Keys: those of
+    /// `dreamer_defaults()` (Dreamer v1's values, the project's network sizes; `horizon` >= 2),
+    /// and `seed` (default: the run's seed). DRIVE's keys (`utility`, `n`, ...) are an error.
+    /// Same as `agent(wm, #{kind: "dreamer", ...})`.
     #[rhai_fn(return_raw)]
     pub fn dreamer_agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
         dreamer_from_map(&wm, &cfg)
@@ -573,11 +528,11 @@ pub mod agent_module {
     #[rhai_fn(get = "branching", pure, return_raw)]
     pub fn branching(ag: &mut AgentHandle) -> ApiResult<bool> {
         let agent = ag.borrow()?;
-        Ok(!agent
+        Ok(agent
             .drive("agent.branching")
             .map_err(anyhow_err)?
             .cfg
-            .posterior_is_policy)
+            .branching)
     }
     /// Switches branching on or off (the posterior = policy ablation of Fig. 4a). DRIVE only.
     #[rhai_fn(set = "branching", return_raw)]
@@ -587,7 +542,7 @@ pub mod agent_module {
             .drive_mut("agent.branching")
             .map_err(anyhow_err)?
             .cfg
-            .posterior_is_policy = !on;
+            .branching = on;
         Ok(())
     }
     /// Whether the regularizer J_KL2 is in the loss. DRIVE only.

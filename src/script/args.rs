@@ -3,7 +3,8 @@
 //! typed reading of option maps (`#{size: 64, pixels: false}`) that rejects
 //! unknown keys by listing the valid ones.
 
-use rhai::{Dynamic, EvalAltResult, Map};
+use rhai::{Dynamic, EvalAltResult, Map, FLOAT, INT};
+use serde::{de::DeserializeOwned, Serialize};
 use std::fmt::Display;
 
 /// The result of a native function called from a script.
@@ -68,6 +69,85 @@ pub fn check_keys(map: &Map, what: &str, allowed: &[&str]) -> ApiResult<()> {
     }
 }
 
+/// The script map of a settings struct: its fields by their serde names,
+/// every value its default. This is what `train::defaults()` and `drive doc`
+/// show, so a default is written once, in the struct's `Default`.
+pub fn settings_map<T: Serialize>(settings: &T) -> ApiResult<Map> {
+    rhai::serde::to_dynamic(settings)?
+        .try_cast::<Map>()
+        .ok_or_else(|| err("settings do not serialise to a map"))
+}
+
+/// What a script must give where `default` is: "a number", "an int", ...
+fn kind_of(default: &Dynamic) -> &'static str {
+    if default.is::<FLOAT>() {
+        "a number"
+    } else if default.is::<INT>() {
+        "an int"
+    } else if default.is::<bool>() {
+        "a bool"
+    } else if default.is_string() {
+        "a string"
+    } else {
+        "a map"
+    }
+}
+
+/// Reads the options `map` of the function `what` into the settings struct
+/// `T` through serde (`rhai::serde::from_dynamic`), starting from `defaults`.
+/// The keys are `T`'s fields and `other_keys` (read by the caller, skipped
+/// here); any other key is an error listing them all. A missing key, or one
+/// set to `()`, keeps its default; an int is taken where the default is a
+/// number; a value of another type than its default is an error naming the
+/// key and the type.
+pub fn settings_from_map<T: Serialize + DeserializeOwned>(
+    map: &Map,
+    what: &str,
+    defaults: &T,
+    other_keys: &[&str],
+) -> ApiResult<T> {
+    let base = settings_map(defaults)?;
+    let mut allowed: Vec<&str> = base.keys().map(|k| k.as_str()).collect();
+    allowed.extend_from_slice(other_keys);
+    check_keys(map, what, &allowed)?;
+    let mut merged = base.clone();
+    for (key, value) in map {
+        let Some(default) = base.get(key) else {
+            continue; // one of `other_keys`
+        };
+        if value.is_unit() {
+            continue;
+        }
+        let value = match value.as_int() {
+            Ok(i) if default.is::<FLOAT>() => Dynamic::from_float(i as FLOAT),
+            _ => value.clone(),
+        };
+        if !default.is_unit() && value.type_id() != default.type_id() {
+            return Err(err(format!(
+                "{what}: option `{key}` must be {}, got {}",
+                kind_of(default),
+                value.type_name()
+            )));
+        }
+        merged.insert(key.clone(), value);
+    }
+    rhai::serde::from_dynamic(&Dynamic::from_map(merged.clone())).map_err(|e| {
+        // Name the key: the first one that fails on its own among the defaults.
+        let culprit = map.keys().find(|key| {
+            let mut one = base.clone();
+            match merged.get(key.as_str()) {
+                Some(v) if base.contains_key(key.as_str()) => one.insert((*key).clone(), v.clone()),
+                _ => return false,
+            };
+            rhai::serde::from_dynamic::<T>(&Dynamic::from_map(one)).is_err()
+        });
+        match culprit {
+            Some(key) => err(format!("{what}: option `{key}`: {}", bare_message(&e))),
+            None => err(format!("{what}: {}", bare_message(&e))),
+        }
+    })
+}
+
 /// Typed options of an option map whose keys were checked: each getter
 /// returns the default for a missing key and an error naming `what`, the
 /// key and the wrong type otherwise.
@@ -82,6 +162,17 @@ impl<'m> Options<'m> {
     pub fn new(map: &'m Map, what: &'m str, allowed: &[&str]) -> ApiResult<Self> {
         check_keys(map, what, allowed)?;
         Ok(Options { map, what })
+    }
+
+    /// The options of `map`, whose keys the caller has checked
+    /// (with [`settings_from_map`]).
+    pub fn checked(map: &'m Map, what: &'m str) -> Self {
+        Options { map, what }
+    }
+
+    /// The function whose options these are.
+    pub fn what(&self) -> &str {
+        self.what
     }
 
     /// True when the map sets `key`.

@@ -225,6 +225,7 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
         meta.custom_types.len()
     );
 
+    out += &option_maps_markdown();
     out += "\n## Types\n";
     for t in meta.custom_types.iter().filter(|t| keep(&t.display_name)) {
         out += &format!("\n### {}\n\n", t.display_name);
@@ -256,6 +257,53 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
         }
     }
     out += &stdlib_markdown(engine, &keep);
+    out
+}
+
+/// The defaults of the option maps of `world_model`, `agent` and
+/// `dreamer_agent`, from the settings structs themselves (their `Default`
+/// is the one place each default is written).
+fn option_maps_markdown() -> String {
+    use crate::agent::{AgentConfig, DreamerConfig};
+    use crate::world_model::WorldModelSettings;
+    let maps = [
+        (
+            "world_model",
+            "world_model_defaults()",
+            super::args::settings_map(&WorldModelSettings::default()),
+        ),
+        (
+            "agent",
+            "agent_defaults()",
+            super::args::settings_map(&AgentConfig::default()),
+        ),
+        (
+            "dreamer_agent",
+            "dreamer_defaults()",
+            super::args::settings_map(&DreamerConfig::default()),
+        ),
+    ];
+    let mut out = String::from("\n## Option maps\n\n");
+    out += "The hyperparameter keys of these functions and their defaults, as the functions\n";
+    out += "in the second column return them (`train::defaults()` uses them).\n";
+    for (function, defaults, map) in maps {
+        out += &format!("\n### `{function}` (`{defaults}`)\n\n");
+        match map {
+            Ok(map) => {
+                for (key, value) in map {
+                    let shown = if value.is_unit() {
+                        "()".to_string()
+                    } else if value.is_string() {
+                        format!("\"{value}\"")
+                    } else {
+                        value.to_string()
+                    };
+                    out += &format!("- `{key}`: {shown}\n");
+                }
+            }
+            Err(e) => out += &format!("(does not serialise: {e})\n"),
+        }
+    }
     out
 }
 

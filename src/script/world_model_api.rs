@@ -12,13 +12,13 @@
 //! (batch-major; `action[t]` is the action that led to `obs[t]`); pixels may be
 //! uint8 or already mapped to `x / 255 - 0.5`.
 
-use super::args::{anyhow_err, err, ApiResult, Options};
+use super::args::{anyhow_err, err, settings_from_map, settings_map, ApiResult, Options};
 use super::handles::{LatentHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
-use crate::nn::{AdamConfig, MlpConfig};
+use crate::nn::MlpConfig;
 use crate::world_model::{
-    Batch, ObservationConfig, ReconstructionLoss, WorldModel, WorldModelConfig,
+    Batch, ObservationConfig, WorldModel, WorldModelConfig, WorldModelSettings,
 };
 use rhai::plugin::*;
 use rhai::{Dynamic, Map};
@@ -26,44 +26,38 @@ use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
 
-const WM_KEYS: [&str; 20] = [
+/// The keys of `world_model` that describe the environment rather than the
+/// model (the rest are [`WorldModelSettings`]'s), and kappa's alias.
+const SHAPE_KEYS: [&str; 6] = [
     "obs",
     "obs_dim",
     "size",
     "action_dim",
-    "stoch",
-    "belief",
-    "hidden",
-    "units",
-    "layers",
-    "embed",
-    "min_std",
-    "reward_min_std",
-    "free_nats",
-    "kappa",
-    "reward_noise",
-    "lr",
-    "eps",
-    "clip",
-    "reconstruction",
     "seed",
+    "reward_noise",
 ];
 
 /// The world-model config of a script map (paper sizes by default).
 pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
-    let o = Options::new(map, "world_model", &WM_KEYS)?;
-    let d = WorldModelConfig::default();
-    let mlp = MlpConfig {
-        layers: o.int("layers", d.reward_mlp.layers as i64)?.max(0) as usize,
-        units: o.int("units", d.reward_mlp.units)?,
-        ..d.reward_mlp
-    };
-    if mlp.layers == 0 {
+    const WHAT: &str = "world_model";
+    let mut map = map.clone();
+    if let Some(noise) = map.remove("reward_noise") {
+        if map.contains_key("kappa") {
+            return Err(err(
+                "world_model: give `kappa` or its alias `reward_noise`, not both",
+            ));
+        }
+        map.insert("kappa".into(), noise);
+    }
+    let settings: WorldModelSettings =
+        settings_from_map(&map, WHAT, &WorldModelSettings::default(), &SHAPE_KEYS)?;
+    if settings.layers == 0 {
         return Err(err("world_model: `layers` must be at least 1"));
     }
+    let o = Options::checked(&map, WHAT);
     let observation = match o.string("obs", "pixels")?.as_str() {
         "pixels" => {
-            if o.has("obs_dim") || o.has("embed") {
+            if o.has("obs_dim") || settings.embed.is_some() {
                 return Err(err(
                     "world_model: `obs_dim` and `embed` are for obs: \"vector\"; pixels are [3, 64, 64]",
                 ));
@@ -80,8 +74,8 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
             }
             ObservationConfig::Proprio {
                 dim: o.int("obs_dim", 0)?,
-                embed: o.int("embed", mlp.units)?,
-                mlp,
+                embed: 0, // `settings.config` fills in `embed`
+                mlp: MlpConfig::default(),
             }
         }
         other => {
@@ -93,39 +87,7 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
     if !o.has("action_dim") {
         return Err(err("world_model: `action_dim` is required"));
     }
-    if o.has("kappa") && o.has("reward_noise") {
-        return Err(err(
-            "world_model: give `kappa` or its alias `reward_noise`, not both",
-        ));
-    }
-    let kappa = if o.has("kappa") {
-        o.float("kappa", 0.0)?
-    } else {
-        o.float("reward_noise", d.reward_noise)?
-    };
-    let reconstruction =
-        ReconstructionLoss::parse(&o.string("reconstruction", d.reconstruction.name())?)
-            .map_err(anyhow_err)?;
-    let clip = o.float("clip", d.optimizer.clip_norm.unwrap_or(150.0))?;
-    let cfg = WorldModelConfig {
-        observation,
-        action_dim: o.int("action_dim", 0)?,
-        stoch: o.int("stoch", d.stoch)?,
-        belief: o.int("belief", d.belief)?,
-        hidden: o.int("hidden", d.hidden)?,
-        min_std: o.float("min_std", d.min_std)?,
-        reward_min_std: o.float("reward_min_std", d.reward_min_std)?,
-        reward_mlp: mlp,
-        free_nats: o.float("free_nats", d.free_nats)?,
-        reward_noise: kappa,
-        reconstruction,
-        optimizer: AdamConfig {
-            lr: o.float("lr", d.optimizer.lr)?,
-            eps: o.float("eps", d.optimizer.eps)?,
-            clip_norm: (clip > 0.0).then_some(clip),
-            ..d.optimizer
-        },
-    };
+    let cfg = settings.config(observation, o.int("action_dim", 0)?);
     let seed = o.int("seed", crate::device::seed() as i64)? as u64;
     let mut widths = vec![
         ("action_dim", cfg.action_dim),
@@ -220,18 +182,25 @@ pub mod world_model_module {
     use super::*;
     use rhai::{FLOAT, INT};
 
+    /// The world model's hyperparameters with their defaults (the paper's sizes): the keys
+    /// `world_model` takes besides the environment's, as `train::defaults().wm` uses them.
+    #[rhai_fn(return_raw)]
+    pub fn world_model_defaults() -> ApiResult<Map> {
+        settings_map(&WorldModelSettings::default())
+    }
     /// A world model (Dreamer's RSSM, eq. 16) with the paper's sizes unless given.
-    /// Keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv decoder, or
-    /// "vector" with MLPs; then `obs_dim` is required, `embed` defaults to `units`),
-    /// `action_dim` (required), `stoch` 30, `belief` 200, `hidden` 200, `units` 300 and `layers` 3
-    /// (reward head and vector codecs, ELU), `min_std` 0.1, `reward_min_std` 0.1 (the floor of the
-    /// reward head's learned std), `free_nats` 3, `kappa` (alias
-    /// `reward_noise`) 0 — the std of the Normal noise added to the reward targets (App. B.1;
-    /// `train::config` sets Table 2's value for the task, see `task_kappa`),
-    /// `lr` 6e-4, `eps` 1e-7, `clip` 150 (0 disables), `reconstruction` "normal_log_lik" (the
-    /// sigma-1 Normal log-likelihood, as the base code and Dreamer) or "squared_error"
-    /// (`-sum (x - mu)^2`, twice it), `seed` (default: the run's seed). Every sampling
-    /// step reseeds from (seed, step counter), so runs are reproducible.
+    /// Environment keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv
+    /// decoder, or "vector" with MLPs; then `obs_dim` is required), `action_dim` (required),
+    /// `seed` (default: the run's seed). Every other key is a hyperparameter of
+    /// `world_model_defaults()`, whose values are the defaults (listed under "Option maps"):
+    /// `stoch`, `belief`, `hidden`, `units` and `layers` (reward head and vector codecs, ELU),
+    /// `embed` (a state vector's embedding; () is `units`), `min_std`, `reward_min_std` (the
+    /// floor of the reward head's learned std), `free_nats`, `kappa` (alias `reward_noise`:
+    /// the std of the Normal noise added to the reward targets, App. B.1; `train::config`
+    /// sets Table 2's value for the task, see `task_kappa`), `lr`, `eps`, `clip` (0
+    /// disables), `reconstruction` ("normal_log_lik", the sigma-1 Normal log-likelihood as
+    /// the base code and Dreamer, or "squared_error", `-sum (x - mu)^2`, twice it). Every
+    /// sampling step reseeds from (seed, step counter), so runs are reproducible.
     #[rhai_fn(return_raw)]
     pub fn world_model(cfg: Map) -> ApiResult<WorldModelHandle> {
         let (cfg, seed) = config_from_map(&cfg)?;

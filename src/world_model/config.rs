@@ -41,27 +41,6 @@ pub enum ReconstructionLoss {
     NormalLogLik,
 }
 
-impl ReconstructionLoss {
-    /// Parses the script-facing names `"normal_log_lik"` and `"squared_error"`.
-    pub fn parse(name: &str) -> anyhow::Result<Self> {
-        match name {
-            "normal_log_lik" => Ok(ReconstructionLoss::NormalLogLik),
-            "squared_error" => Ok(ReconstructionLoss::SquaredError),
-            other => anyhow::bail!(
-                "world_model: `reconstruction` must be \"normal_log_lik\" or \"squared_error\", got \"{other}\""
-            ),
-        }
-    }
-
-    /// The script-facing name.
-    pub fn name(&self) -> &'static str {
-        match self {
-            ReconstructionLoss::NormalLogLik => "normal_log_lik",
-            ReconstructionLoss::SquaredError => "squared_error",
-        }
-    }
-}
-
 /// Every size and hyperparameter of [`crate::world_model::WorldModel`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -103,23 +82,107 @@ pub struct WorldModelConfig {
 }
 
 impl Default for WorldModelConfig {
+    /// [`WorldModelSettings::default`] for 64x64 pixels and 6 actions.
+    fn default() -> Self {
+        WorldModelSettings::default().config(ObservationConfig::Pixels { size: 64 }, 6)
+    }
+}
+
+/// The world model's hyperparameters as a script gives them: one flat map
+/// (`world_model(#{stoch: 16, lr: 3e-4, ..})`, `train::defaults().wm`),
+/// whose keys are these fields. Its `Default` is the one home of the
+/// paper's values (Table 2, Dreamer's RSSM); `world_model_defaults()` shows
+/// them to scripts and `drive doc` lists them. The observation kind and the
+/// action width come from the environment, not from here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldModelSettings {
+    /// Width of the stochastic state `s` (30).
+    pub stoch: i64,
+    /// Width of the deterministic belief `h` (200).
+    pub belief: i64,
+    /// Hidden units of the RSSM's transition, prior and posterior nets (200).
+    pub hidden: i64,
+    /// Units of each hidden layer of the reward head, and of the encoder and
+    /// decoder MLPs of state vectors (300).
+    pub units: i64,
+    /// Hidden layers of those MLPs (3).
+    pub layers: usize,
+    /// Width of a state vector's embedding (`()`: `units`).
+    pub embed: Option<i64>,
+    /// Minimum std of the prior and posterior (0.1).
+    pub min_std: f64,
+    /// Floor of the reward head's learned std (0.1).
+    pub reward_min_std: f64,
+    /// Free nats: the mean KL is clamped below at this value (3).
+    pub free_nats: f64,
+    /// Std kappa of the reward-target noise (App. B.1; 0 here, Table 2's
+    /// value by task in `train::config`).
+    pub kappa: f64,
+    /// Adam's learning rate (6e-4).
+    pub lr: f64,
+    /// Adam's epsilon (1e-7).
+    pub eps: f64,
+    /// Gradient-norm clip (150; 0 turns clipping off).
+    pub clip: f64,
+    /// Scoring of the reconstruction term (`"normal_log_lik"`).
+    pub reconstruction: ReconstructionLoss,
+}
+
+impl Default for WorldModelSettings {
     fn default() -> Self {
         Self {
-            observation: ObservationConfig::Pixels { size: 64 },
-            action_dim: 6,
             stoch: 30,
             belief: 200,
             hidden: 200,
+            units: 300,
+            layers: 3,
+            embed: None,
             min_std: 0.1,
-            reward_mlp: MlpConfig::default(),
             reward_min_std: 0.1,
             free_nats: 3.0,
-            reward_noise: 0.0,
+            kappa: 0.0,
+            lr: 6e-4,
+            eps: 1e-7,
+            clip: 150.0,
             reconstruction: ReconstructionLoss::default(),
+        }
+    }
+}
+
+impl WorldModelSettings {
+    /// The full config for an observation space and an action width. A
+    /// state vector's `Proprio` is rebuilt with these MLP sizes and `embed`.
+    pub fn config(&self, observation: ObservationConfig, action_dim: i64) -> WorldModelConfig {
+        let mlp = MlpConfig {
+            layers: self.layers,
+            units: self.units,
+            ..MlpConfig::default()
+        };
+        let observation = match observation {
+            ObservationConfig::Proprio { dim, .. } => ObservationConfig::Proprio {
+                dim,
+                embed: self.embed.unwrap_or(self.units),
+                mlp,
+            },
+            pixels => pixels,
+        };
+        WorldModelConfig {
+            observation,
+            action_dim,
+            stoch: self.stoch,
+            belief: self.belief,
+            hidden: self.hidden,
+            min_std: self.min_std,
+            reward_min_std: self.reward_min_std,
+            reward_mlp: mlp,
+            free_nats: self.free_nats,
+            reward_noise: self.kappa,
+            reconstruction: self.reconstruction,
             optimizer: AdamConfig {
-                lr: 6e-4,
-                eps: 1e-7,
-                clip_norm: Some(150.0),
+                lr: self.lr,
+                eps: self.eps,
+                clip_norm: (self.clip > 0.0).then_some(self.clip),
                 ..AdamConfig::default()
             },
         }

@@ -8,6 +8,6 @@ pub mod config;
 pub mod model;
 pub mod rssm;
 
-pub use config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
+pub use config::{ObservationConfig, ReconstructionLoss, WorldModelConfig, WorldModelSettings};
 pub use model::{Batch, OpenLoop, TrainOutput, TrainStats, WorldModel};
 pub use rssm::{NormalStats, Observed, Rssm};
