@@ -100,6 +100,7 @@ fn defaults() {
         agent: agent_defaults(),
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
+        precision: "fp32",        // "bf16": the updates' matmuls and convolutions in bfloat16 (fp32 weights); fp32, with a warning, without bf16 units
     }
 }
 
@@ -235,6 +236,7 @@ private fn dreamer_options(cfg) {
         throw `train: utility is DRIVE's likelihood model; behavior "dreamer" maximises the λ-return (leave utility at "exp")`;
     }
     opts.seed = cfg.seed;
+    opts.precision = cfg.precision;
     opts
 }
 
@@ -275,6 +277,7 @@ fn make_models(cfg, e) {
     wm_opts.mixin(w);
     wm_opts.action_dim = e.action_dim;
     wm_opts.seed = cfg.seed;
+    wm_opts.precision = cfg.precision;
     if cfg.pixels {
         wm_opts.obs = "pixels";
     } else {
@@ -289,6 +292,7 @@ fn make_models(cfg, e) {
     ag_opts.mixin(cfg.agent);
     ag_opts.utility = make_utility(cfg);
     ag_opts.seed = cfg.seed;
+    ag_opts.precision = cfg.precision;
     let ag = agent(wm, ag_opts);
     #{ wm: wm, ag: ag }
 }

@@ -492,3 +492,88 @@ fn kappa_widens_the_reward_head_and_the_variance_of_q_under_the_defaults() {
         "kappa 0.3 should widen q(U|x,a): std {plain_q} -> {noisy_q}"
     );
 }
+
+/// `precision: "bf16"` (forced here at the native level, so it runs on
+/// CPUs without bf16 units too, emulated) changes only the rounding of the
+/// matmuls and convolutions: one world-model update on pixels and one
+/// behavior update give the fp32 losses within 1% (bf16 keeps 8 bits of
+/// mantissa, about 0.4% per product), while not being the fp32 numbers
+/// (so bf16 did run), and the master weights stay fp32.
+#[test]
+fn bf16_and_fp32_losses_of_one_update_agree() {
+    use drive::nn::Precision;
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = pixel_batch(4, 2);
+    let run = |precision: Precision| {
+        let mut wm = WorldModel::new_seeded(
+            WorldModelConfig {
+                precision,
+                ..pixel_config()
+            },
+            Device::Cpu,
+            3,
+        )
+        .unwrap();
+        let cfg = AgentConfig {
+            feature_size: 12,
+            action_size: ACTIONS,
+            units: 16,
+            horizon: 3,
+            precision,
+            ..AgentConfig::default()
+        };
+        let mut agent = Agent::new_seeded(cfg, 3).unwrap();
+        let out = wm.train_step(&batch).unwrap();
+        let b = agent.behavior_step(&wm, &out.posterior).unwrap();
+        let kinds: Vec<Kind> = wm
+            .var_store()
+            .variables()
+            .values()
+            .chain(agent.named_parameters().iter().map(|(_, t)| t))
+            .map(|t| t.kind())
+            .collect();
+        (out.stats, b, kinds)
+    };
+    let (wm32, b32, _) = run(Precision::Fp32);
+    let (wm16, b16, kinds) = run(Precision::Bf16);
+    assert!(
+        kinds.iter().all(|k| *k == Kind::Float),
+        "master weights are fp32"
+    );
+    let close = |what: &str, a: f64, b: f64, scale: f64| {
+        let rel = (a - b).abs() / scale.max(1e-6);
+        assert!(
+            rel < 0.01,
+            "{what}: fp32 {a} vs bf16 {b} ({:.2}% of {scale})",
+            rel * 100.0
+        );
+    };
+    close("wm loss", wm32.loss, wm16.loss, wm32.loss.abs());
+    close(
+        "recon",
+        wm32.recon_log_lik,
+        wm16.recon_log_lik,
+        wm32.recon_log_lik.abs(),
+    );
+    close(
+        "reward",
+        wm32.reward_log_lik,
+        wm16.reward_log_lik,
+        wm32.reward_log_lik.abs().max(1.0),
+    );
+    close("kl", wm32.kl, wm16.kl, wm32.kl.abs().max(1.0));
+    assert_ne!(wm32.loss, wm16.loss, "bf16 rounded something");
+    close(
+        "policy loss",
+        b32.policy_loss,
+        b16.policy_loss,
+        b32.policy_loss.abs().max(1.0),
+    );
+    close(
+        "value loss",
+        b32.value_loss,
+        b16.value_loss,
+        b32.value_loss.abs().max(1.0),
+    );
+    close("j_u", b32.j_u, b16.j_u, b32.j_u.abs().max(1.0));
+}

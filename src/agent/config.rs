@@ -1,6 +1,7 @@
 //! Settings of the DRIVE agent: network sizes, the behavior hyperparameters
 //! of Table 2, and the ablation switches of Fig. 4.
 
+use crate::nn::Precision;
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use tch::Device;
@@ -69,6 +70,11 @@ pub struct AgentConfig {
     /// Where the networks live.
     #[serde(skip, default = "cpu")]
     pub device: Device,
+    /// Number format of the behavior update's matmuls and those of the
+    /// dynamics it imagines through (a script's `precision` key, resolved
+    /// against the hardware).
+    #[serde(skip)]
+    pub precision: Precision,
 }
 
 /// The device a deserialised config starts on (the caller sets the run's).
@@ -97,6 +103,7 @@ impl Default for AgentConfig {
             sample_rewards: true,
             value_loss: ValueLoss::ClosedForm,
             device: Device::Cpu,
+            precision: Precision::Fp32,
         }
     }
 }

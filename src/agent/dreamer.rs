@@ -11,7 +11,7 @@ use super::config::{cpu, AgentConfig};
 use super::ActMode;
 use crate::behavior::dreamer::{self as terms, mean_value, TanhNormal};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
-use crate::nn::{LayerNormAt, Mlp, MlpConfig, StepCounters};
+use crate::nn::{LayerNormAt, Mlp, MlpConfig, Precision, StepCounters};
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -61,6 +61,10 @@ pub struct DreamerConfig {
     /// Where the networks live.
     #[serde(skip, default = "cpu")]
     pub device: Device,
+    /// Number format of the behavior update's matmuls (a script's
+    /// `precision` key, resolved against the hardware).
+    #[serde(skip)]
+    pub precision: Precision,
 }
 
 impl Default for DreamerConfig {
@@ -83,6 +87,7 @@ impl Default for DreamerConfig {
             min_std: 1e-4,
             mean_scale: 5.0,
             device: Device::Cpu,
+            precision: Precision::Fp32,
         }
     }
 }
@@ -297,6 +302,16 @@ impl DreamerAgent {
     /// and the frozen value into the actions), then the value on the
     /// stop-gradient λ-returns.
     pub fn behavior_step(
+        &mut self,
+        world: &dyn LatentDynamics,
+        starts: &Latent,
+    ) -> Result<DreamerStats> {
+        let precision = self.cfg.precision;
+        crate::nn::precision::with(precision, || self.behavior_step_in_precision(world, starts))
+    }
+
+    /// [`DreamerAgent::behavior_step`] with the matmuls' precision set.
+    fn behavior_step_in_precision(
         &mut self,
         world: &dyn LatentDynamics,
         starts: &Latent,

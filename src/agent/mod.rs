@@ -477,6 +477,19 @@ impl Agent {
         starts: &Latent,
         utility: &dyn LogUtility,
     ) -> Result<BehaviorStats> {
+        let precision = self.cfg.precision;
+        crate::nn::precision::with(precision, || {
+            self.behavior_step_in_precision(world, starts, utility)
+        })
+    }
+
+    /// [`Agent::behavior_step_with`] with the matmuls' precision set.
+    fn behavior_step_in_precision(
+        &mut self,
+        world: &dyn LatentDynamics,
+        starts: &Latent,
+        utility: &dyn LogUtility,
+    ) -> Result<BehaviorStats> {
         self.params.counters.seed_next("behavior");
         let frozen_world = FrozenParameters::new(world.parameters());
         // psi is frozen for the actor's loss: gradients pass through p_psi into the actions.

@@ -9,7 +9,16 @@
 //!
 //! ```text
 //! drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50]
+//!                     [--precision fp32|bf16] [--force-precision]
 //!                     [--python PATH] [--reference PATH] [--no-reference] [--no-tuned]
+//! ```
+//!
+//! `--precision bf16` runs drive's matmuls and convolutions in bfloat16 (fp32
+//! weights), as `precision: "bf16"` does in a run: where the hardware has no
+//! bf16 units it falls back to fp32 and says so, unless `--force-precision`
+//! (which then times libtorch's emulated bf16).
+//!
+//! ```text
 //! ```
 //!
 //! The reference needs a Python whose `torch` imports. The lean CPU wheel set
@@ -23,6 +32,7 @@
 //! run with `OMP_WAIT_POLICY=PASSIVE`, which the reference inherits too.
 
 use crate::agent::{Agent, AgentConfig};
+use crate::nn::Precision;
 use crate::world_model::{Batch, WorldModel, WorldModelConfig};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -39,6 +49,8 @@ struct Args {
     reference: Option<PathBuf>,
     run_reference: bool,
     run_tuned: bool,
+    precision: Precision,
+    force_precision: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args> {
@@ -52,6 +64,8 @@ fn parse(args: &[String]) -> Result<Args> {
         reference: None,
         run_reference: true,
         run_tuned: true,
+        precision: Precision::Fp32,
+        force_precision: false,
     };
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -69,9 +83,18 @@ fn parse(args: &[String]) -> Result<Args> {
             "--reference" => a.reference = Some(PathBuf::from(value()?)),
             "--no-reference" => a.run_reference = false,
             "--no-tuned" => a.run_tuned = false,
+            "--precision" => {
+                a.precision = match value()?.as_str() {
+                    "fp32" => Precision::Fp32,
+                    "bf16" => Precision::Bf16,
+                    other => bail!("bench learner: --precision must be fp32 or bf16, got {other}"),
+                }
+            }
+            "--force-precision" => a.force_precision = true,
             "-h" | "--help" => {
                 println!(
                     "drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50] \
+                     [--precision fp32|bf16] [--force-precision] \
                      [--python PATH] [--reference tools/bench/ref_drive.py] [--no-reference] [--no-tuned]"
                 );
                 std::process::exit(0);
@@ -113,9 +136,10 @@ fn sync(device: Device) {
 }
 
 /// Times `iters` iterations (after one warm-up) of our learner.
-fn bench_drive(a: &Args) -> Result<(Vec<f64>, Vec<f64>)> {
+fn bench_drive(a: &Args, precision: Precision) -> Result<(Vec<f64>, Vec<f64>)> {
     let wm_cfg = WorldModelConfig {
         action_dim: 6,
+        precision,
         ..WorldModelConfig::default()
     };
     let mut wm = WorldModel::new_seeded(wm_cfg, a.device, 0)?;
@@ -123,6 +147,7 @@ fn bench_drive(a: &Args) -> Result<(Vec<f64>, Vec<f64>)> {
         feature_size: wm.feature_size(),
         action_size: 6,
         device: a.device,
+        precision,
         ..AgentConfig::default()
     };
     let mut agent = Agent::new_seeded(agent_cfg, 0)?;
@@ -281,6 +306,110 @@ fn report_reference(name: &str, r: &Reference, drive: (f64, f64), target: f64) {
     );
 }
 
+/// Multiply-adds of one forward pass, per sample, of the parts of one
+/// update at the paper's sizes (Dreamer's conv stack, RSSM, 3 x 300 heads),
+/// counted layer by layer from their shapes: convs and linears only, as the
+/// rest is a rounding error next to them.
+mod flops {
+    /// A linear layer `inp -> out`.
+    fn linear(inp: i64, out: i64) -> f64 {
+        (inp * out) as f64
+    }
+
+    /// An MLP `inp -> layers x units -> out`.
+    fn mlp(inp: i64, layers: i64, units: i64, out: i64) -> f64 {
+        linear(inp, units) + (layers - 1) as f64 * linear(units, units) + linear(units, out)
+    }
+
+    /// The conv encoder of a 64x64x3 image: 4 convs, kernel 4, stride 2.
+    pub fn encoder() -> f64 {
+        let mut size = 64;
+        let mut macs = 0.0;
+        let mut in_ch = 3;
+        for out_ch in [32, 64, 128, 256] {
+            size = (size - 4) / 2 + 1;
+            macs += (size * size * out_ch * in_ch * 16) as f64;
+            in_ch = out_ch;
+        }
+        macs
+    }
+
+    /// The decoder: dense 230 -> 1024, then transposed convs to 64x64x3.
+    pub fn decoder(features: i64) -> f64 {
+        let mut macs = linear(features, 1024);
+        let mut size = 1;
+        let mut in_ch = 1024;
+        for (out_ch, k) in [(128, 5), (64, 5), (32, 6), (3, 6)] {
+            macs += (size * size * in_ch * out_ch * k * k) as f64;
+            size = (size - 1) * 2 + k;
+            in_ch = out_ch;
+        }
+        macs
+    }
+
+    /// One RSSM step without the posterior (`img_step`: input layer, GRU,
+    /// prior head), with belief = hidden = 200, state 30.
+    pub fn img_step(belief: i64, stoch: i64, actions: i64) -> f64 {
+        let hidden = belief;
+        linear(stoch + actions, hidden)
+            + 3.0 * (linear(hidden, belief) + linear(belief, belief))
+            + linear(belief, hidden)
+            + linear(hidden, 2 * stoch)
+    }
+
+    /// The posterior of one filtering step, from the belief and the 1024-wide embedding.
+    pub fn posterior(belief: i64, stoch: i64) -> f64 {
+        linear(belief + 1024, belief) + linear(belief, 2 * stoch)
+    }
+
+    /// A 3 x 300 head of the features (reward, policy, posterior) or of
+    /// features and action (the value distribution).
+    pub fn head(inp: i64, out: i64) -> f64 {
+        mlp(inp, 3, 300, out)
+    }
+}
+
+/// Estimated FLOPs of one world-model update and one behavior update at the
+/// paper's sizes and `batch` x `length` (2 FLOPs a multiply-add). Trained
+/// layers cost 3 forward passes (forward, input and weight gradients);
+/// the frozen dynamics that imagination backpropagates through cost 2.
+fn update_flops(batch: i64, length: i64) -> (f64, f64) {
+    let (belief, stoch, actions) = (200, 30, 6);
+    let features = belief + stoch;
+    let samples = (batch * length) as f64;
+    let model_macs = flops::encoder()
+        + flops::decoder(features)
+        + flops::img_step(belief, stoch, actions)
+        + flops::posterior(belief, stoch)
+        + flops::head(features, 2);
+    let model = 2.0 * 3.0 * model_macs * samples;
+    // Each imagined step: posterior or policy acts, the dynamics step, the
+    // reward head and the value distribution read the new state.
+    let trained = 2.0 * flops::head(features, 2 * actions) + flops::head(features + actions, 2);
+    let frozen = flops::img_step(belief, stoch, actions) + flops::head(features, 2);
+    let horizon = 15.0;
+    let behavior = 2.0 * horizon * samples * (3.0 * trained + 2.0 * frozen);
+    (model, behavior)
+}
+
+/// This machine's fp32 GEMM rate in GFLOP/s at the bench's thread count:
+/// the median of `reps` products of two n x n matrices, after a warm-up.
+fn sgemm_gflops(n: i64, reps: usize, device: Device) -> f64 {
+    let a = Tensor::rand([n, n], (Kind::Float, device));
+    let b = Tensor::rand([n, n], (Kind::Float, device));
+    let _ = a.mm(&b);
+    sync(device);
+    let times: Vec<f64> = (0..reps)
+        .map(|_| {
+            let t0 = Instant::now();
+            let _ = a.mm(&b);
+            sync(device);
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    2.0 * (n as f64).powi(3) / median(&times) / 1e9
+}
+
 /// Entry point of `drive bench learner`.
 pub fn run(args: &[String]) -> Result<()> {
     let a = parse(args)?;
@@ -294,13 +423,42 @@ pub fn run(args: &[String]) -> Result<()> {
         a.threads,
         crate::device::device_name(a.device)
     );
-    let (model, behavior) = bench_drive(&a)?;
+    let precision = if a.force_precision {
+        a.precision
+    } else {
+        let (effective, note) = crate::nn::precision::resolve(a.precision, a.device);
+        if let Some(note) = note {
+            println!("note    : {note} (--force-precision times it anyway)");
+        }
+        effective
+    };
+    println!(
+        "precision: {} (bf16 units: {})",
+        precision.name(),
+        crate::nn::precision::cpu_bf16_flags().unwrap_or_else(|| "none".into())
+    );
+    let (model, behavior) = bench_drive(&a, precision)?;
     let total: Vec<f64> = model.iter().zip(&behavior).map(|(m, b)| m + b).collect();
     let (dm, db, dt) = (median(&model), median(&behavior), median(&total));
     let peak = peak_rss_mib()
         .map(|m| format!("{m:.0} MiB"))
         .unwrap_or_else(|| "unknown".into());
     println!("drive   : spi_model={dm:.3} spi_behavior={db:.3} spi_total={dt:.3} (medians, s) peak_rss={peak}");
+    let (fm, fb) = update_flops(a.batch, a.length);
+    let rate = sgemm_gflops(2048, 5, a.device);
+    let floor = (fm + fb) / 1e9 / rate;
+    println!(
+        "floor   : {:.0} GFLOP per update ({:.0} model, {:.0} behavior; estimated from the layer shapes); \
+         sgemm 2048^2 at {} thread(s): {rate:.1} GFLOP/s; floor {floor:.2} s; drive runs at {:.0}% of it \
+         (model {:.0}%, behavior {:.0}%)",
+        (fm + fb) / 1e9,
+        fm / 1e9,
+        fb / 1e9,
+        a.threads,
+        100.0 * floor / dt,
+        100.0 * fm / 1e9 / rate / dm,
+        100.0 * fb / 1e9 / rate / db
+    );
     if !a.run_reference {
         return Ok(());
     }
@@ -355,6 +513,19 @@ mod tests {
         let mut other = parse(&[]).unwrap();
         other.reference = Some(PathBuf::from("/no/such/ref.py"));
         assert!(reference_script(&other).is_err());
+    }
+
+    #[test]
+    fn the_flop_estimate_counts_the_paper_sizes() {
+        // Hand counts of the conv stack (multiply-adds per image).
+        assert_eq!(flops::encoder(), 14_714_368.0);
+        assert_eq!(flops::decoder(230), 235_520.0 + 23_967_232.0);
+        let (model, behavior) = update_flops(50, 50);
+        // About 0.6 TFLOP for the model and 0.2 for the behavior at B = L = 50.
+        assert!((550e9..650e9).contains(&model), "{model}");
+        assert!((150e9..300e9).contains(&behavior), "{behavior}");
+        let (half, _) = update_flops(25, 50);
+        assert!((half * 2.0 - model).abs() < 1.0);
     }
 
     #[test]

@@ -112,13 +112,13 @@ impl Module for Mlp {
     fn forward(&self, xs: &Tensor) -> Tensor {
         let mut x = xs.shallow_clone();
         for (lin, norm) in &self.hidden {
-            x = lin.forward(&x);
+            x = super::precision::apply_linear(lin, &x);
             if let Some(norm) = norm {
                 x = norm.forward(&x);
             }
             x = x.elu();
         }
-        self.out.forward(&x)
+        super::precision::apply_linear(&self.out, &x)
     }
 }
 

@@ -5,8 +5,10 @@ pub mod adam;
 pub mod checkpoint;
 pub mod dist;
 pub mod mlp;
+pub mod precision;
 pub mod seeding;
 
 pub use adam::{Adam, AdamConfig};
 pub use mlp::{linear, LayerNormAt, Mlp, MlpConfig};
+pub use precision::Precision;
 pub use seeding::StepCounters;

@@ -10,7 +10,9 @@
 //! let t = dr.behavior_step(wm, out.starts);       // policy_loss, value_loss, lambda_return, ...
 //! ```
 
-use super::args::{anyhow_err, err, settings_from_map, settings_map, ApiResult, Options};
+use super::args::{
+    anyhow_err, err, precision_option, settings_from_map, settings_map, ApiResult, Options,
+};
 use super::handles::{builtin, LatentHandle, UtilityHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::agent::{ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig};
@@ -65,17 +67,18 @@ impl AgentHandle {
 /// The keys of `agent` read here rather than from [`AgentConfig`]: the kind,
 /// the likelihood model, kappa (the world model's), the seed and the sizes
 /// that must match the world model's.
-const DRIVE_OTHER_KEYS: [&str; 6] = [
+const DRIVE_OTHER_KEYS: [&str; 7] = [
     "kind",
     "utility",
     "kappa",
     "seed",
     "feature_size",
     "action_size",
+    "precision",
 ];
 
 /// The keys of `dreamer_agent` besides [`DreamerConfig`]'s.
-const DREAMER_OTHER_KEYS: [&str; 3] = ["seed", "feature_size", "action_size"];
+const DREAMER_OTHER_KEYS: [&str; 4] = ["seed", "feature_size", "action_size", "precision"];
 
 /// The feature and action sizes of `wm`, checked against `feature_size` and
 /// `action_size` when the options give them.
@@ -125,6 +128,7 @@ fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> 
         settings_from_map(cfg, WHAT, &DreamerConfig::default(), &DREAMER_OTHER_KEYS)?;
     (dreamer.feature_size, dreamer.action_size) = world_sizes(wm, &o, WHAT)?;
     dreamer.device = crate::device::default_device();
+    dreamer.precision = precision_option(&o)?;
     let seed = o.int("seed", crate::device::seed() as i64)? as u64;
     let agent = DreamerAgent::new_seeded(dreamer, seed).map_err(anyhow_err)?;
     Ok(AgentHandle::new(
@@ -229,7 +233,8 @@ pub mod agent_module {
     /// are drawn from the reward head's Normal; false: its mean), `value_loss` "closed_form"
     /// (eq. 13) or "sample". Besides them: `utility` (a Utility, a built-in name, or a function
     /// returning log u; default "exp"), `kappa` (the reward-noise std; it lives in the world
-    /// model's reward targets, so this sets `wm.kappa`), `seed` (default: the run's seed).
+    /// model's reward targets, so this sets `wm.kappa`), `seed` (default: the run's seed),
+    /// `precision` ("fp32" or "bf16", as `world_model`'s, for the behavior update).
     #[rhai_fn(return_raw)]
     pub fn agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
         let kind = match cfg.get("kind") {
@@ -258,6 +263,7 @@ pub mod agent_module {
             settings_from_map(&cfg, "agent", &AgentConfig::default(), &DRIVE_OTHER_KEYS)?;
         (drive.feature_size, drive.action_size) = world_sizes(&wm, &o, "agent")?;
         drive.device = crate::device::default_device();
+        drive.precision = precision_option(&o)?;
         let utility = match o.get("utility") {
             Some(v) => utility_arg(v)?,
             None => UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
@@ -298,7 +304,8 @@ pub mod agent_module {
     /// `softplus(raw + c) + min_std` starting at `init_std`, squashed by tanh) and a value,
     /// `layers` x `units` ELU MLPs, trained in imagination on the λ-return. Keys: those of
     /// `dreamer_defaults()` (Dreamer v1's values, the project's network sizes; `horizon` >= 2),
-    /// and `seed` (default: the run's seed). DRIVE's keys (`utility`, `n`, ...) are an error.
+    /// `seed` (default: the run's seed) and `precision` (as `agent`'s). DRIVE's keys
+    /// (`utility`, `n`, ...) are an error.
     /// Same as `agent(wm, #{kind: "dreamer", ...})`.
     #[rhai_fn(return_raw)]
     pub fn dreamer_agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
@@ -490,6 +497,16 @@ pub mod agent_module {
             .into_iter()
             .map(|(k, t)| (k.into(), Dynamic::from(Tensor(t.detach().copy()))))
             .collect())
+    }
+    /// The number format of the behavior update's matmuls in effect: "fp32" or "bf16" (a
+    /// requested "bf16" reads "fp32" where the hardware has no bf16 units).
+    #[rhai_fn(get = "precision", pure, return_raw)]
+    pub fn precision(ag: &mut AgentHandle) -> ApiResult<String> {
+        let precision = match &*ag.borrow()? {
+            BehaviorAgent::Drive(d) => d.cfg.precision,
+            BehaviorAgent::Dreamer(d) => d.cfg.precision,
+        };
+        Ok(precision.name().to_string())
     }
     /// The imagination horizon H.
     #[rhai_fn(get = "horizon", pure, return_raw)]

@@ -148,6 +148,28 @@ pub fn settings_from_map<T: Serialize + DeserializeOwned>(
     })
 }
 
+/// The `precision` option of a model's map ("fp32", the default, or
+/// "bf16"), resolved against the hardware of the default device: bf16
+/// without bf16 units falls back to fp32 with a warning that says so.
+pub fn precision_option(o: &Options) -> ApiResult<crate::nn::Precision> {
+    use crate::nn::{precision, Precision};
+    let requested = match o.string("precision", "fp32")?.as_str() {
+        "fp32" => Precision::Fp32,
+        "bf16" => Precision::Bf16,
+        other => {
+            return Err(err(format!(
+                "{}: `precision` must be \"fp32\" or \"bf16\", got \"{other}\"",
+                o.what()
+            )))
+        }
+    };
+    let (effective, note) = precision::resolve(requested, crate::device::default_device());
+    if let Some(note) = note {
+        tracing::warn!("{}: {note}", o.what());
+    }
+    Ok(effective)
+}
+
 /// Typed options of an option map whose keys were checked: each getter
 /// returns the default for a missing key and an error naming `what`, the
 /// key and the wrong type otherwise.

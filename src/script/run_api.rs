@@ -777,6 +777,12 @@ pub mod run_module {
         )
         .map_err(ctx_err("write_video"))
     }
+    /// Whether the default device runs bf16 matmuls natively (a CUDA GPU, or a CPU with
+    /// AVX512-BF16 / AMX-BF16), so that `precision: "bf16"` takes effect rather than
+    /// falling back to fp32.
+    pub fn bf16_units() -> bool {
+        crate::nn::precision::native_bf16(crate::device::default_device())
+    }
     /// Sets the CPU threads libtorch uses within one operation (`n` >= 1). On a
     /// busy machine fewer threads than cores can be much faster.
     #[rhai_fn(return_raw)]

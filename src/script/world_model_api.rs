@@ -12,7 +12,9 @@
 //! (batch-major; `action[t]` is the action that led to `obs[t]`); pixels may be
 //! uint8 or already mapped to `x / 255 - 0.5`.
 
-use super::args::{anyhow_err, err, settings_from_map, settings_map, ApiResult, Options};
+use super::args::{
+    anyhow_err, err, precision_option, settings_from_map, settings_map, ApiResult, Options,
+};
 use super::handles::{LatentHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
@@ -28,13 +30,14 @@ use std::rc::Rc;
 
 /// The keys of `world_model` that describe the environment rather than the
 /// model (the rest are [`WorldModelSettings`]'s), and kappa's alias.
-const SHAPE_KEYS: [&str; 6] = [
+const SHAPE_KEYS: [&str; 7] = [
     "obs",
     "obs_dim",
     "size",
     "action_dim",
     "seed",
     "reward_noise",
+    "precision",
 ];
 
 /// The world-model config of a script map (paper sizes by default).
@@ -87,7 +90,8 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
     if !o.has("action_dim") {
         return Err(err("world_model: `action_dim` is required"));
     }
-    let cfg = settings.config(observation, o.int("action_dim", 0)?);
+    let mut cfg = settings.config(observation, o.int("action_dim", 0)?);
+    cfg.precision = precision_option(&o)?;
     let seed = o.int("seed", crate::device::seed() as i64)? as u64;
     let mut widths = vec![
         ("action_dim", cfg.action_dim),
@@ -191,7 +195,9 @@ pub mod world_model_module {
     /// A world model (Dreamer's RSSM, eq. 16) with the paper's sizes unless given.
     /// Environment keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv
     /// decoder, or "vector" with MLPs; then `obs_dim` is required), `action_dim` (required),
-    /// `seed` (default: the run's seed). Every other key is a hyperparameter of
+    /// `seed` (default: the run's seed), `precision` ("fp32", or "bf16" for the update's matmuls
+    /// and convolutions with fp32 weights; fp32 with a warning where the hardware has no bf16
+    /// units). Every other key is a hyperparameter of
     /// `world_model_defaults()`, whose values are the defaults (listed under "Option maps"):
     /// `stoch`, `belief`, `hidden`, `units` and `layers` (reward head and vector codecs, ELU),
     /// `embed` (a state vector's embedding; () is `units`), `min_std`, `reward_min_std` (the
@@ -407,6 +413,12 @@ pub mod world_model_module {
     #[rhai_fn(get = "parameter_count", pure, return_raw)]
     pub fn parameter_count(wm: &mut WorldModelHandle) -> ApiResult<INT> {
         Ok(wm.borrow()?.parameter_count())
+    }
+    /// The number format of the update's matmuls and convolutions in effect: "fp32", or "bf16"
+    /// (a requested "bf16" reads "fp32" where the hardware has no bf16 units).
+    #[rhai_fn(get = "precision", pure, return_raw)]
+    pub fn precision(wm: &mut WorldModelHandle) -> ApiResult<String> {
+        Ok(wm.borrow()?.config().precision.name().to_string())
     }
     /// The std kappa of the noise added to the reward targets (App. B.1).
     #[rhai_fn(get = "kappa", pure, return_raw)]

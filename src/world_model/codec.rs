@@ -1,7 +1,7 @@
 //! Observation encoders and decoders: Dreamer's conv stack for 64x64 pixels
 //! and MLPs for proprioceptive state vectors.
 
-use crate::nn::{linear, Mlp, MlpConfig};
+use crate::nn::{linear, precision, Mlp, MlpConfig};
 use tch::nn::{self, Module};
 use tch::Tensor;
 
@@ -55,7 +55,7 @@ impl PixelEncoder {
     pub fn forward(&self, obs: &Tensor) -> Tensor {
         let mut x = channels_last(obs);
         for (w, b) in &self.layers {
-            x = x.conv2d(w, Some(b), [2, 2], [0, 0], [1, 1], 1).relu();
+            x = precision::conv2d_stride2(&x, w, b).relu();
         }
         // Flattening in (C, H, W) order copies out of the channels-last layout.
         x.flatten(1, -1)
@@ -111,16 +111,17 @@ impl PixelDecoder {
     /// Features `[N, F]` to image means `[N, 3, 64, 64]`.
     pub fn forward(&self, features: &Tensor) -> Tensor {
         let n = features.size()[0];
-        let x = self.dense.forward(features);
+        let x = precision::apply_linear(&self.dense, features);
         // A stride-2 transposed conv of a 1x1 input is x @ W: one GEMM instead of col2im.
         let (w, b) = &self.first;
         let mut x = channels_last(
-            &(x.matmul(&w.view([1024, 128 * 25])).view([n, 128, 5, 5]) + b.view([1, 128, 1, 1]))
-                .relu(),
+            &(precision::matmul(&x, &w.view([1024, 128 * 25])).view([n, 128, 5, 5])
+                + b.view([1, 128, 1, 1]))
+            .relu(),
         );
         let last = self.deconvs.len() - 1;
         for (k, (w, b, _)) in self.deconvs.iter().enumerate() {
-            x = x.conv_transpose2d(w, Some(b), [2, 2], [0, 0], [0, 0], 1, [1, 1]);
+            x = precision::conv_transpose2d_stride2(&x, w, b);
             if k < last {
                 x = x.relu();
             }

@@ -1,7 +1,7 @@
 //! Sizes and hyperparameters of the world model, paper values by default
 //! (Table 2 and Dreamer's RSSM).
 
-use crate::nn::{AdamConfig, MlpConfig};
+use crate::nn::{AdamConfig, MlpConfig, Precision};
 use serde::{Deserialize, Serialize};
 
 /// What the world model observes.
@@ -79,6 +79,8 @@ pub struct WorldModelConfig {
     pub reconstruction: ReconstructionLoss,
     /// Adam for all world-model parameters (lr 6e-4, eps 1e-7, clip 150).
     pub optimizer: AdamConfig,
+    /// Number format of the update's matmuls and convolutions (fp32).
+    pub precision: Precision,
 }
 
 impl Default for WorldModelConfig {
@@ -185,6 +187,7 @@ impl WorldModelSettings {
                 clip_norm: (self.clip > 0.0).then_some(self.clip),
                 ..AdamConfig::default()
             },
+            precision: Precision::Fp32,
         }
     }
 }

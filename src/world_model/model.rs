@@ -581,6 +581,12 @@ impl WorldModel {
     /// One Adam update on `batch`. Returns every loss term and the posterior
     /// states (detached) for behavior learning.
     pub fn train_step(&mut self, batch: &Batch) -> Result<TrainOutput> {
+        let precision = self.cfg.precision;
+        crate::nn::precision::with(precision, || self.train_step_in_precision(batch))
+    }
+
+    /// [`WorldModel::train_step`] with the matmuls' precision set.
+    fn train_step_in_precision(&mut self, batch: &Batch) -> Result<TrainOutput> {
         self.counters.seed_next("wm_train");
         let (losses, obs) = self.losses(batch)?;
         let grad_norm = self.opt.backward_step(&losses.total);

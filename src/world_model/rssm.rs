@@ -2,8 +2,8 @@
 //! transition `h_t = GRU(h_{t-1}, [s_{t-1}, a_{t-1}])`, prior `p(s_t|h_t)`
 //! and posterior `q(s_t|h_t, o_t)`, both diagonal Normals with a minimum std.
 
-use crate::nn::linear;
-use tch::nn::{self, Module};
+use crate::nn::{linear, precision};
+use tch::nn;
 use tch::Tensor;
 
 /// Mean and std of a diagonal Normal over the stochastic state.
@@ -40,13 +40,7 @@ impl GruCell {
     }
 
     fn step(&self, input: &Tensor, h: &Tensor) -> Tensor {
-        input.gru_cell(
-            h,
-            &self.w_ih,
-            &self.w_hh,
-            Some(&self.b_ih),
-            Some(&self.b_hh),
-        )
+        precision::gru_cell(input, h, &self.w_ih, &self.w_hh, &self.b_ih, &self.b_hh)
     }
 }
 
@@ -119,12 +113,13 @@ impl Rssm {
 
     /// The prior `p(s_t | h_t)` for any leading shape of `h`.
     pub fn prior(&self, h: &Tensor) -> NormalStats {
-        self.stats(&self.prior_out.forward(&self.prior_hidden.forward(h).elu()))
+        let hidden = precision::apply_linear(&self.prior_hidden, h).elu();
+        self.stats(&precision::apply_linear(&self.prior_out, &hidden))
     }
 
     /// The deterministic transition `h' = GRU(h, elu(W [s, a]))` (eq. 16).
     pub fn transition(&self, h: &Tensor, s: &Tensor, action: &Tensor) -> Tensor {
-        let x = self.input.forward(&Tensor::cat(&[s, action], -1)).elu();
+        let x = precision::apply_linear(&self.input, &Tensor::cat(&[s, action], -1)).elu();
         self.gru.step(&x, h)
     }
 
@@ -153,12 +148,8 @@ impl Rssm {
         embed: &Tensor,
     ) -> (Tensor, Tensor, NormalStats) {
         let h = self.transition(h, s, action);
-        let raw = self.post_out.forward(
-            &self
-                .post_hidden
-                .forward(&Tensor::cat(&[&h, embed], -1))
-                .elu(),
-        );
+        let hidden = precision::apply_linear(&self.post_hidden, &Tensor::cat(&[&h, embed], -1));
+        let raw = precision::apply_linear(&self.post_out, &hidden.elu());
         let post = self.stats(&raw);
         let s = &post.mean + post.std.randn_like() * &post.std;
         (h, s, post)
@@ -176,25 +167,26 @@ impl Rssm {
         // layers, grouped differently).
         let w_in = &self.input.ws;
         let w_in_s = w_in.narrow(1, 0, self.stoch);
-        let action_part = actions.linear(
+        let action_part = precision::linear(
+            actions,
             &w_in.narrow(1, self.stoch, self.action),
             self.input.bs.as_ref(),
         );
         let w_post = &self.post_hidden.ws;
         let w_post_h = w_post.narrow(1, 0, self.belief);
         let embed_width = w_post.size()[1] - self.belief;
-        let embed_part = embed.linear(
+        let embed_part = precision::linear(
+            embed,
             &w_post.narrow(1, self.belief, embed_width),
             self.post_hidden.bs.as_ref(),
         );
         let (mut h, mut s) = (h0.shallow_clone(), s0.shallow_clone());
         let (mut hs, mut ss, mut post_raw) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..steps {
-            let x = (s.linear::<Tensor>(&w_in_s, None) + action_part.get(t)).elu();
+            let x = (precision::linear(&s, &w_in_s, None) + action_part.get(t)).elu();
             h = self.gru.step(&x, &h);
-            let raw = self
-                .post_out
-                .forward(&(h.linear::<Tensor>(&w_post_h, None) + embed_part.get(t)).elu());
+            let hidden = (precision::linear(&h, &w_post_h, None) + embed_part.get(t)).elu();
+            let raw = precision::apply_linear(&self.post_out, &hidden);
             let post = self.stats(&raw);
             s = &post.mean + post.std.randn_like() * &post.std;
             hs.push(h.shallow_clone());

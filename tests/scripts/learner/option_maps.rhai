@@ -59,3 +59,15 @@ assert_err(|| agent(wm, #{layers: -1}), "agent: `layers` must be at least 1, got
 assert_err(|| dreamer_agent(wm, #{lambda: "high"}), "dreamer_agent: option `lambda` must be a number");
 assert_err(|| dreamer_agent(wm, #{branching: false}), "`branching` is a DRIVE setting");
 assert_err(|| dreamer_agent(wm, #{lamda: 0.9}), "dreamer_agent: unknown option `lamda`");
+
+// precision: "fp32" by default; "bf16" runs where the hardware has bf16 units
+// and reads "fp32" (with a warning) where it has none.
+assert_eq(wm.precision, "fp32");
+assert_eq(a.precision, "fp32");
+let units = bf16_units();
+let expect = if units { "bf16" } else { "fp32" };
+assert_eq(world_model(base + #{precision: "bf16"}).precision, expect);
+assert_eq(agent(wm, #{units: 8, layers: 1, precision: "bf16"}).precision, expect);
+assert_eq(dreamer_agent(wm, #{units: 8, layers: 1, precision: "bf16"}).precision, expect);
+assert_err(|| world_model(base + #{precision: "fp16"}), "`precision` must be \"fp32\" or \"bf16\", got \"fp16\"");
+assert_eq(train::defaults().precision, "fp32");
