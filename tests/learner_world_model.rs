@@ -66,21 +66,19 @@ fn proprio_batch(steps: i64, batch: i64) -> Batch {
     let k = Tensor::arange(DIM, opts).view([1, 1, DIM]) + 1.0;
     let obs = (&t * &k + phase).sin();
     let rewards = obs.mean_dim(-1, false, Kind::Float);
-    Batch {
-        obs,
-        actions,
-        rewards,
-    }
+    // Built time-major, handed over batch-major as replay does.
+    let bl = |t: Tensor| t.transpose(0, 1).contiguous();
+    Batch::new(bl(obs), bl(actions), bl(rewards))
 }
 
 fn pixel_batch(steps: i64, batch: i64) -> Batch {
     tch::manual_seed(99);
     let opts = (Kind::Float, Device::Cpu);
-    Batch {
-        obs: Tensor::randint(256, [steps, batch, 3, 64, 64], (Kind::Uint8, Device::Cpu)),
-        actions: Tensor::rand([steps, batch, ACTIONS], opts) * 2.0 - 1.0,
-        rewards: Tensor::rand([steps, batch], opts),
-    }
+    Batch::new(
+        Tensor::randint(256, [batch, steps, 3, 64, 64], (Kind::Uint8, Device::Cpu)),
+        Tensor::rand([batch, steps, ACTIONS], opts) * 2.0 - 1.0,
+        Tensor::rand([batch, steps], opts),
+    )
 }
 
 fn bits(ts: &[(String, Tensor)]) -> Vec<(String, Vec<u32>)> {
@@ -116,7 +114,7 @@ fn observe_imagine_filter_decode_shapes_pixels_and_vectors() {
         (proprio_config(), proprio_batch(3, 2), vec![DIM]),
     ] {
         let mut wm = WorldModel::new_seeded(cfg, Device::Cpu, 5).unwrap();
-        let obs = wm.observe(&batch.obs, &batch.actions).unwrap();
+        let obs = wm.observe(&batch.obs, &batch.action).unwrap();
         assert_eq!(obs.beliefs.size(), vec![3, 2, 8]);
         assert_eq!(obs.stochs.size(), vec![3, 2, 4]);
         assert_eq!(obs.prior.mean.size(), vec![3, 2, 4]);
@@ -143,7 +141,7 @@ fn observe_imagine_filter_decode_shapes_pixels_and_vectors() {
             0.0
         );
         let next = wm
-            .filter(&start, &batch.actions.get(0), &batch.obs.get(0))
+            .filter(&start, &batch.action.select(1, 0), &batch.obs.select(1, 0))
             .unwrap();
         assert_eq!(next.belief.size(), vec![2, 8]);
         assert_eq!(next.stoch.size(), vec![2, 4]);
@@ -155,14 +153,14 @@ fn observe_imagine_filter_decode_shapes_pixels_and_vectors() {
             .filter(
                 &start,
                 &Tensor::zeros([3, ACTIONS], (Kind::Float, Device::Cpu)),
-                &batch.obs.get(0)
+                &batch.obs.select(1, 0)
             )
             .is_err());
         assert!(wm
             .filter(
                 &start,
-                &batch.actions.get(0),
-                &batch.obs.get(0).narrow(0, 0, 1)
+                &batch.action.select(1, 0),
+                &batch.obs.select(1, 0).narrow(0, 0, 1)
             )
             .is_err());
     }
@@ -172,11 +170,11 @@ fn observe_imagine_filter_decode_shapes_pixels_and_vectors() {
 fn float_pixels_from_replay_equal_uint8_pixels() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let batch = pixel_batch(2, 2);
-    let float = Batch {
-        obs: batch.obs.to_kind(Kind::Float) / 255.0 - 0.5,
-        actions: batch.actions.shallow_clone(),
-        rewards: batch.rewards.shallow_clone(),
-    };
+    let float = Batch::new(
+        batch.obs.to_kind(Kind::Float) / 255.0 - 0.5,
+        batch.action.shallow_clone(),
+        batch.reward.shallow_clone(),
+    );
     let mut a = WorldModel::new_seeded(pixel_config(), Device::Cpu, 3).unwrap();
     let mut b = WorldModel::new_seeded(pixel_config(), Device::Cpu, 3).unwrap();
     let sa = a.train_step(&batch).unwrap().stats;
@@ -405,7 +403,7 @@ fn world_model_and_behavior_steps_are_bitwise_reproducible() {
         }
         let start = wm.init_state(3).unwrap();
         let latent = wm
-            .filter(&start, &batch.actions.get(0), &batch.obs.get(0))
+            .filter(&start, &batch.action.select(1, 0), &batch.obs.select(1, 0))
             .unwrap();
         let action = agent.act(&latent.features(), ActMode::Sample).unwrap();
         (

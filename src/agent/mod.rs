@@ -15,7 +15,7 @@ use crate::behavior::distributions::{Beta, Normal};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
 use crate::behavior::objective;
 use crate::behavior::utility::{LogUtility, Utility};
-use crate::nn::{LayerNormAt, Mlp, MlpConfig, StepCounters};
+use crate::nn::{profile, LayerNormAt, Mlp, MlpConfig, StepCounters};
 use actor_critic::{check_features, ActorCritic, Optimisers};
 use anyhow::{bail, Result};
 use std::path::Path;
@@ -494,14 +494,22 @@ impl Agent {
         let frozen_world = FrozenParameters::new(world.parameters());
         // psi is frozen for the actor's loss: gradients pass through p_psi into the actions.
         let frozen_value = FrozenParameters::new(self.params.value_vars.trainable_variables());
-        let terms = self.behavior_terms(world, starts, utility)?;
-        let actor_grad_norm = self.params.actor_opt.backward_step(&terms.policy_loss);
+        let terms = profile::time("behavior/imagine+terms", || {
+            self.behavior_terms(world, starts, utility)
+        })?;
+        let actor_grad_norm = self
+            .params
+            .actor_opt
+            .backward_step_as(&terms.policy_loss, ["actor/backward", "actor/adam"]);
         drop(frozen_value);
         drop(frozen_world);
 
         // The value distribution fits q(U|x_t, a_t) at the action taken (eq. 13).
-        let value_loss = self.value_loss(&terms);
-        let value_grad_norm = self.params.value_opt.backward_step(&value_loss);
+        let value_loss = profile::time("value/loss", || self.value_loss(&terms));
+        let value_grad_norm = self
+            .params
+            .value_opt
+            .backward_step_as(&value_loss, ["value/backward", "value/adam"]);
         let BehaviorTerms {
             rollout,
             bootstrapped,

@@ -9,14 +9,15 @@
 //!
 //! ```text
 //! drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50]
-//!                     [--precision fp32|bf16] [--force-precision]
+//!                     [--precision fp32|bf16] [--force-precision] [--profile]
 //!                     [--python PATH] [--reference PATH] [--no-reference] [--no-tuned]
 //! ```
 //!
 //! `--precision bf16` runs drive's matmuls and convolutions in bfloat16 (fp32
 //! weights), as `precision: "bf16"` does in a run: where the hardware has no
 //! bf16 units it falls back to fp32 and says so, unless `--force-precision`
-//! (which then times libtorch's emulated bf16).
+//! (which then times libtorch's emulated bf16). `--profile` splits drive's
+//! update into its phases (median seconds per iteration; CPU only).
 //!
 //! ```text
 //! ```
@@ -51,6 +52,7 @@ struct Args {
     run_tuned: bool,
     precision: Precision,
     force_precision: bool,
+    profile: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args> {
@@ -66,6 +68,7 @@ fn parse(args: &[String]) -> Result<Args> {
         run_tuned: true,
         precision: Precision::Fp32,
         force_precision: false,
+        profile: false,
     };
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -91,10 +94,11 @@ fn parse(args: &[String]) -> Result<Args> {
                 }
             }
             "--force-precision" => a.force_precision = true,
+            "--profile" => a.profile = true,
             "-h" | "--help" => {
                 println!(
                     "drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50] \
-                     [--precision fp32|bf16] [--force-precision] \
+                     [--precision fp32|bf16] [--force-precision] [--profile] \
                      [--python PATH] [--reference tools/bench/ref_drive.py] [--no-reference] [--no-tuned]"
                 );
                 std::process::exit(0);
@@ -136,7 +140,11 @@ fn sync(device: Device) {
 }
 
 /// Times `iters` iterations (after one warm-up) of our learner.
-fn bench_drive(a: &Args, precision: Precision) -> Result<(Vec<f64>, Vec<f64>)> {
+/// Per-iteration seconds of the world-model and behavior updates, and of
+/// each profiled phase (empty unless `--profile`).
+type Timings = (Vec<f64>, Vec<f64>, Vec<Vec<(&'static str, f64)>>);
+
+fn bench_drive(a: &Args, precision: Precision) -> Result<Timings> {
     let wm_cfg = WorldModelConfig {
         action_dim: 6,
         precision,
@@ -153,28 +161,39 @@ fn bench_drive(a: &Args, precision: Precision) -> Result<(Vec<f64>, Vec<f64>)> {
     let mut agent = Agent::new_seeded(agent_cfg, 0)?;
     let (l, b) = (a.length, a.batch);
     let opts = (Kind::Float, a.device);
-    // As replay hands them out: float pixels already mapped to x/255 - 0.5.
-    let batch = Batch {
-        obs: Tensor::rand([l, b, 3, 64, 64], opts) - 0.5,
-        actions: Tensor::rand([l, b, 6], opts) * 2.0 - 1.0,
-        rewards: Tensor::rand([l, b], opts),
-    };
-    let (mut model, mut behavior) = (Vec::new(), Vec::new());
+    // As replay hands them out: batch-major, pixels uint8 (the model's own
+    // preprocessing maps them to x/255 - 0.5).
+    let batch = Batch::new(
+        Tensor::randint(256, [b, l, 3, 64, 64], (Kind::Uint8, a.device)),
+        Tensor::rand([b, l, 6], opts) * 2.0 - 1.0,
+        Tensor::rand([b, l], opts),
+    );
+    let (mut model, mut behavior, mut phases) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..=a.iters {
-        sync(a.device);
-        let t0 = Instant::now();
-        let out = wm.train_step(&batch)?;
-        sync(a.device);
-        let t1 = Instant::now();
-        agent.behavior_step(&wm, &out.posterior)?;
-        sync(a.device);
-        let t2 = Instant::now();
+        let mut iteration = || -> Result<(f64, f64)> {
+            sync(a.device);
+            let t0 = Instant::now();
+            let out = wm.train_step(&batch)?;
+            sync(a.device);
+            let t1 = Instant::now();
+            agent.behavior_step(&wm, &out.posterior)?;
+            sync(a.device);
+            let t2 = Instant::now();
+            Ok(((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64()))
+        };
+        let (times, split) = if a.profile {
+            crate::nn::profile::collect(iteration)
+        } else {
+            (iteration(), Vec::new())
+        };
+        let (m, b) = times?;
         if k > 0 {
-            model.push((t1 - t0).as_secs_f64());
-            behavior.push((t2 - t1).as_secs_f64());
+            model.push(m);
+            behavior.push(b);
+            phases.push(split);
         }
     }
-    Ok((model, behavior))
+    Ok((model, behavior, phases))
 }
 
 /// A Python that can import torch: `--python`, `DRIVE_TORCH_PYTHON`, then
@@ -410,6 +429,31 @@ fn sgemm_gflops(n: i64, reps: usize, device: Device) -> f64 {
     2.0 * (n as f64).powi(3) / median(&times) / 1e9
 }
 
+/// Prints the median seconds of each profiled phase and its share of the
+/// median update, then what the phases leave out (allocation, small ops).
+fn report_phases(iterations: &[Vec<(&'static str, f64)>], total: f64) {
+    let Some(first) = iterations.first() else {
+        return;
+    };
+    println!("profile : median s per iteration (share of {total:.3} s)");
+    let mut covered = 0.0;
+    for (name, _) in first {
+        let times: Vec<f64> = iterations
+            .iter()
+            .filter_map(|phases| phases.iter().find(|(n, _)| n == name).map(|(_, s)| *s))
+            .collect();
+        let m = median(&times);
+        covered += m;
+        println!("  {name:<24} {m:>7.3}  {:>5.1}%", 100.0 * m / total);
+    }
+    println!(
+        "  {:<24} {:>7.3}  {:>5.1}%",
+        "(outside the phases)",
+        total - covered,
+        100.0 * (total - covered) / total
+    );
+}
+
 /// Entry point of `drive bench learner`.
 pub fn run(args: &[String]) -> Result<()> {
     let a = parse(args)?;
@@ -437,7 +481,7 @@ pub fn run(args: &[String]) -> Result<()> {
         precision.name(),
         crate::nn::precision::cpu_bf16_flags().unwrap_or_else(|| "none".into())
     );
-    let (model, behavior) = bench_drive(&a, precision)?;
+    let (model, behavior, phases) = bench_drive(&a, precision)?;
     let total: Vec<f64> = model.iter().zip(&behavior).map(|(m, b)| m + b).collect();
     let (dm, db, dt) = (median(&model), median(&behavior), median(&total));
     let peak = peak_rss_mib()
@@ -459,6 +503,9 @@ pub fn run(args: &[String]) -> Result<()> {
         100.0 * fm / 1e9 / rate / dm,
         100.0 * fb / 1e9 / rate / db
     );
+    if a.profile {
+        report_phases(&phases, dt);
+    }
     if !a.run_reference {
         return Ok(());
     }

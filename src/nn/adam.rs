@@ -107,9 +107,15 @@ impl Adam {
     /// Zeroes the gradients, back-propagates `loss`, clips and steps.
     /// Returns the global gradient norm before clipping.
     pub fn backward_step(&mut self, loss: &Tensor) -> f64 {
+        self.backward_step_as(loss, ["backward", "adam"])
+    }
+
+    /// [`Adam::backward_step`] with its two phases named for
+    /// `drive bench learner --profile` (`["wm/backward", "wm/adam"]`).
+    pub fn backward_step_as(&mut self, loss: &Tensor, phases: [&'static str; 2]) -> f64 {
         self.zero_grad();
-        loss.backward();
-        self.step()
+        super::profile::time(phases[0], || loss.backward());
+        super::profile::time(phases[1], || self.step())
     }
 
     /// The global L2 norm of the current gradients (parameters without a

@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod dist;
 pub mod mlp;
 pub mod precision;
+pub mod profile;
 pub mod seeding;
 
 pub use adam::{Adam, AdamConfig};

@@ -13,8 +13,9 @@
 //! `D`-dim proprio vector. With the disk store the pixels live in one file
 //! per episode and only the small arrays stay in memory.
 //!
-//! Pixels stay uint8 in the batches; the world model converts them to float
-//! (`x/255 - 0.5`) once per batch.
+//! Batches are batch-major `[B, L, ..]` ([`Batch`], the one batch type from
+//! here to the world model). Pixels stay uint8 in them; the world model
+//! converts them to float (`x/255 - 0.5`) once per batch.
 
 pub mod persist;
 pub mod rng;
@@ -100,21 +101,55 @@ pub struct Window {
     pub len: usize,
 }
 
-/// A time-major batch of windows, as tch tensors on the CPU.
+/// A batch of `B` windows of `L` steps: the one batch type and layout of
+/// drive, from replay through the script API into the world model. It is
+/// batch-major, `[B, L, ..]` (as DreamerV3's), and its pixels stay uint8
+/// until the world model's own preprocessing maps them to `x/255 - 0.5`.
+/// Step `t` of a window holds the observation, the action that led to it
+/// and the reward received on arriving there (the module's convention).
 #[derive(Debug)]
 pub struct Batch {
-    /// `[L, B, C, H, W]` uint8.
-    pub pixels: Option<tch::Tensor>,
-    /// `[L, B, D]` f32.
+    /// `[B, L, C, H, W]` uint8 pixels, or `[B, L, D]` f32 state vectors when
+    /// the buffer stores no pixels.
+    pub obs: tch::Tensor,
+    /// `[B, L, D]` f32: the state vectors beside stored pixels (`None`
+    /// without pixels, where `obs` holds them, or without state vectors).
     pub proprio: Option<tch::Tensor>,
-    /// `[L, B, A]` f32: the action that led to each observation.
+    /// `[B, L, A]` f32: the action that led to each observation.
     pub action: tch::Tensor,
-    /// `[L, B]` f32.
+    /// `[B, L]` f32.
     pub reward: tch::Tensor,
-    /// `[L, B]` f32.
+    /// `[B, L]` f32.
     pub discount: tch::Tensor,
-    /// `[L, B]` f32: 1 where the step is its episode's reset.
+    /// `[B, L]` f32: 1 where the step is its episode's reset.
     pub first: tch::Tensor,
+}
+
+impl Batch {
+    /// A batch of observations, actions and rewards alone (tests, benches,
+    /// batches built by hand): discount 1 everywhere, and each window taken
+    /// to start at its episode's reset.
+    pub fn new(obs: tch::Tensor, action: tch::Tensor, reward: tch::Tensor) -> Self {
+        let ones = reward.ones_like();
+        let first = ones.zeros_like();
+        if first.dim() == 2 && first.size()[1] > 0 {
+            let _ = first.select(1, 0).fill_(1.0);
+        }
+        Batch {
+            obs,
+            proprio: None,
+            action,
+            reward,
+            discount: ones,
+            first,
+        }
+    }
+
+    /// `[B, L]`, the batch and window sizes.
+    pub fn batch_and_length(&self) -> (i64, i64) {
+        let size = self.obs.size();
+        (size[0], size.get(1).copied().unwrap_or(0))
+    }
 }
 
 /// One stored episode. Steps are appended until it is closed.
@@ -393,7 +428,8 @@ impl ReplayBuffer {
             .with_context(|| format!("replay episode {id} is no longer stored"))
     }
 
-    /// Builds the time-major batch of the given windows (all of one length).
+    /// Builds the batch-major batch of the given windows (all of one length):
+    /// window `j` is row `j`, each copied in one piece.
     pub fn gather(&self, windows: &[Window]) -> Result<Batch> {
         let spec = self.spec.as_ref().context("replay is empty")?;
         let b = windows.len();
@@ -406,21 +442,18 @@ impl ReplayBuffer {
         let a = spec.action_dim;
         let frame = spec.frame_bytes();
         let d = spec.proprio_dim.unwrap_or(0);
-        let mut pixels = vec![
-            0u8;
-            if spec.pixel_shape.is_some() {
-                l * b * frame
-            } else {
-                0
-            }
-        ];
-        let mut proprio = vec![0f32; l * b * d];
-        let mut action = vec![0f32; l * b * a];
-        let mut reward = vec![0f32; l * b];
-        let mut discount = vec![0f32; l * b];
-        let mut first = vec![0f32; l * b];
+        let mut pixels = Vec::with_capacity(if spec.pixel_shape.is_some() {
+            b * l * frame
+        } else {
+            0
+        });
+        let mut proprio = Vec::with_capacity(b * l * d);
+        let mut action = Vec::with_capacity(b * l * a);
+        let mut reward = Vec::with_capacity(b * l);
+        let mut discount = Vec::with_capacity(b * l);
+        let mut first = Vec::with_capacity(b * l);
         let mut scratch = Vec::new();
-        for (j, w) in windows.iter().enumerate() {
+        for w in windows {
             let ep = self.episode_by_id(w.episode)?;
             ensure!(
                 w.start + l <= ep.len,
@@ -430,41 +463,35 @@ impl ReplayBuffer {
                 w.episode,
                 ep.len
             );
+            let (s, e) = (w.start, w.start + l);
             if frame > 0 {
-                let window_px = ep.pixels.read(w.start * frame, l * frame, &mut scratch)?;
-                for t in 0..l {
-                    let dst = (t * b + j) * frame;
-                    pixels[dst..dst + frame]
-                        .copy_from_slice(&window_px[t * frame..(t + 1) * frame]);
-                }
+                pixels.extend_from_slice(ep.pixels.read(s * frame, l * frame, &mut scratch)?);
             }
-            for t in 0..l {
-                let s = w.start + t;
-                let row = t * b + j;
-                action[row * a..(row + 1) * a].copy_from_slice(&ep.actions[s * a..(s + 1) * a]);
-                if d > 0 {
-                    proprio[row * d..(row + 1) * d]
-                        .copy_from_slice(&ep.proprio[s * d..(s + 1) * d]);
-                }
-                reward[row] = ep.rewards[s];
-                discount[row] = ep.discounts[s];
-                first[row] = if s == 0 { 1.0 } else { 0.0 };
-            }
+            action.extend_from_slice(&ep.actions[s * a..e * a]);
+            proprio.extend_from_slice(&ep.proprio[s * d..e * d]);
+            reward.extend_from_slice(&ep.rewards[s..e]);
+            discount.extend_from_slice(&ep.discounts[s..e]);
+            first.extend((s..e).map(|t| if t == 0 { 1.0f32 } else { 0.0 }));
         }
-        let (li, bi) = (l as i64, b as i64);
-        let pixels = spec.pixel_shape.map(|[c, h, w]| {
-            tch::Tensor::from_slice(&pixels).view([li, bi, c as i64, h as i64, w as i64])
-        });
+        let (bi, li) = (b as i64, l as i64);
         let proprio = spec
             .proprio_dim
-            .map(|d| tch::Tensor::from_slice(&proprio).view([li, bi, d as i64]));
+            .map(|d| tch::Tensor::from_slice(&proprio).view([bi, li, d as i64]));
+        let (obs, proprio) = match (spec.pixel_shape, proprio) {
+            (Some([c, h, w]), proprio) => (
+                tch::Tensor::from_slice(&pixels).view([bi, li, c as i64, h as i64, w as i64]),
+                proprio,
+            ),
+            (None, Some(states)) => (states, None),
+            (None, None) => bail!("replay stores neither pixels nor state vectors"),
+        };
         Ok(Batch {
-            pixels,
+            obs,
             proprio,
-            action: tch::Tensor::from_slice(&action).view([li, bi, a as i64]),
-            reward: tch::Tensor::from_slice(&reward).view([li, bi]),
-            discount: tch::Tensor::from_slice(&discount).view([li, bi]),
-            first: tch::Tensor::from_slice(&first).view([li, bi]),
+            action: tch::Tensor::from_slice(&action).view([bi, li, a as i64]),
+            reward: tch::Tensor::from_slice(&reward).view([bi, li]),
+            discount: tch::Tensor::from_slice(&discount).view([bi, li]),
+            first: tch::Tensor::from_slice(&first).view([bi, li]),
         })
     }
 }

@@ -43,7 +43,7 @@ type FlatBatch = (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
 /// All tensors of a batch as flat vectors, to compare batches exactly.
 fn flat(b: &Batch) -> FlatBatch {
     (
-        to_vec_u8(b.pixels.as_ref().unwrap()),
+        to_vec_u8(&b.obs),
         to_vec_f32(&b.action),
         to_vec_f32(&b.reward),
         to_vec_f32(b.proprio.as_ref().unwrap()),
@@ -57,19 +57,21 @@ fn never_samples_across_an_episode_boundary() {
     fill(&mut rb, &[7, 12, 30, 4, 9], 0);
     let (b, l) = (64, 6);
     let batch = rb.sample(b, l).unwrap();
-    assert_eq!(batch.pixels.as_ref().unwrap().size(), vec![6, 64, 3, 4, 4]);
-    assert_eq!(batch.pixels.as_ref().unwrap().kind(), tch::Kind::Uint8);
-    assert_eq!(batch.action.size(), vec![6, 64, 2]);
-    assert_eq!(batch.reward.size(), vec![6, 64]);
+    // Batch-major: window j is row j, its step t at j * L + t.
+    assert_eq!(batch.obs.size(), vec![64, 6, 3, 4, 4]);
+    assert_eq!(batch.obs.kind(), tch::Kind::Uint8);
+    assert_eq!(batch.proprio.as_ref().unwrap().size(), vec![64, 6, 1]);
+    assert_eq!(batch.action.size(), vec![64, 6, 2]);
+    assert_eq!(batch.reward.size(), vec![64, 6]);
     let action = to_vec_f32(&batch.action);
     let reward = to_vec_f32(&batch.reward);
     let first = to_vec_f32(&batch.first);
-    let pixels = to_vec_u8(batch.pixels.as_ref().unwrap());
+    let pixels = to_vec_u8(&batch.obs);
     for j in 0..b {
-        let episode = action[j * 2];
-        let start = reward[j];
+        let episode = action[j * l * 2];
+        let start = reward[j * l];
         for t in 0..l {
-            let row = t * b + j;
+            let row = j * l + t;
             assert_eq!(
                 action[row * 2],
                 episode,

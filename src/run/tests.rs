@@ -59,7 +59,7 @@ fn checkpoint_round_trip() {
     let mut orig = small_replay();
     assert_eq!(rb.episode_lengths(), vec![12]);
     let (a, b) = (rb.sample(4, 3).unwrap(), orig.sample(4, 3).unwrap());
-    assert!(a.pixels.unwrap().equal(&b.pixels.unwrap()));
+    assert!(a.obs.equal(&b.obs));
     let err = back.file("missing.pt").unwrap_err().to_string();
     assert!(err.contains("no part \"missing.pt\""), "{err}");
     back.check_meta(&json!({ "task": "walker-walk" })).unwrap();

@@ -8,9 +8,11 @@
 //! let batch = rb.sample(50, 50);   // #{obs [B,L,..], action [B,L,A], reward, discount, first}
 //! ```
 //!
-//! Pixels are stored once as uint8 and turned into floats (`x/255 - 0.5`)
-//! once per sampled batch, on the default device. Windows never cross an
-//! episode boundary (see `crate::replay`).
+//! Pixels are stored once as uint8 and stay uint8 in sampled batches (moved
+//! to the default device); the world model turns them into floats
+//! (`x/255 - 0.5`) in its own preprocessing. Batches are batch-major, the one
+//! layout from replay to the model. Windows never cross an episode boundary
+//! (see `crate::replay`).
 
 use std::path::Path;
 
@@ -156,7 +158,8 @@ fn check_batch(rb: &Replay, op: &str, b: INT, l: INT) -> ApiResult<()> {
         .map(|_| ())
 }
 
-/// Samples a `[B, L]` batch on the default device, pixels as floats.
+/// Samples a `[B, L]` batch on the default device, as replay builds it:
+/// batch-major, pixels uint8 (the world model maps them to `x/255 - 0.5`).
 fn sample_batch(rb: &Replay, b: INT, l: INT) -> ApiResult<Map> {
     if b <= 0 || l <= 0 {
         return Err(err(format!(
@@ -169,32 +172,17 @@ fn sample_batch(rb: &Replay, b: INT, l: INT) -> ApiResult<Map> {
             .sample(b as usize, l as usize)
             .map_err(|e| err(format!("rb.sample: {e:#}")))?;
     let device = crate::device::default_device();
-    // Native batches are time-major [L, B]; scripts see [B, L].
-    let bl = |t: &tch::Tensor| -> ApiResult<tch::Tensor> {
+    let on_device = |t: &tch::Tensor| -> ApiResult<Dynamic> {
         t.f_to_device(device)
-            .and_then(|t| t.f_transpose(0, 1))
-            .and_then(|t| t.f_contiguous())
+            .map(|t| Dynamic::from(Tensor(t)))
             .map_err(torch_error("rb.sample"))
     };
-    let obs = match (&batch.pixels, &batch.proprio) {
-        // x/255 - 0.5, once per batch.
-        (Some(px), _) => bl(px)?
-            .f_to_kind(Kind::Float)
-            .and_then(|x| x.f_div_scalar(255.0))
-            .and_then(|x| x.f_sub_scalar(0.5))
-            .map_err(torch_error("rb.sample"))?,
-        (None, Some(p)) => bl(p)?,
-        (None, None) => return Err(err("rb.sample: the buffer stores no observations")),
-    };
     let mut map = Map::new();
-    map.insert("obs".into(), Dynamic::from(Tensor(obs)));
-    map.insert("action".into(), Dynamic::from(Tensor(bl(&batch.action)?)));
-    map.insert("reward".into(), Dynamic::from(Tensor(bl(&batch.reward)?)));
-    map.insert(
-        "discount".into(),
-        Dynamic::from(Tensor(bl(&batch.discount)?)),
-    );
-    map.insert("first".into(), Dynamic::from(Tensor(bl(&batch.first)?)));
+    map.insert("obs".into(), on_device(&batch.obs)?);
+    map.insert("action".into(), on_device(&batch.action)?);
+    map.insert("reward".into(), on_device(&batch.reward)?);
+    map.insert("discount".into(), on_device(&batch.discount)?);
+    map.insert("first".into(), on_device(&batch.first)?);
     Ok(map)
 }
 
@@ -248,8 +236,9 @@ pub mod replay_module {
     }
 
     /// Samples `b` windows of `l` consecutive steps, each inside one episode, uniformly
-    /// over all such windows: `#{obs [B,L,..] float (pixels x/255-0.5), action [B,L,A],
-    /// reward [B,L], discount [B,L], first [B,L]}`; `first` is 1 at an episode's reset step.
+    /// over all such windows: `#{obs [B,L,..] (pixels uint8, which the world model maps to
+    /// x/255-0.5 itself, or float state vectors), action [B,L,A], reward [B,L], discount [B,L],
+    /// first [B,L]}`; `first` is 1 at an episode's reset step.
     #[rhai_fn(return_raw, pure)]
     pub fn sample(rb: &mut Replay, b: INT, l: INT) -> ApiResult<Map> {
         sample_batch(rb, b, l)

@@ -9,8 +9,9 @@
 //! ```
 //!
 //! Batches are replay's maps `#{obs [B,L,..], action [B,L,A], reward [B,L], ..}`
-//! (batch-major; `action[t]` is the action that led to `obs[t]`); pixels may be
-//! uint8 or already mapped to `x / 255 - 0.5`.
+//! (batch-major, the one layout from replay to the model; `action[t]` is the
+//! action that led to `obs[t]`); pixels are uint8 as replay gives them, or
+//! floats already mapped to `x / 255 - 0.5`.
 
 use super::args::{
     anyhow_err, err, precision_option, settings_from_map, settings_map, ApiResult, Options,
@@ -117,7 +118,8 @@ fn tensor_entry(batch: &Map, key: &str) -> ApiResult<tch::Tensor> {
     from_dynamic(v)
 }
 
-/// A native time-major [`Batch`] from replay's batch-major map.
+/// The native [`Batch`] of a script's batch map (replay's `sample`, or one
+/// built by hand): the same batch-major tensors, no copy.
 pub fn batch_from_map(batch: &Map) -> ApiResult<Batch> {
     let obs = tensor_entry(batch, "obs")?;
     let action = tensor_entry(batch, "action")?;
@@ -144,14 +146,10 @@ pub fn batch_from_map(batch: &Map) -> ApiResult<Batch> {
     } else {
         reward.to_kind(tch::Kind::Float)
     };
-    Ok(Batch {
-        obs: obs.transpose(0, 1),
-        actions: action.transpose(0, 1),
-        rewards: reward.transpose(0, 1),
-    })
+    Ok(Batch::new(obs, action, reward))
 }
 
-/// `[L, B, ..]` to batch-major `[B, L, ..]`.
+/// The RSSM's time-major `[L, B, ..]` as batch-major `[B, L, ..]`.
 fn batch_major(t: &tch::Tensor) -> Tensor {
     Tensor(t.transpose(0, 1).contiguous())
 }
@@ -264,7 +262,7 @@ pub mod world_model_module {
         let batch = batch_from_map(&batch)?;
         let o = wm
             .borrow_mut()?
-            .observe(&batch.obs, &batch.actions)
+            .observe(&batch.obs, &batch.action)
             .map_err(anyhow_err)?;
         let belief = batch_major(&o.beliefs);
         let stoch = batch_major(&o.stochs);
@@ -304,13 +302,13 @@ pub mod world_model_module {
             .borrow_mut()?
             .open_loop(&batch, context)
             .map_err(anyhow_err)?;
-        let reward_err = (&o.reward_pred - &o.reward).square(); // [K, B]
+        let reward_err = (&o.reward_pred - &o.reward).square(); // [B, K]
         let obs_err = (&o.obs_pred - &o.obs)
             .square()
             .flatten(2, -1)
-            .sum_dim_intlist(-1, false, None); // [K, B]
+            .sum_dim_intlist(-1, false, None); // [B, K]
         let by_step = |t: &tch::Tensor| -> rhai::Array {
-            Vec::<f64>::try_from(t.mean_dim(1, false, tch::Kind::Double))
+            Vec::<f64>::try_from(t.mean_dim(0, false, tch::Kind::Double))
                 .unwrap_or_default()
                 .into_iter()
                 .map(Dynamic::from_float)
@@ -331,13 +329,10 @@ pub mod world_model_module {
             "obs_mse_by_step".into(),
             Dynamic::from_array(by_step(&obs_err)),
         );
-        map.insert(
-            "reward_pred".into(),
-            Dynamic::from(batch_major(&o.reward_pred)),
-        );
-        map.insert("reward".into(), Dynamic::from(batch_major(&o.reward)));
-        map.insert("obs_pred".into(), Dynamic::from(batch_major(&o.obs_pred)));
-        map.insert("obs".into(), Dynamic::from(batch_major(&o.obs)));
+        map.insert("reward_pred".into(), Dynamic::from(Tensor(o.reward_pred)));
+        map.insert("reward".into(), Dynamic::from(Tensor(o.reward)));
+        map.insert("obs_pred".into(), Dynamic::from(Tensor(o.obs_pred)));
+        map.insert("obs".into(), Dynamic::from(Tensor(o.obs)));
         Ok(map)
     }
     /// The zero latent state of `n` environments (before their first observation).

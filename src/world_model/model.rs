@@ -5,7 +5,7 @@ use super::codec::{PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder, P
 use super::config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
 use super::rssm::{NormalStats, Observed, Rssm};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
-use crate::nn::{checkpoint, dist, Adam, Mlp, StepCounters};
+use crate::nn::{checkpoint, dist, profile, Adam, Mlp, StepCounters};
 use anyhow::{bail, ensure, Context, Result};
 use std::path::Path;
 use tch::nn::{Module, VarStore};
@@ -18,17 +18,10 @@ const CHECKPOINT_KIND: &str = "world_model";
 /// [`crate::nn::seeding`]): updates, posterior rollouts and acting filters.
 const STEP_KINDS: [&str; 3] = ["wm_train", "wm_observe", "wm_filter"];
 
-/// One training batch of `L` steps for `B` sequences, time-major.
-#[derive(Debug)]
-pub struct Batch {
-    /// Pixels `[L, B, 3, 64, 64]`, as uint8 or as floats already mapped to
-    /// `x / 255 - 0.5` (what replay hands out), or state vectors `[L, B, dim]` float.
-    pub obs: Tensor,
-    /// `actions[t]` is the action taken just before `obs[t]`: `[L, B, A]` float.
-    pub actions: Tensor,
-    /// `rewards[t]` came with `obs[t]`: `[L, B]` float.
-    pub rewards: Tensor,
-}
+/// The batch type: replay's, batch-major `[B, L, ..]`, pixels uint8 (or
+/// floats already mapped to `x / 255 - 0.5`) or state vectors; `action[:, t]`
+/// led to `obs[:, t]` and `reward[:, t]` came with it.
+pub use crate::replay::Batch;
 
 /// Every loss term of one update, as plain numbers.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,7 +40,7 @@ pub struct TrainStats {
     pub grad_norm: f64,
 }
 
-/// The result of [`WorldModel::open_loop`], time-major `[L - context, B, ..]`.
+/// The result of [`WorldModel::open_loop`], batch-major `[B, L - context, ..]`.
 #[derive(Debug)]
 pub struct OpenLoop {
     /// Reward means predicted by prior steps under the batch's actions.
@@ -65,8 +58,8 @@ pub struct OpenLoop {
 pub struct TrainOutput {
     /// The loss terms.
     pub stats: TrainStats,
-    /// Posterior states of every step, detached, flattened to `[L * B, ..]`:
-    /// the start states of behavior learning.
+    /// Posterior states of every step, detached, flattened batch-major to
+    /// `[B * L, ..]`: the start states of behavior learning.
     pub posterior: Latent,
 }
 
@@ -228,14 +221,14 @@ impl WorldModel {
 
     /// Checks a batch's observations against the config and converts them to
     /// floats on the model's device: pixels `x / 255 - 0.5`, once per batch.
-    /// Returns `[L, B, ..]`.
+    /// Takes and returns `[B, L, ..]` (or any two leading dimensions).
     pub fn preprocess(&self, obs: &Tensor) -> Result<Tensor> {
         let size = obs.size();
         match &self.cfg.observation {
             ObservationConfig::Pixels { size: side } => {
                 ensure!(
                     size.len() == 5 && size[2..] == [3, *side, *side],
-                    "pixel observations must be [L, B, 3, {side}, {side}], got {size:?}"
+                    "pixel observations must be [B, L, 3, {side}, {side}], got {size:?}"
                 );
                 if obs.is_floating_point() {
                     // Replay already mapped the pixels to x / 255 - 0.5.
@@ -253,7 +246,7 @@ impl WorldModel {
             ObservationConfig::Proprio { dim, .. } => {
                 ensure!(
                     size.len() == 3 && size[2] == *dim,
-                    "state observations must be [L, B, {dim}], got {size:?}"
+                    "state observations must be [B, L, {dim}], got {size:?}"
                 );
                 ensure!(
                     obs.is_floating_point(),
@@ -265,12 +258,14 @@ impl WorldModel {
         }
     }
 
+    /// Checks batch-major observations `[B, L, ..]` against actions
+    /// `[B, L, A]`; returns `(B, L)`.
     fn check_sequence(&self, obs: &Tensor, actions: &Tensor) -> Result<(i64, i64)> {
         let (o, a) = (obs.size(), actions.size());
-        ensure!(o.len() >= 2, "observations must be [L, B, ..], got {o:?}");
+        ensure!(o.len() >= 2, "observations must be [B, L, ..], got {o:?}");
         ensure!(
             a == [o[0], o[1], self.cfg.action_dim],
-            "actions must be [L, B, {}] = {:?}, got {a:?}",
+            "actions must be [B, L, {}] = {:?}, got {a:?}",
             self.cfg.action_dim,
             [o[0], o[1], self.cfg.action_dim]
         );
@@ -282,7 +277,7 @@ impl WorldModel {
         Ok((o[0], o[1]))
     }
 
-    /// Encodes preprocessed observations `[L, B, ..]` to `[L, B, E]`.
+    /// Encodes preprocessed observations `[B, L, ..]` to `[B, L, E]`.
     fn embed(&self, x: &Tensor) -> Tensor {
         let size = x.size();
         let flat = x.flatten(0, 1);
@@ -293,7 +288,7 @@ impl WorldModel {
         e.unflatten(0, [size[0], size[1]])
     }
 
-    /// Decodes features `[L, B, F]` to observation means `[L, B, ..]`.
+    /// Decodes features `[B, L, F]` to observation means `[B, L, ..]` (any two leading dimensions).
     fn decode_sequence(&self, features: &Tensor) -> Tensor {
         let size = features.size();
         let flat = features.flatten(0, 1);
@@ -305,11 +300,11 @@ impl WorldModel {
     }
 
     /// The posterior rollout over observations (uint8 or normalised pixels,
-    /// or float states) `[L, B, ..]` and actions `[L, B, A]`, from the zero
-    /// state, without gradients. A sampling step: it reseeds libtorch from
-    /// its own counter.
+    /// or float states) `[B, L, ..]` and actions `[B, L, A]`, from the zero
+    /// state, without gradients; the result is the RSSM's, time-major
+    /// `[L, B, ..]`. A sampling step: it reseeds libtorch from its own counter.
     pub fn observe(&mut self, obs: &Tensor, actions: &Tensor) -> Result<Observed> {
-        let (_, batch) = self.check_sequence(obs, actions)?;
+        let (batch, _) = self.check_sequence(obs, actions)?;
         let x = self.preprocess(obs)?;
         let actions = actions.to_device(self.device).to_kind(Kind::Float);
         self.counters.seed_next("wm_observe");
@@ -395,12 +390,18 @@ impl WorldModel {
         }))
     }
 
+    /// Encodes `x` `[B, L, ..]` and runs the posterior over it under
+    /// `actions` `[B, L, A]`. The RSSM's scan over time is the one
+    /// time-major place: it takes `[L, B, ..]` views and returns `[L, B, ..]`.
     fn observe_preprocessed(&self, x: &Tensor, actions: &Tensor, batch: i64) -> Observed {
-        let embed = self.embed(x);
+        let embed = profile::time("wm/encode", || self.embed(x));
         let opts = (Kind::Float, self.device);
         let h0 = Tensor::zeros([batch, self.cfg.belief], opts);
         let s0 = Tensor::zeros([batch, self.cfg.stoch], opts);
-        self.rssm.observe(&embed, actions, &h0, &s0)
+        profile::time("wm/rssm observe", || {
+            self.rssm
+                .observe(&embed.transpose(0, 1), &actions.transpose(0, 1), &h0, &s0)
+        })
     }
 
     /// The reward head's Normal on features `[.., F]`: mean and std `[..]`,
@@ -473,60 +474,62 @@ impl WorldModel {
     /// Open-loop prediction, the usual check of what imagination sees: the
     /// posterior over the first `context` steps of `batch`, then prior steps
     /// under the batch's own actions for the rest. Returns the predicted
-    /// reward means `[L - context, B]` and decoded observations `[L - context,
-    /// B, ..]` (normalised space for pixels), beside the batch's rewards and
-    /// preprocessed observations for those steps. No gradients; reseeds
+    /// reward means `[B, L - context]` and decoded observations `[B, L -
+    /// context, ..]` (normalised space for pixels), beside the batch's rewards
+    /// and preprocessed observations for those steps. No gradients; reseeds
     /// libtorch from its own counter.
     pub fn open_loop(&mut self, batch: &Batch, context: i64) -> Result<OpenLoop> {
-        let (steps, size) = self.check_sequence(&batch.obs, &batch.actions)?;
+        let (size, steps) = self.check_sequence(&batch.obs, &batch.action)?;
         ensure!(
             context >= 1 && context < steps,
             "world model open_loop: context must be in 1..{steps} (the sequence length), got {context}"
         );
         let x = self.preprocess(&batch.obs)?;
-        let actions = batch.actions.to_device(self.device).to_kind(Kind::Float);
+        let actions = batch.action.to_device(self.device).to_kind(Kind::Float);
         self.counters.seed_next("wm_observe");
         Ok(tch::no_grad(|| {
             let obs = self.observe_preprocessed(
-                &x.narrow(0, 0, context),
-                &actions.narrow(0, 0, context),
+                &x.narrow(1, 0, context),
+                &actions.narrow(1, 0, context),
                 size,
             );
             let (mut h, mut s) = (obs.beliefs.get(context - 1), obs.stochs.get(context - 1));
             let mut features = Vec::new();
             for t in context..steps {
-                (h, s, _) = self.rssm.img_step(&h, &s, &actions.get(t));
+                (h, s, _) = self.rssm.img_step(&h, &s, &actions.select(1, t));
                 features.push(Tensor::cat(&[&h, &s], -1));
             }
-            let features = Tensor::stack(&features, 0);
+            let features = Tensor::stack(&features, 1);
             OpenLoop {
                 reward_pred: self.reward_mean(&features),
                 reward: batch
-                    .rewards
+                    .reward
                     .to_device(self.device)
                     .to_kind(Kind::Float)
-                    .narrow(0, context, steps - context),
+                    .narrow(1, context, steps - context),
                 obs_pred: self.decode_sequence(&features),
-                obs: x.narrow(0, context, steps - context),
+                obs: x.narrow(1, context, steps - context),
             }
         }))
     }
 
     fn losses(&self, batch: &Batch) -> Result<(Losses, Observed)> {
-        let (steps, size) = self.check_sequence(&batch.obs, &batch.actions)?;
+        let (size, steps) = self.check_sequence(&batch.obs, &batch.action)?;
         ensure!(
-            batch.rewards.size() == [steps, size],
-            "rewards must be [L, B] = [{steps}, {size}], got {:?}",
-            batch.rewards.size()
+            batch.reward.size() == [size, steps],
+            "rewards must be [B, L] = [{size}, {steps}], got {:?}",
+            batch.reward.size()
         );
-        let x = self.preprocess(&batch.obs)?;
-        let actions = batch.actions.to_device(self.device).to_kind(Kind::Float);
+        let x = profile::time("wm/preprocess", || self.preprocess(&batch.obs))?;
+        let actions = batch.action.to_device(self.device).to_kind(Kind::Float);
         let obs = self.observe_preprocessed(&x, &actions, size);
-        let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1);
+        // Back to the batch's layout for the heads: [B, L, F] (a small copy).
+        let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1).transpose(0, 1);
         let per_step = 1.0 / (steps * size) as f64;
         // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16):
         // by default the exact log-likelihood, as the base code and Dreamer.
-        let squared = self.decode_sequence(&features).mse_loss(&x, Reduction::Sum) * per_step;
+        let decoded = profile::time("wm/decode", || self.decode_sequence(&features));
+        let squared = decoded.mse_loss(&x, Reduction::Sum) * per_step;
         let recon = match self.cfg.reconstruction {
             ReconstructionLoss::SquaredError => -squared,
             ReconstructionLoss::NormalLogLik => {
@@ -535,13 +538,13 @@ impl WorldModel {
             }
         };
         // Reward head: Normal log-likelihood of the targets plus N(0, kappa^2) noise.
-        let rewards = batch.rewards.to_device(self.device).to_kind(Kind::Float);
+        let rewards = batch.reward.to_device(self.device).to_kind(Kind::Float);
         let targets = if self.cfg.reward_noise > 0.0 {
             &rewards + rewards.randn_like() * self.cfg.reward_noise
         } else {
             rewards
         };
-        let (r_mean, r_std) = self.reward_dist(&features);
+        let (r_mean, r_std) = profile::time("wm/reward head", || self.reward_dist(&features));
         let reward = dist::normal_log_prob(&targets, &r_mean, &r_std).mean(Kind::Float);
         // KL(q || p) summed over the state, mean over steps, then clamped at the free nats.
         let kl = dist::normal_kl(
@@ -589,10 +592,13 @@ impl WorldModel {
     fn train_step_in_precision(&mut self, batch: &Batch) -> Result<TrainOutput> {
         self.counters.seed_next("wm_train");
         let (losses, obs) = self.losses(batch)?;
-        let grad_norm = self.opt.backward_step(&losses.total);
+        let grad_norm = self
+            .opt
+            .backward_step_as(&losses.total, ["wm/backward", "wm/adam"]);
+        // Batch-major rows (window b, step t at b * L + t), as `observe` gives them.
         let posterior = Latent {
-            belief: obs.beliefs.detach().flatten(0, 1),
-            stoch: obs.stochs.detach().flatten(0, 1),
+            belief: obs.beliefs.detach().transpose(0, 1).flatten(0, 1),
+            stoch: obs.stochs.detach().transpose(0, 1).flatten(0, 1),
         };
         Ok(TrainOutput {
             stats: Self::stats(&losses, grad_norm),

@@ -1,5 +1,5 @@
 // The pixel path (conv encoder, deconv decoder for 64x64) through the script
-// API, with replay's float pixels (x/255 - 0.5) and with uint8 frames.
+// API, with floats already mapped to x/255 - 0.5 and with uint8 frames (as replay gives them).
 let wm = world_model(#{obs: "pixels", action_dim: 2, stoch: 4, belief: 8, hidden: 16, units: 16, layers: 1});
 let b = #{obs: rand([2, 2, 3, 64, 64]) - 0.5, action: zeros([2, 2, 2]), reward: zeros([2, 2])};
 let out = wm.train_step(b);

@@ -56,7 +56,7 @@ assert_err(|| world_model(#{obs: "vector", action_dim: 2}), "obs_dim");
 assert_err(|| world_model(#{obs: "vector", obs_dim: 3, action_dim: 2, bogus: 1}), "bogus");
 assert_err(|| world_model(#{obs: "vector", obs_dim: 3}), "action_dim");
 assert_err(|| wm.train_step(#{obs: randn([3, 4, 5]), action: randn([3, 4, 2])}), "reward");
-assert_err(|| wm.train_step(#{obs: randn([3, 4, 6]), action: randn([3, 4, 2]), reward: rand([3, 4])}), "[L, B, 5]");
+assert_err(|| wm.train_step(#{obs: randn([3, 4, 6]), action: randn([3, 4, 2]), reward: rand([3, 4])}), "[B, L, 5]");
 assert_err(|| wm.filter(wm.init_state(2), zeros([3, 2]), randn([2, 5])), "prev_action");
 assert_err(|| other.load(`${run_dir()}/missing.ckpt`));
 let small = world_model(#{obs: "vector", obs_dim: 5, action_dim: 2, stoch: 4, belief: 6, hidden: 16, units: 32, layers: 2});

@@ -19,7 +19,7 @@ assert(rb.bytes_per_step == 64 * 64 * 3 + 4 * (6 + 2), `bytes per step ${rb.byte
 assert(rb.memory_bytes == 22 * rb.bytes_per_step, `memory ${rb.memory_bytes}`);
 let b = rb.sample(3, 11);
 assert(b.obs.shape == [3, 11, 3, 64, 64], `${b.obs.shape}`);
-assert(b.obs.min().item() >= -0.5 && b.obs.max().item() <= 0.5, "pixels in [-0.5, 0.5]");
+assert(b.obs.dtype == "uint8", "replay hands out the stored uint8 pixels");
 let f = b.first.to_array();
 for row in f { assert(row[0] > 0.5, "an 11-step window of an 11-step episode starts at its reset"); }
 

@@ -1,5 +1,5 @@
 // The replay never samples a window across an episode boundary, keeps pixels
-// uint8 once and hands them out as x/255 - 0.5, and samples reproducibly.
+// uint8 once and hands them out as uint8 (batch-major), and samples reproducibly.
 
 // Episodes of different lengths; the reward of step t of episode k is
 // 1000 k + t, so a window's rewards show where it came from.
@@ -67,19 +67,20 @@ fill(r1, [20, 20], false);
 fill(r2, [20, 20], false);
 assert_eq(r1.sample_windows(10, 5).map(|w| w.start), r2.sample_windows(10, 5).map(|w| w.start));
 
-// Pixels: uint8 in, float x/255 - 0.5 out, once per batch.
+// Pixels: uint8 in, uint8 out (batch-major); the world model maps them to
+// x/255 - 0.5 in its own preprocessing.
 let px = replay(#{ capacity: 100, seed: 1 });
 fill(px, [6, 6], true);
 assert(px.bytes_per_step == 12 + 4 * (2 + 2), `pixel bytes/step ${px.bytes_per_step}`);
 let pb = px.sample(4, 6);
-assert(pb.obs.dtype == "float32", pb.obs.dtype);
+assert(pb.obs.dtype == "uint8", pb.obs.dtype);
 assert(pb.obs.shape == [4, 6, 3, 2, 2], `${pb.obs.shape}`);
 let r = pb.reward.to_array();
-let o = pb.obs.to_array();
+let o = pb.obs.float().to_array();
 for i in 0..4 {
     let k = (r[i][0] / 1000.0).floor();
     for t in 0..6 {
-        assert_close(o[i][t][0][0][0], ((k * 10 + t) % 250) / 255.0 - 0.5, 1e-6);
+        assert_close(o[i][t][0][0][0], ((k * 10 + t) % 250).to_float(), 0.0);
     }
 }
 
