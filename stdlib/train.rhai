@@ -100,7 +100,7 @@ fn defaults() {
         agent: agent_defaults(),
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
-        precision: "fp32",        // "bf16": the updates' matmuls and convolutions in bfloat16 (fp32 weights); fp32, with a warning, without bf16 units
+        precision: "fp32",        // "bf16": the updates' matmuls and convolutions in bfloat16 (fp32 weights); fp32, with a warning, without bf16 units; "bf16_emulated": bf16 on any CPU (slow)
     }
 }
 

@@ -195,7 +195,7 @@ pub mod world_model_module {
     /// decoder, or "vector" with MLPs; then `obs_dim` is required), `action_dim` (required),
     /// `seed` (default: the run's seed), `precision` ("fp32", or "bf16" for the update's matmuls
     /// and convolutions with fp32 weights; fp32 with a warning where the hardware has no bf16
-    /// units). Every other key is a hyperparameter of
+    /// units; "bf16_emulated" runs bf16 anyway, slowly, to check its numerics). Every other key is a hyperparameter of
     /// `world_model_defaults()`, whose values are the defaults (listed under "Option maps"):
     /// `stoch`, `belief`, `hidden`, `units` and `layers` (reward head and vector codecs, ELU),
     /// `embed` (a state vector's embedding; () is `units`), `min_std`, `reward_min_std` (the

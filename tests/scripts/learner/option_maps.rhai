@@ -69,5 +69,8 @@ let expect = if units { "bf16" } else { "fp32" };
 assert_eq(world_model(base + #{precision: "bf16"}).precision, expect);
 assert_eq(agent(wm, #{units: 8, layers: 1, precision: "bf16"}).precision, expect);
 assert_eq(dreamer_agent(wm, #{units: 8, layers: 1, precision: "bf16"}).precision, expect);
-assert_err(|| world_model(base + #{precision: "fp16"}), "`precision` must be \"fp32\" or \"bf16\", got \"fp16\"");
+// "bf16_emulated" runs the bf16 kernels on any hardware (to check numerics).
+assert_eq(world_model(base + #{precision: "bf16_emulated"}).precision, "bf16");
+assert_eq(agent(wm, #{units: 8, layers: 1, precision: "bf16_emulated"}).precision, "bf16");
+assert_err(|| world_model(base + #{precision: "fp16"}), "`precision` must be \"fp32\", \"bf16\" or \"bf16_emulated\", got \"fp16\"");
 assert_eq(train::defaults().precision, "fp32");
