@@ -307,7 +307,11 @@ impl DreamerAgent {
         starts: &Latent,
     ) -> Result<DreamerStats> {
         let precision = self.cfg.precision;
-        crate::nn::precision::with(precision, || self.behavior_step_in_precision(world, starts))
+        let stats = crate::nn::precision::with(precision, || {
+            self.behavior_step_in_precision(world, starts)
+        });
+        crate::nn::memory::release_free_heap();
+        stats
     }
 
     /// [`DreamerAgent::behavior_step`] with the matmuls' precision set.

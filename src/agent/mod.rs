@@ -478,9 +478,11 @@ impl Agent {
         utility: &dyn LogUtility,
     ) -> Result<BehaviorStats> {
         let precision = self.cfg.precision;
-        crate::nn::precision::with(precision, || {
+        let stats = crate::nn::precision::with(precision, || {
             self.behavior_step_in_precision(world, starts, utility)
-        })
+        });
+        crate::nn::memory::release_free_heap();
+        stats
     }
 
     /// [`Agent::behavior_step_with`] with the matmuls' precision set.

@@ -127,10 +127,30 @@ fn median(xs: &[f64]) -> f64 {
 
 /// Peak resident memory of this process in MiB (Linux `VmHWM`).
 fn peak_rss_mib() -> Option<f64> {
+    status_mib("VmHWM:")
+}
+
+/// A `/proc/self/status` memory line (`VmRSS:`, `VmHWM:`) in MiB.
+fn status_mib(key: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+/// Resets the peak (`VmHWM`) to the current resident size, so that the
+/// next reading is the peak of what runs in between (Linux >= 4.0).
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// Resident memory around the two halves of one update, in MiB: before it,
+/// and the peak within the world-model and the behavior update.
+#[derive(Debug, Default, Clone, Copy)]
+struct MemoryPhases {
+    before: f64,
+    model_peak: f64,
+    behavior_peak: f64,
 }
 
 fn sync(device: Device) {
@@ -142,7 +162,12 @@ fn sync(device: Device) {
 /// Times `iters` iterations (after one warm-up) of our learner.
 /// Per-iteration seconds of the world-model and behavior updates, and of
 /// each profiled phase (empty unless `--profile`).
-type Timings = (Vec<f64>, Vec<f64>, Vec<Vec<(&'static str, f64)>>);
+type Timings = (
+    Vec<f64>,
+    Vec<f64>,
+    Vec<Vec<(&'static str, f64)>>,
+    Option<MemoryPhases>,
+);
 
 fn bench_drive(a: &Args, precision: Precision) -> Result<Timings> {
     let wm_cfg = WorldModelConfig {
@@ -169,16 +194,31 @@ fn bench_drive(a: &Args, precision: Precision) -> Result<Timings> {
         Tensor::rand([b, l], opts),
     );
     let (mut model, mut behavior, mut phases) = (Vec::new(), Vec::new(), Vec::new());
+    // Memory is read in every iteration, on the CPU only; the report keeps
+    // the largest reading of each phase.
+    let mut memory = (a.device == Device::Cpu && reset_peak_rss()).then(MemoryPhases::default);
     for k in 0..=a.iters {
+        let mut memory_now = memory.map(|_| MemoryPhases::default());
         let mut iteration = || -> Result<(f64, f64)> {
+            if let Some(m) = memory_now.as_mut() {
+                m.before = status_mib("VmRSS:").unwrap_or(0.0);
+                reset_peak_rss();
+            }
             sync(a.device);
             let t0 = Instant::now();
             let out = wm.train_step(&batch)?;
             sync(a.device);
             let t1 = Instant::now();
+            if let Some(m) = memory_now.as_mut() {
+                m.model_peak = peak_rss_mib().unwrap_or(0.0);
+                reset_peak_rss();
+            }
             agent.behavior_step(&wm, &out.posterior)?;
             sync(a.device);
             let t2 = Instant::now();
+            if let Some(m) = memory_now.as_mut() {
+                m.behavior_peak = peak_rss_mib().unwrap_or(0.0);
+            }
             Ok(((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64()))
         };
         let (times, split) = if a.profile {
@@ -187,13 +227,18 @@ fn bench_drive(a: &Args, precision: Precision) -> Result<Timings> {
             (iteration(), Vec::new())
         };
         let (m, b) = times?;
+        if let (Some(all), Some(now)) = (memory.as_mut(), memory_now) {
+            all.before = all.before.max(now.before);
+            all.model_peak = all.model_peak.max(now.model_peak);
+            all.behavior_peak = all.behavior_peak.max(now.behavior_peak);
+        }
         if k > 0 {
             model.push(m);
             behavior.push(b);
             phases.push(split);
         }
     }
-    Ok((model, behavior, phases))
+    Ok((model, behavior, phases, memory))
 }
 
 /// A Python that can import torch: `--python`, `DRIVE_TORCH_PYTHON`, then
@@ -481,13 +526,27 @@ pub fn run(args: &[String]) -> Result<()> {
         precision.name(),
         crate::nn::precision::cpu_bf16_flags().unwrap_or_else(|| "none".into())
     );
-    let (model, behavior, phases) = bench_drive(&a, precision)?;
+    let (model, behavior, phases, memory) = bench_drive(&a, precision)?;
     let total: Vec<f64> = model.iter().zip(&behavior).map(|(m, b)| m + b).collect();
     let (dm, db, dt) = (median(&model), median(&behavior), median(&total));
+    // The warm-up reset the peak between its phases: the run's peak is the
+    // largest of the readings.
+    let phase_peak = memory.map_or(0.0, |m| m.model_peak.max(m.behavior_peak));
     let peak = peak_rss_mib()
-        .map(|m| format!("{m:.0} MiB"))
+        .map(|m| format!("{:.0} MiB", m.max(phase_peak)))
         .unwrap_or_else(|| "unknown".into());
     println!("drive   : spi_model={dm:.3} spi_behavior={db:.3} spi_total={dt:.3} (medians, s) peak_rss={peak}");
+    if let Some(m) = memory {
+        println!(
+            "memory  : resident before an update {:.0} MiB; peak in the world-model update {:.0} MiB (+{:.0}), \
+             in the behavior update {:.0} MiB (+{:.0}) (largest over the iterations)",
+            m.before,
+            m.model_peak,
+            m.model_peak - m.before,
+            m.behavior_peak,
+            m.behavior_peak - m.before
+        );
+    }
     let (fm, fb) = update_flops(a.batch, a.length);
     let rate = sgemm_gflops(2048, 5, a.device);
     let floor = (fm + fb) / 1e9 / rate;

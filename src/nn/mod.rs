@@ -4,6 +4,7 @@
 pub mod adam;
 pub mod checkpoint;
 pub mod dist;
+pub mod memory;
 pub mod mlp;
 pub mod precision;
 pub mod profile;

@@ -21,7 +21,9 @@ fn conv_init(fan_in: i64) -> nn::Init {
 /// faster NHWC path for such inputs and keep that layout in their outputs;
 /// the values are those of the plain layout (measured here at the paper's
 /// sizes: encoder forward+backward about 30% faster, decoder about 10%).
-fn channels_last(x: &Tensor) -> Tensor {
+/// A tensor already stored so (the world model's preprocessing makes its
+/// pixels channels-last) is returned as it is, without a copy.
+pub fn channels_last(x: &Tensor) -> Tensor {
     x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
 }
 
@@ -55,7 +57,8 @@ impl PixelEncoder {
     pub fn forward(&self, obs: &Tensor) -> Tensor {
         let mut x = channels_last(obs);
         for (w, b) in &self.layers {
-            x = precision::conv2d_stride2(&x, w, b).relu();
+            // In place: a convolution's backward reads its input, not its output.
+            x = precision::conv2d_stride2(&x, w, b).relu_();
         }
         // Flattening in (C, H, W) order copies out of the channels-last layout.
         x.flatten(1, -1)
@@ -108,8 +111,15 @@ impl PixelDecoder {
         }
     }
 
-    /// Features `[N, F]` to image means `[N, 3, 64, 64]`.
+    /// Features `[N, F]` to image means `[N, 3, 64, 64]`, in the plain layout.
     pub fn forward(&self, features: &Tensor) -> Tensor {
+        self.forward_channels_last(features).contiguous()
+    }
+
+    /// [`PixelDecoder::forward`] as the transposed convolutions leave it,
+    /// channels-last: the training loss compares it with channels-last
+    /// targets, saving a copy of the batch's images.
+    pub fn forward_channels_last(&self, features: &Tensor) -> Tensor {
         let n = features.size()[0];
         let x = precision::apply_linear(&self.dense, features);
         // A stride-2 transposed conv of a 1x1 input is x @ W: one GEMM instead of col2im.
@@ -123,11 +133,10 @@ impl PixelDecoder {
         for (k, (w, b, _)) in self.deconvs.iter().enumerate() {
             x = precision::conv_transpose2d_stride2(&x, w, b);
             if k < last {
-                x = x.relu();
+                x = x.relu_();
             }
         }
-        // Callers get the plain layout (views and reshapes rely on it).
-        x.contiguous()
+        x
     }
 }
 

@@ -1,7 +1,9 @@
 //! The world model: encoder, RSSM, decoder and reward head, trained together
 //! by maximising the ELBO of Dreamer (eq. 16) with free nats.
 
-use super::codec::{PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder, PIXEL_EMBED};
+use super::codec::{
+    channels_last, PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder, PIXEL_EMBED,
+};
 use super::config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
 use super::rssm::{NormalStats, Observed, Rssm};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
@@ -239,9 +241,14 @@ impl WorldModel {
                     "pixel observations must be uint8 or already-normalised floats, got {:?}",
                     obs.kind()
                 );
-                let mut x = obs.to_device(self.device).to_kind(Kind::Float);
+                // Channels-last, as the encoder takes it, so that the encoder's
+                // input and the loss's target are one tensor; the layout
+                // change is made on the uint8 bytes, and the in-place maps
+                // keep it.
+                let frames = channels_last(&obs.to_device(self.device).flatten(0, 1));
+                let mut x = frames.to_kind(Kind::Float);
                 let _ = x.g_div_scalar_(255.0).g_sub_scalar_(0.5);
-                Ok(x)
+                Ok(x.unflatten(0, [size[0], size[1]]))
             }
             ObservationConfig::Proprio { dim, .. } => {
                 ensure!(
@@ -290,10 +297,16 @@ impl WorldModel {
 
     /// Decodes features `[B, L, F]` to observation means `[B, L, ..]` (any two leading dimensions).
     fn decode_sequence(&self, features: &Tensor) -> Tensor {
+        self.decode_sequence_in_place(features).contiguous()
+    }
+
+    /// [`WorldModel::decode_sequence`] in the layout the decoder leaves
+    /// (channels-last for pixels, like the preprocessed targets).
+    fn decode_sequence_in_place(&self, features: &Tensor) -> Tensor {
         let size = features.size();
         let flat = features.flatten(0, 1);
         let out = match &self.decoder {
-            Decoder::Pixels(dec) => dec.forward(&flat),
+            Decoder::Pixels(dec) => dec.forward_channels_last(&flat),
             Decoder::Proprio(dec) => dec.forward(&flat),
         };
         out.unflatten(0, [size[0], size[1]])
@@ -508,7 +521,7 @@ impl WorldModel {
                     .to_kind(Kind::Float)
                     .narrow(1, context, steps - context),
                 obs_pred: self.decode_sequence(&features),
-                obs: x.narrow(1, context, steps - context),
+                obs: x.narrow(1, context, steps - context).contiguous(),
             }
         }))
     }
@@ -528,7 +541,7 @@ impl WorldModel {
         let per_step = 1.0 / (steps * size) as f64;
         // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16):
         // by default the exact log-likelihood, as the base code and Dreamer.
-        let decoded = profile::time("wm/decode", || self.decode_sequence(&features));
+        let decoded = profile::time("wm/decode", || self.decode_sequence_in_place(&features));
         let squared = decoded.mse_loss(&x, Reduction::Sum) * per_step;
         let recon = match self.cfg.reconstruction {
             ReconstructionLoss::SquaredError => -squared,
@@ -585,7 +598,9 @@ impl WorldModel {
     /// states (detached) for behavior learning.
     pub fn train_step(&mut self, batch: &Batch) -> Result<TrainOutput> {
         let precision = self.cfg.precision;
-        crate::nn::precision::with(precision, || self.train_step_in_precision(batch))
+        let out = crate::nn::precision::with(precision, || self.train_step_in_precision(batch));
+        crate::nn::memory::release_free_heap();
+        out
     }
 
     /// [`WorldModel::train_step`] with the matmuls' precision set.
