@@ -159,14 +159,24 @@ pub fn gru_cell(
     ))
 }
 
-/// A stride-2, unpadded 2-d convolution in the current precision.
-pub fn conv2d_stride2(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
-    raise(lower(x).conv2d(&lower(w), Some(&lower(b)), [2, 2], [0, 0], [1, 1], 1))
+/// `y` in fp32, for the end of a stack of the kernels below.
+pub fn to_fp32(y: Tensor) -> Tensor {
+    raise(y)
 }
 
-/// A stride-2, unpadded transposed 2-d convolution in the current precision.
+/// A stride-2, unpadded 2-d convolution in the current precision. Unlike
+/// the layers above, its result stays in the compute format: a stack of
+/// convolutions (and the ReLUs between) runs in bf16 from end to end, as
+/// under PyTorch's autocast, and ends with [`to_fp32`]. Converting each
+/// 300 MiB activation back and forth would cost more than bf16 saves.
+pub fn conv2d_stride2(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
+    lower(x).conv2d(&lower(w), Some(&lower(b)), [2, 2], [0, 0], [1, 1], 1)
+}
+
+/// A stride-2, unpadded transposed 2-d convolution in the current
+/// precision; the result stays in the compute format, as [`conv2d_stride2`]'s.
 pub fn conv_transpose2d_stride2(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
-    raise(lower(x).conv_transpose2d(
+    lower(x).conv_transpose2d(
         &lower(w),
         Some(&lower(b)),
         [2, 2],
@@ -174,7 +184,7 @@ pub fn conv_transpose2d_stride2(x: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
         [0, 0],
         1,
         [1, 1],
-    ))
+    )
 }
 
 #[cfg(test)]

@@ -60,6 +60,7 @@ impl PixelEncoder {
             // In place: a convolution's backward reads its input, not its output.
             x = precision::conv2d_stride2(&x, w, b).relu_();
         }
+        let x = precision::to_fp32(x);
         // Flattening in (C, H, W) order copies out of the channels-last layout.
         x.flatten(1, -1)
     }
@@ -136,7 +137,7 @@ impl PixelDecoder {
                 x = x.relu_();
             }
         }
-        x
+        precision::to_fp32(x)
     }
 }
 
