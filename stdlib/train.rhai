@@ -93,7 +93,8 @@ fn defaults() {
         after_phase: (),          // a closure |wm, ag, starts| -> map, run after each training phase; its map is logged (kind "analysis")
         // The model's and the behavior's settings, each default written once in Rust:
         // `world_model_defaults()` and `agent_defaults()`. Behavior "dreamer" takes the
-        // keys of `agent` that `dreamer_defaults()` has (the others at their defaults).
+        // keys of `agent` that `dreamer_defaults()` has (the others at their defaults),
+        // and `config()` adds its own (`lambda`, ...) so that `--set` reaches them.
         // kappa () takes Table 2's reward noise for the task (`task_kappa(task)`: 0.3 sparse,
         // 0.1 walker-stand, 0 dense); a number given by the script or --set wins.
         wm: world_model_defaults() + #{ kappa: () },
@@ -126,6 +127,14 @@ fn config(overrides) {
     if has_setting("behavior") { cfg.behavior = setting("behavior", "drive"); }
     let kind = behavior_kind(cfg);
     if !("expl_noise" in cfg) { cfg.expl_noise = if kind == "dreamer" { 0.3 } else { 0.0 }; }
+    if kind == "dreamer" {
+        // The control's own keys (`lambda`, `init_std`, ...) join `agent` at their
+        // defaults, so that `--set agent.lambda=...` reaches them like any other.
+        let own = dreamer_defaults();
+        for k in own.keys() {
+            if !(k in cfg.agent) { cfg.agent[k] = own[k]; }
+        }
+    }
     for k in cfg.keys() {
         let v = cfg[k];
         if type_of(v) == "map" {

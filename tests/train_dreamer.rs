@@ -119,6 +119,7 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
         &quick,
         &tiny_with(&[
             "behavior=dreamer",
+            "agent.lambda=0.5",
             "steps=100",
             "eval_every=1000",
             "checkpoint_every=1000",
@@ -128,12 +129,21 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
     .unwrap();
     let m = metrics(&run);
     assert!(kind(&m, "train")[0].contains_key("lambda_return"), "{m:?}");
+    // The control's own keys are settings like DRIVE's: --set reaches them.
+    let config: Value =
+        serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["settings"]["agent"]["lambda"], 0.5, "{config}");
+    assert_eq!(config["settings"]["agent"]["init_std"], 5.0, "{config}");
     // With config.json made to read DRIVE's, the checkpoint's meta still
     // refuses to restore a Dreamer agent's run as DRIVE.
     let config_path = run.join("config.json");
     let mut config: Value = serde_json::from_slice(&std::fs::read(&config_path).unwrap()).unwrap();
     config["settings"]["behavior"] = Value::Null;
     config["settings"]["expl_noise"] = serde_json::json!(0.0);
+    let agent = config["settings"]["agent"].as_object_mut().unwrap();
+    for dreamer_only in ["lambda", "init_std", "mean_scale", "min_std"] {
+        agent.remove(dreamer_only);
+    }
     std::fs::write(&config_path, serde_json::to_vec(&config).unwrap()).unwrap();
     let err = run_with(
         &quick,
