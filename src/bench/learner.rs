@@ -529,11 +529,12 @@ pub fn run(args: &[String]) -> Result<()> {
     let (model, behavior, phases, memory) = bench_drive(&a, precision)?;
     let total: Vec<f64> = model.iter().zip(&behavior).map(|(m, b)| m + b).collect();
     let (dm, db, dt) = (median(&model), median(&behavior), median(&total));
-    // The warm-up reset the peak between its phases: the run's peak is the
-    // largest of the readings.
-    let phase_peak = memory.map_or(0.0, |m| m.model_peak.max(m.behavior_peak));
-    let peak = peak_rss_mib()
-        .map(|m| format!("{:.0} MiB", m.max(phase_peak)))
+    // Each iteration reset the peak between its phases, so the run's peak is
+    // the largest phase reading (the process's own peak without them).
+    let peak = memory
+        .map(|m| m.model_peak.max(m.behavior_peak))
+        .or_else(peak_rss_mib)
+        .map(|m| format!("{m:.0} MiB"))
         .unwrap_or_else(|| "unknown".into());
     println!("drive   : spi_model={dm:.3} spi_behavior={db:.3} spi_total={dt:.3} (medians, s) peak_rss={peak}");
     if let Some(m) = memory {

@@ -9,7 +9,7 @@
 //! fragments and the heap grows: measured with `drive bench learner`'s
 //! memory line at paper sizes, peak RSS rose from 1.98 GiB in the first
 //! update to 2.7-2.85 GiB by the third, with the same live tensors. Handing
-//! the free pages back after each update holds it at 2.1-2.2 GiB. (Serving
+//! the free pages back after each update holds it at 2.0-2.1 GiB. (Serving
 //! every block of 1 MiB or more by mmap gets 1.9 GiB, but costs 40% more
 //! time in behavior learning, whose many 3 MiB activations then each pay
 //! for a fresh mapping.)

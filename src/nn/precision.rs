@@ -5,9 +5,11 @@
 //! CUDA's), so the layers do it themselves: every linear layer, GRU cell and
 //! convolution goes through the functions here, which under
 //! [`Precision::Bf16`] cast inputs and weights to bfloat16, run the kernel and
-//! cast the result back to fp32. The casts are differentiable, so gradients
-//! reach the fp32 parameters, and everything else (norms, activations,
-//! distributions, losses, Adam) stays fp32, as under PyTorch's autocast.
+//! cast the result back to fp32; a stack of convolutions (with the ReLUs
+//! between) stays in bf16 until its end, where [`to_fp32`] converts it once.
+//! The casts are differentiable, so gradients reach the fp32 parameters, and
+//! everything else (norms, the other activations, distributions, losses,
+//! Adam) stays fp32, as under PyTorch's autocast.
 //!
 //! The precision is a thread-local that a model sets for the length of its
 //! own step ([`with`]): the world model's update for its matmuls, the
