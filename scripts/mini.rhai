@@ -16,6 +16,15 @@
 // - free nats 0.5 instead of 3: a low-dimensional state needs far fewer nats,
 //   and under 3 nats the clamp leaves the prior untrained (measured, see
 //   quick.rhai and `wm_openl_reward_mse` in the records);
+// - obs_std 0.1, the std of the decoder's Normal, instead of 1: the
+//   reconstruction term scales as 1/obs_std^2 against the KL. Summed over a
+//   64x64x3 image, sigma 1 weighs enough; over a state vector of 5-24
+//   values it does not, and the posterior then carries little more than the
+//   free nats. Measured on cartpole-balance, seed 0, 50k env steps: at
+//   sigma 1 the model blurs the pole (decoded state error 0.14 per step,
+//   KL at the 0.5 free nats), imagines it falling within 40 steps where it
+//   really stays up, and both methods plateau at 550-660; at sigma 0.1 and
+//   0.3 DRIVE reaches 937 and 931 (KL 2.8 and 1.3 nats);
 // - 1000 world-model-only updates after the prefill (`pretrain`), shared by
 //   both methods, so behavior learning starts on a model that predicts rewards;
 // - actor lr 3e-4 and value lr 1e-3 for both methods, not 8e-5: Adam's step
@@ -44,7 +53,7 @@ let cfg = train::config(#{
     video: false,
     threads: 1,
     wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 0.5,
-           reconstruction: "normal_log_lik", kappa: if task == "reacher-easy" { 0.3 } else { 0.0 } },
+           reconstruction: "normal_log_lik", obs_std: 0.1, kappa: if task == "reacher-easy" { 0.3 } else { 0.0 } },
     agent: if behavior == "dreamer" {
         #{ units: 64, layers: 2, actor_lr: 3e-4, value_lr: 1e-3 }
     } else {

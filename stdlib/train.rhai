@@ -97,7 +97,10 @@ fn defaults() {
         // and `config()` adds its own (`lambda`, ...) so that `--set` reaches them.
         // kappa () takes Table 2's reward noise for the task (`task_kappa(task)`: 0.3 sparse,
         // 0.1 walker-stand, 0 dense); a number given by the script or --set wins.
-        wm: world_model_defaults() + #{ kappa: () },
+        // obs_std () is the decoder's sigma by observation: 1 on pixels (the base code's,
+        // Dreamer's), 0.1 on state vectors, where sigma 1 lets the KL outweigh the few
+        // values of the state (see `world_model`'s doc and README "The mini suite").
+        wm: world_model_defaults() + #{ kappa: (), obs_std: () },
         agent: agent_defaults(),
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
@@ -159,6 +162,12 @@ fn config(overrides) {
         "()" => task_kappa(cfg.task),    // Table 2 by task
         "i64" => kappa.to_float(),       // `--set wm.kappa=0`
         _ => kappa,
+    };
+    let obs_std = cfg.wm.obs_std;
+    cfg.wm.obs_std = switch type_of(obs_std) {
+        "()" => if cfg.pixels { 1.0 } else { 0.1 },
+        "i64" => obs_std.to_float(),
+        _ => obs_std,
     };
     cfg
 }

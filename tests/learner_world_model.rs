@@ -263,6 +263,51 @@ fn reconstruction_is_the_sigma_one_normal_log_likelihood() {
     );
 }
 
+/// `obs_std` sigma rescales the decoder's Normal: the term is
+/// `-0.5 SSE / sigma^2 - (0.5 ln(2 pi) + ln sigma) D`, so at sigma 0.1 the
+/// squared error weighs 100 times more against the KL than at sigma 1.
+#[test]
+fn obs_std_scales_the_reconstruction_log_likelihood() {
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(6, 3);
+    let score = |obs_std| {
+        let cfg = WorldModelConfig {
+            obs_std,
+            ..proprio_config()
+        };
+        WorldModel::new_seeded(cfg, Device::Cpu, 61)
+            .unwrap()
+            .evaluate(&batch)
+            .unwrap()
+    };
+    let unit = score(1.0);
+    assert_eq!(WorldModelConfig::default().obs_std, 1.0);
+    // Half the sum of squared errors per step, from the sigma-1 term.
+    let half_sse = -(unit.recon_log_lik + HALF_LOG_2PI * DIM as f64);
+    for sigma in [0.1_f64, 0.3, 2.0] {
+        let got = score(sigma);
+        let expect = -half_sse / (sigma * sigma) - (HALF_LOG_2PI + sigma.ln()) * DIM as f64;
+        assert!(
+            (got.recon_log_lik - expect).abs() < 1e-4 * expect.abs().max(1.0),
+            "sigma {sigma}: reconstruction term {} is not {expect}",
+            got.recon_log_lik
+        );
+        // The KL and reward terms do not depend on sigma.
+        assert!(
+            (got.kl - unit.kl).abs() < 1e-6
+                && (got.reward_log_lik - unit.reward_log_lik).abs() < 1e-6
+        );
+    }
+    let bad = WorldModelConfig {
+        obs_std: f64::NAN,
+        ..proprio_config()
+    };
+    let err = WorldModel::new_seeded(bad, Device::Cpu, 61)
+        .err()
+        .expect("NaN obs_std is refused");
+    assert!(format!("{err:#}").contains("obs_std"), "{err:#}");
+}
+
 #[test]
 fn rssm_overfits_a_fixed_tiny_batch() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());

@@ -203,7 +203,9 @@ pub mod world_model_module {
     /// the std of the Normal noise added to the reward targets, App. B.1; `train::config`
     /// sets Table 2's value for the task, see `task_kappa`), `lr`, `eps`, `clip` (0
     /// disables), `reconstruction` ("normal_log_lik", the sigma-1 Normal log-likelihood as
-    /// the base code and Dreamer, or "squared_error", `-sum (x - mu)^2`, twice it). Every
+    /// the base code and Dreamer, or "squared_error", `-sum (x - mu)^2`, twice it), `obs_std`
+    /// (the decoder Normal's sigma, 1; the term scales as 1/sigma^2, and a state vector needs
+    /// less than 1 to outweigh the KL, as `scripts/mini.rhai` sets). Every
     /// sampling step reseeds from (seed, step counter), so runs are reproducible.
     #[rhai_fn(return_raw)]
     pub fn world_model(cfg: Map) -> ApiResult<WorldModelHandle> {

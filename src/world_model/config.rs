@@ -77,6 +77,13 @@ pub struct WorldModelConfig {
     pub reward_noise: f64,
     /// Scoring of the reconstruction term.
     pub reconstruction: ReconstructionLoss,
+    /// Std sigma of the decoder's Normal (1, as the base code and Dreamer).
+    /// The reconstruction term scales as 1/sigma^2 against the KL: on a
+    /// 64x64x3 image the sum over 12288 values makes sigma 1 weigh enough,
+    /// while a state vector of 5-24 values needs a smaller sigma, or the
+    /// posterior carries little more than the free nats of information and
+    /// the model blurs the state (measured on cartpole-balance: see README).
+    pub obs_std: f64,
     /// Adam for all world-model parameters (lr 6e-4, eps 1e-7, clip 150).
     pub optimizer: AdamConfig,
     /// Number format of the update's matmuls and convolutions (fp32).
@@ -129,6 +136,9 @@ pub struct WorldModelSettings {
     pub clip: f64,
     /// Scoring of the reconstruction term (`"normal_log_lik"`).
     pub reconstruction: ReconstructionLoss,
+    /// Std of the decoder's Normal (1; smaller weighs the observation more
+    /// against the KL, see [`WorldModelConfig::obs_std`]).
+    pub obs_std: f64,
 }
 
 impl Default for WorldModelSettings {
@@ -148,6 +158,7 @@ impl Default for WorldModelSettings {
             eps: 1e-7,
             clip: 150.0,
             reconstruction: ReconstructionLoss::default(),
+            obs_std: 1.0,
         }
     }
 }
@@ -181,6 +192,7 @@ impl WorldModelSettings {
             free_nats: self.free_nats,
             reward_noise: self.kappa,
             reconstruction: self.reconstruction,
+            obs_std: self.obs_std,
             optimizer: AdamConfig {
                 lr: self.lr,
                 eps: self.eps,
@@ -226,6 +238,11 @@ impl WorldModelConfig {
         anyhow::ensure!(
             self.reward_min_std > 0.0,
             "world model config: 'reward_min_std' must be > 0"
+        );
+        anyhow::ensure!(
+            self.obs_std > 0.0 && self.obs_std.is_finite(),
+            "world model config: 'obs_std' must be a positive number, got {}",
+            self.obs_std
         );
         anyhow::ensure!(
             self.reward_noise >= 0.0,

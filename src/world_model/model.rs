@@ -539,15 +539,16 @@ impl WorldModel {
         // Back to the batch's layout for the heads: [B, L, F] (a small copy).
         let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1).transpose(0, 1);
         let per_step = 1.0 / (steps * size) as f64;
-        // Decoder: Normal with sigma 1, summed over the observation, mean over steps (eq. 16):
-        // by default the exact log-likelihood, as the base code and Dreamer.
+        // Decoder: Normal with std `obs_std` (1), summed over the observation, mean over steps
+        // (eq. 16): by default the exact log-likelihood, as the base code and Dreamer.
         let decoded = profile::time("wm/decode", || self.decode_sequence_in_place(&features));
-        let squared = decoded.mse_loss(&x, Reduction::Sum) * per_step;
+        let variance = self.cfg.obs_std * self.cfg.obs_std;
+        let squared = decoded.mse_loss(&x, Reduction::Sum) * (per_step / variance);
         let recon = match self.cfg.reconstruction {
             ReconstructionLoss::SquaredError => -squared,
             ReconstructionLoss::NormalLogLik => {
                 let dims = x.numel() as f64 * per_step;
-                -(squared * 0.5) - HALF_LOG_2PI * dims
+                -(squared * 0.5) - (HALF_LOG_2PI + self.cfg.obs_std.ln()) * dims
             }
         };
         // Reward head: Normal log-likelihood of the targets plus N(0, kappa^2) noise.

@@ -12,6 +12,7 @@ assert_eq(wd.belief, 200);
 assert_eq(wd.stoch, 30);
 assert_eq(wd.lr, 6e-4);
 assert_eq(wd.reconstruction, "normal_log_lik");
+assert_eq(wd.obs_std, 1.0);
 let ad = agent_defaults();
 assert_eq(ad.horizon, 15);
 assert_eq(ad.n, 1);
@@ -23,9 +24,13 @@ assert_eq(dreamer_defaults().lambda, 0.95);
 let d = train::defaults();
 for k in ad.keys() { assert_eq(d.agent[k], ad[k]); }
 for k in wd.keys() {
-    if k != "kappa" { assert_eq(d.wm[k], wd[k]); }
+    if k != "kappa" && k != "obs_std" { assert_eq(d.wm[k], wd[k]); }
 }
 assert_eq(d.wm.kappa, ());   // Table 2 by task, resolved in config()
+assert_eq(d.wm.obs_std, ()); // by observation, resolved in config()
+assert_eq(train::config(#{ pixels: true }).wm.obs_std, 1.0);
+assert_eq(train::config(#{ pixels: false }).wm.obs_std, 0.1);
+assert_eq(train::config(#{ pixels: false, wm: #{ obs_std: 1 } }).wm.obs_std, 1.0);
 assert(!("lambda" in train::config(#{}).agent), "DRIVE's agent settings have no lambda");
 
 let base = #{obs: "vector", obs_dim: 3, action_dim: 1, stoch: 4, belief: 8, hidden: 8, units: 8, layers: 1};
@@ -41,6 +46,7 @@ assert_err(|| world_model(base + #{stoch: "4"}), "world_model: option `stoch` mu
 assert_err(|| world_model(base + #{lr: true}), "world_model: option `lr` must be a number, got bool");
 assert_err(|| world_model(base + #{reconstruction: "l1"}), "world_model: option `reconstruction`: ");
 assert_err(|| world_model(base + #{layers: 0}), "`layers` must be at least 1");
+assert_err(|| world_model(base + #{obs_std: 0}), "'obs_std' must be a positive number, got 0");
 assert_err(|| world_model(base + #{kappa: 0.1, reward_noise: 0.1}), "not both");
 assert_eq(world_model(base + #{reward_noise: 0.2}).kappa, 0.2);
 assert_err(|| world_model(#{obs: "pixels", action_dim: 1, embed: 8}), "are for obs: \"vector\"");
