@@ -10,6 +10,9 @@
 //   image, and under 3 nats the clamp leaves the prior untrained, so
 //   imagination drifts (the open-loop reward error, `wm_openl_reward_mse` in
 //   metrics.jsonl, stays near the reward variance);
+// - the decoder's sigma 0.1 (`obs_std`, train::config's value for state
+//   vectors; pixels keep 1): over 5 values, sigma 1 lets the KL win and the
+//   model blurs the pole's angle (DESIGN.md, decision 6);
 // - pretrain 2000: world-model-only updates on the random prefill, so that
 //   behavior learning starts on a model that predicts rewards open loop;
 // - value_lr 1e-3, actor_lr 3e-4: with few updates, an 8e-5 Adam step moves
