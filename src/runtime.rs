@@ -452,9 +452,18 @@ impl Runtime {
         scope: &Scope,
     ) -> Result<AST, ScriptError> {
         self.sources.insert(name, text);
+        // Compile against the names as plain variables: strict variables
+        // needs them declared, but rhai's optimiser substitutes a scope's
+        // constants into the script, also where a loop variable or parameter
+        // of the same name hides it (`--set k=5` made every `for k in ..` see
+        // 5). Run in `scope`, they stay constants.
+        let mut names = Scope::new();
+        for (key, _, value) in scope.iter_raw() {
+            names.push_dynamic(key.to_string(), value.clone());
+        }
         let mut ast = self
             .engine
-            .compile_with_scope(scope, text)
+            .compile_with_scope(&names, text)
             .map_err(|e| self.parse_error(name, &e))?;
         ast.set_source(name);
         Ok(ast)
