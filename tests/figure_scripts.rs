@@ -198,3 +198,54 @@ fn fig5_compares_drive_with_the_dreamer_control_and_the_horizon() {
             > 1000
     );
 }
+
+/// `scripts/imagination_check.rhai` on a tiny trained run: one row and one
+/// point per imagined step, the errors and rewards as numbers, a PNG; and
+/// clear errors for bad arguments and for an episode too short for t + k.
+#[test]
+fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
+    let dir = scratch("imagination-check");
+    let trained = dir.join("trained");
+    let _ = run_with(
+        &repo().join("scripts/quick.rhai"),
+        &tiny_with(&[]),
+        &trained,
+    )
+    .unwrap();
+    let script = repo().join("scripts/imagination_check.rhai");
+    let checkpoint = format!("checkpoint={}", trained.display());
+    let out = dir.join("check");
+    let (result, printed) =
+        train::run_script(&script, &[&checkpoint, "t=2", "k=5", "draws=4"], &out).unwrap();
+    assert!(printed.contains("imagination_check: "), "{printed}");
+    let result = result.cast::<rhai::Map>();
+    for key in ["squared_error", "imagined_reward", "real_reward"] {
+        let values = result[key].clone().into_array().unwrap();
+        assert_eq!(values.len(), 5, "{key}");
+        for v in values {
+            let v = v.as_float().unwrap();
+            assert!(v.is_finite(), "{key}: {v}");
+            if key == "squared_error" {
+                assert!(v >= 0.0);
+            }
+        }
+    }
+    let table = std::fs::read_to_string(out.join("imagination_check.md")).unwrap();
+    let rows = table
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| steps"))
+        .count();
+    assert_eq!(rows, 5, "{table}");
+    assert!(
+        std::fs::metadata(out.join("imagination_check.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+    // The tiny episodes have 50 agent steps.
+    let err = train::run_script(&script, &[&checkpoint, "t=45", "k=10"], &out).unwrap_err();
+    assert!(err.contains("fewer than t + k + 1 = 56"), "{err}");
+    let err = train::run_script(&script, &[&checkpoint, "k=0"], &out).unwrap_err();
+    assert!(err.contains("needs t >= 0, k >= 1"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
