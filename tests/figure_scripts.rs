@@ -249,3 +249,46 @@ fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
     assert!(err.contains("needs t >= 0, k >= 1"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `scripts/frozen_model_check.rhai` on a tiny trained run: the return
+/// before and after each block of behavior updates, in the result and the
+/// table, and a clear error for a bad argument.
+#[test]
+fn frozen_model_check_updates_behavior_only_and_tabulates_the_returns() {
+    let dir = scratch("frozen-model-check");
+    let trained = dir.join("trained");
+    let _ = run_with(
+        &repo().join("scripts/quick.rhai"),
+        &tiny_with(&[]),
+        &trained,
+    )
+    .unwrap();
+    let script = repo().join("scripts/frozen_model_check.rhai");
+    let checkpoint = format!("checkpoint={}", trained.display());
+    let out = dir.join("check");
+    let (result, printed) = train::run_script(
+        &script,
+        &[&checkpoint, "updates=5", "every=2", "episodes=1"],
+        &out,
+    )
+    .unwrap();
+    assert!(
+        printed.contains("5 behavior updates: eval return"),
+        "{printed}"
+    );
+    let result = result.cast::<rhai::Map>();
+    // Before, after 2, 4 and 5 updates.
+    let returns = result["returns"].clone().into_array().unwrap();
+    assert_eq!(returns.len(), 4);
+    assert!(returns.iter().all(|r| r.as_float().unwrap().is_finite()));
+    let table = std::fs::read_to_string(out.join("frozen_model_check.md")).unwrap();
+    for row in ["| 0 | ", "| 2 | ", "| 4 | ", "| 5 | "] {
+        assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    let err = train::run_script(&script, &[&checkpoint, "every=0"], &out).unwrap_err();
+    assert!(
+        err.contains("needs updates, every and episodes >= 1"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -302,9 +302,9 @@ fn obs_std_scales_the_reconstruction_log_likelihood() {
         obs_std: f64::NAN,
         ..proprio_config()
     };
-    let err = WorldModel::new_seeded(bad, Device::Cpu, 61)
-        .err()
-        .expect("NaN obs_std is refused");
+    let Err(err) = WorldModel::new_seeded(bad, Device::Cpu, 61) else {
+        panic!("NaN obs_std is refused");
+    };
     assert!(format!("{err:#}").contains("obs_std"), "{err:#}");
 }
 
