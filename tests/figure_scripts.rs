@@ -199,12 +199,9 @@ fn fig5_compares_drive_with_the_dreamer_control_and_the_horizon() {
     );
 }
 
-/// `scripts/imagination_check.rhai` on a tiny trained run: one row and one
-/// point per imagined step, the errors and rewards as numbers, a PNG; and
-/// clear errors for bad arguments and for an episode too short for t + k.
-#[test]
-fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
-    let dir = scratch("imagination-check");
+/// A tiny state-vector run of `scripts/quick.rhai` in `dir/trained`, for the
+/// diagnostic scripts to load.
+fn train_tiny_agent(dir: &std::path::Path) -> std::path::PathBuf {
     let trained = dir.join("trained");
     let _ = run_with(
         &repo().join("scripts/quick.rhai"),
@@ -212,6 +209,16 @@ fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
         &trained,
     )
     .unwrap();
+    trained
+}
+
+/// `scripts/imagination_check.rhai` on a tiny trained run: one row and one
+/// point per imagined step, the errors and rewards as numbers, a PNG; and
+/// clear errors for bad arguments and for an episode too short for t + k.
+#[test]
+fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
+    let dir = scratch("imagination-check");
+    let trained = train_tiny_agent(&dir);
     let script = repo().join("scripts/imagination_check.rhai");
     let checkpoint = format!("checkpoint={}", trained.display());
     let out = dir.join("check");
@@ -256,13 +263,7 @@ fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
 #[test]
 fn frozen_model_check_updates_behavior_only_and_tabulates_the_returns() {
     let dir = scratch("frozen-model-check");
-    let trained = dir.join("trained");
-    let _ = run_with(
-        &repo().join("scripts/quick.rhai"),
-        &tiny_with(&[]),
-        &trained,
-    )
-    .unwrap();
+    let trained = train_tiny_agent(&dir);
     let script = repo().join("scripts/frozen_model_check.rhai");
     let checkpoint = format!("checkpoint={}", trained.display());
     let out = dir.join("check");
