@@ -21,10 +21,10 @@
 //   64x64x3 image, sigma 1 weighs enough; over a state vector of 5-24
 //   values it does not, and the posterior then carries little more than the
 //   free nats. Measured on cartpole-balance, seed 0, 50k env steps: at
-//   sigma 1 the model blurs the pole (decoded state error 0.14 per step,
-//   KL at the 0.5 free nats), imagines it falling within 40 steps where it
-//   really stays up, and both methods plateau at 550-660; at sigma 0.1 and
-//   0.3 DRIVE reaches 937 and 931 (KL 2.8 and 1.3 nats);
+//   sigma 1 the model blurs the pole (decoded state error 0.30 per step,
+//   KL at the 0.5 free nats), imagines it falling within 40-50 steps where
+//   it really stays up, and both methods plateau at 550-660; at sigma 0.1
+//   and 0.3 DRIVE reaches 937 and 931 (KL 1.6 and 0.8 nats);
 // - 1000 world-model-only updates after the prefill (`pretrain`), shared by
 //   both methods, so behavior learning starts on a model that predicts rewards;
 // - actor lr 3e-4 and value lr 1e-3 for both methods, not 8e-5: Adam's step

@@ -157,19 +157,15 @@ fn config(overrides) {
             cfg[k] = setting("utility", "exp");
         }
     }
-    let kappa = cfg.wm.kappa;
-    cfg.wm.kappa = switch type_of(kappa) {
-        "()" => task_kappa(cfg.task),    // Table 2 by task
-        "i64" => kappa.to_float(),       // `--set wm.kappa=0`
-        _ => kappa,
-    };
-    let obs_std = cfg.wm.obs_std;
-    cfg.wm.obs_std = switch type_of(obs_std) {
-        "()" => if cfg.pixels { 1.0 } else { 0.1 },
-        "i64" => obs_std.to_float(),
-        _ => obs_std,
-    };
+    // () left open: Table 2's kappa for the task, and the decoder's sigma by observation.
+    cfg.wm.kappa = if type_of(cfg.wm.kappa) == "()" { task_kappa(cfg.task) } else { as_number(cfg.wm.kappa) };
+    cfg.wm.obs_std = if type_of(cfg.wm.obs_std) == "()" { if cfg.pixels { 1.0 } else { 0.1 } } else { as_number(cfg.wm.obs_std) };
     cfg
+}
+
+/// An int given for a number (`--set wm.kappa=0`) as a float; anything else as it is.
+private fn as_number(v) {
+    if type_of(v) == "i64" { v.to_float() } else { v }
 }
 
 /// The settings as plain values, for config.json and checkpoint checks.
