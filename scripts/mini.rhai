@@ -7,7 +7,7 @@
 //
 // Behavior learning keeps the paper's algorithm (Table 2, App. B): H = 15,
 // N = 1, gamma 0.99, clip 100, Adam eps 1e-7, branching and the regularizer
-// on, sampled imagined rewards, kappa by task (0.3 on the sparse reacher).
+// on, sampled imagined rewards, kappa by task (Table 2, `task_kappa`: 0.3 on the sparse reacher, finger and ball_in_cup).
 // The Dreamer control keeps Dreamer's (lambda 0.95, exploration noise 0.3).
 // What differs from the paper, and why:
 // - the state vector instead of 64x64 pixels, and small networks (RSSM
@@ -53,7 +53,7 @@ let cfg = train::config(#{
     video: false,
     threads: 1,
     wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 0.5,
-           reconstruction: "normal_log_lik", obs_std: 0.1, kappa: if task == "reacher-easy" { 0.3 } else { 0.0 } },
+           reconstruction: "normal_log_lik", obs_std: 0.1, kappa: () },
     agent: if behavior == "dreamer" {
         #{ units: 64, layers: 2, actor_lr: 3e-4, value_lr: 1e-3 }
     } else {

@@ -69,6 +69,7 @@ fn defaults() {
         pixels: true,             // 64x64 camera images, else the state vector
         size: 64,
         camera: -1,               // the task's default camera
+        render: "exact",          // dm_control's pixels; "fast": no shadows or multisampling, ~10x faster on a CPU renderer (`drive bench render`)
         action_repeat: 2,
         seed: seed(),             // `--seed`
         steps: 1000000,           // env steps to train for
@@ -85,6 +86,7 @@ fn defaults() {
         eval_episodes: 10,        // ... of this many episodes with the policy mean
         video: true,              // an eval GIF of pixels beside the reconstruction
         video_frames: 100,
+        openl_windows: 4,         // replay windows of the open-loop video and image error at each eval (pixels)
         dist_states: 16,          // states of an eval episode whose return distribution is plotted
         checkpoint_every: 10000,  // env steps between checkpoints
         utility: "exp",           // the paper's u = exp
@@ -97,10 +99,11 @@ fn defaults() {
         // and `config()` adds its own (`lambda`, ...) so that `--set` reaches them.
         // kappa () takes Table 2's reward noise for the task (`task_kappa(task)`: 0.3 sparse,
         // 0.1 walker-stand, 0 dense); a number given by the script or --set wins.
-        // obs_std () is the decoder's sigma by observation: 1 on pixels (the base code's,
-        // Dreamer's), 0.1 on state vectors, where sigma 1 lets the KL outweigh the few
-        // values of the state (see `world_model`'s doc and README "The mini suite").
-        wm: world_model_defaults() + #{ kappa: (), obs_std: () },
+        // obs_std () is the decoder's sigma by observation (`default_obs_std(pixels)`, the
+        // world model's own rule): 1 on pixels (the base code's, Dreamer's), 0.1 on state
+        // vectors, where sigma 1 lets the KL outweigh the few values of the state (DESIGN.md,
+        // decision 6). config() writes the resolved number, so config.json shows it.
+        wm: world_model_defaults() + #{ kappa: () },
         agent: agent_defaults(),
         quiet: false,             // no per-episode lines
         threads: 0,               // libtorch CPU threads (0: libtorch's default)
@@ -159,7 +162,7 @@ fn config(overrides) {
     }
     // () left open: Table 2's kappa for the task, and the decoder's sigma by observation.
     cfg.wm.kappa = if type_of(cfg.wm.kappa) == "()" { task_kappa(cfg.task) } else { as_number(cfg.wm.kappa) };
-    cfg.wm.obs_std = if type_of(cfg.wm.obs_std) == "()" { if cfg.pixels { 1.0 } else { 0.1 } } else { as_number(cfg.wm.obs_std) };
+    cfg.wm.obs_std = if type_of(cfg.wm.obs_std) == "()" { default_obs_std(cfg.pixels) } else { as_number(cfg.wm.obs_std) };
     cfg
 }
 
@@ -261,6 +264,7 @@ fn make_env(cfg) {
         size: cfg.size,
         action_repeat: cfg.action_repeat,
         camera: cfg.camera,
+        render: cfg.render,
         seed: cfg.seed,
     })
 }
@@ -339,6 +343,8 @@ fn save_checkpoint() {
     let mark = [this.c.env_steps, this.c.updates, this.c.episodes, this.c.evals];
     if this.saved == mark { return (); }
     this.saved = mark;
+    this.activity = "checkpoint";
+    this.show();
     this.c.rng_state = this.rng.state;
     this.c.wall_s = this.wall_before + this.started.elapsed;
     let w = this.run.begin_checkpoint(#{
@@ -354,6 +360,7 @@ fn save_checkpoint() {
     w.put_json("state.json", this.c);
     w.put_json("config.json", resolved(this.cfg));
     let ck = w.commit();
+    this.activity = ();
     if !this.cfg.quiet {
         info(`checkpoint ${ck.path} at ${this.c.env_steps} env steps`);
     }
@@ -414,11 +421,18 @@ fn collect_episode() {
         prev = a;
         total += ts.reward;
         this.c.env_steps += cfg.action_repeat;
-        this.bar.set_position(this.c.env_steps - this.start_steps);
+        if this.c.env_steps % 100 < cfg.action_repeat { this.show(); }
     }
     this.c.episodes += 1;
     this.c.last_return = total;
     let secs = t0.elapsed;
+    if this.c.env_steps - steps < cfg.prefill {
+        this.pace.prefill_secs += secs;
+        this.pace.prefill_steps += steps;
+    } else {
+        this.pace.policy_secs += secs;
+        this.pace.policy_steps += steps;
+    }
     this.run.log(#{
         kind: "episode",
         env_steps: this.c.env_steps,
@@ -538,6 +552,7 @@ fn train_phase() {
     if this.updating != () { this.updating = (); this.show(); }
     if this.c.pending_updates > 0 { return; }
     this.log_phase("train", batch);
+    this.announce_projection();
     if cfg.after_phase != () && starts != () {
         let f = cfg.after_phase;
         let rec = f.call(this.wm, this.ag, starts);
@@ -619,6 +634,8 @@ fn eval_episodes(m, e, first, n, video, dist_png) {
 fn evaluate() {
     let cfg = this.cfg;
     let t0 = timestamp();
+    this.activity = "eval";
+    this.show();
     let tag = `${this.c.env_steps}`;
     let video = if cfg.video { this.run.video_path(`eval_${tag}.gif`) } else { "" };
     let m = #{ cfg: cfg, wm: this.wm, ag: this.ag };
@@ -638,18 +655,61 @@ fn evaluate() {
         rec.return_mean = r.dist.mean.mean().item();
         rec.return_std = r.dist.std.mean().item();
     }
+    if cfg.pixels {
+        let ol = this.open_loop_check(if cfg.video { this.run.video_path(`openl_${tag}.gif`) } else { "" });
+        if ol != () {
+            rec.openl_obs_mse = ol.obs_mse;
+            rec.openl_obs_mse_by_step = ol.obs_mse_by_step;
+            rec.openl_reward_mse = ol.reward_mse;
+        }
+    }
     this.c.last_eval = r.mean;
     this.run.log(rec);
+    this.pace.eval_secs = t0.elapsed;
+    this.activity = ();
+    this.plots();
     if !cfg.quiet {
         info(`eval at ${this.c.env_steps} env steps: return ${r.mean} +- ${r.std} over ${cfg.eval_episodes} episode(s)`);
     }
 }
 
-/// Seconds as `59s`, `12m05s`, `3h20m`.
+/// Dreamer's open-loop check (`openl`) of a pixel model, at each eval:
+/// `openl_windows` replay windows of `length` steps, drawn with a stream of
+/// their own (training's batches stay the same), the posterior over the
+/// first 5 frames, then the prior under the recorded actions for the rest.
+/// Writes real | predicted | |error| (the windows one above the other) to the
+/// GIF `video` ("" skips it); returns `wm.open_loop`'s map (`obs_mse_by_step`:
+/// the summed squared image error per imagined step), or () when the replay
+/// holds no window that long yet.
+fn open_loop_check(video) {
+    let cfg = this.cfg;
+    let context = 5;
+    if cfg.length <= context { return (); }
+    let n = cfg.openl_windows;
+    let batch = ();
+    try {
+        batch = this.rb.sample(n, cfg.length, cfg.seed * 1000003 + 700001 + this.c.evals);
+    } catch (e) {
+        return ();
+    }
+    let ol = this.wm.open_loop(batch, context);
+    if video != "" {
+        // [n, K, 3, H, W] -> [K, 3, n*H, W]; the error |pred - real| is shifted by -0.5
+        // so that 0 shows black in the model's x/255 - 0.5 space.
+        let k = cfg.length - context;
+        let rows = |t| t.permute([1, 2, 0, 3, 4]).reshape([k, 3, n * cfg.size, cfg.size]);
+        let error = (ol.obs_pred - ol.obs).abs().clamp(0.0, 1.0) - 0.5;
+        write_video_panels(video, [rows.call(ol.obs), rows.call(ol.obs_pred.clamp(-0.5, 0.5)), rows.call(error)], 10);
+    }
+    ol
+}
+
+/// Seconds as `59s`, `12m05s`, `3h20m`, `30d04h` (from two days on).
 private fn short_time(secs) {
     let s = secs.to_int();
     if s < 60 { return `${s}s`; }
     if s < 3600 { let r = s % 60; return `${s / 60}m${if r < 10 { "0" } else { "" }}${r}s`; }
+    if s >= 172800 { let h = (s % 86400) / 3600; return `${s / 86400}d${if h < 10 { "0" } else { "" }}${h}h`; }
     let m = (s % 3600) / 60;
     `${s / 3600}h${if m < 10 { "0" } else { "" }}${m}m`
 }
@@ -661,7 +721,7 @@ private fn short_time(secs) {
 private fn show_updates(kind, left, t0) {
     let done = this.c.phase.done;
     this.spi = (this.c.phase.secs + t0.elapsed) / done;
-    this.updating = `${kind} update ${done}/${done + left}`;
+    this.updating = `${if kind == "train" { "update" } else { kind }} ${done}/${done + left}`;
     this.show();
 }
 
@@ -675,28 +735,93 @@ private fn updates_left() {
     left
 }
 
-/// The progress line: env steps, last return, eval return, SPI (seconds per
-/// update), the update phase under way and an ETA from the pace since
-/// training started (random prefill is much faster than the rest, so the
-/// bar's own estimate runs early), or from the SPI until that pace is known.
+/// Evaluations still to come before `steps` (the one at `steps` included).
+private fn evals_left() {
+    let cfg = this.cfg;
+    if cfg.eval_every == 0 || this.c.next_eval > cfg.steps { return 0; }
+    (cfg.steps - this.c.next_eval) / cfg.eval_every + 1
+}
+
+/// Seconds per env step of collection, measured in this process: with the
+/// policy once it collects (`policy`), else during the random prefill
+/// (`prefill`); () before the first episode.
+private fn collect_rate(policy) {
+    let p = this.pace;
+    if policy && p.policy_steps > 0 { return p.policy_secs / p.policy_steps; }
+    if p.prefill_steps > 0 { return p.prefill_secs / p.prefill_steps; }
+    if p.policy_steps > 0 { return p.policy_secs / p.policy_steps; }
+    ()
+}
+
+/// The wall time still to come, from the schedule: the env steps left at
+/// the collection rate, the updates left at the SPI, and the evaluations
+/// left at the last one's time (or at the collection rate before the
+/// first): `#{total, collect, updates, evals}` in seconds, or () while the
+/// SPI is not known yet.
+fn eta_parts() {
+    let cfg = this.cfg;
+    if this.spi == () { return (); }
+    let rate = this.collect_rate(true);
+    if rate == () { return (); }
+    let env_left = if cfg.steps > this.c.env_steps { cfg.steps - this.c.env_steps } else { 0 };
+    let prefill_left = if cfg.prefill > this.c.env_steps { cfg.prefill - this.c.env_steps } else { 0 };
+    let prefill_rate = this.collect_rate(false);
+    let collect = (env_left - prefill_left) * rate + prefill_left * prefill_rate;
+    let updates = this.updates_left() * this.spi;
+    let per_eval = if this.pace.eval_secs != () { this.pace.eval_secs } else {
+        cfg.eval_episodes * cfg.episode_steps * rate
+    };
+    let evaluation = this.evals_left() * per_eval;
+    #{ total: collect + updates + evaluation, collect: collect, updates: updates, evals: evaluation }
+}
+
+/// The progress line, one of each: the phase under way (prefill, collect,
+/// update k/N, pretrain k/N, eval, checkpoint), the env steps, the last
+/// episode's and eval's returns, the SPI (seconds per update) and one ETA
+/// from the schedule (`eta_parts`). The bar shows no count or rate of its
+/// own: collection and update phases alternate, so a rate of env steps
+/// would mislead.
 fn show() {
-    let ev = if this.c.last_eval == () { "-" } else { `${this.c.last_eval.round()}` };
+    let cfg = this.cfg;
+    let c = this.c;
+    let ev = if c.last_eval == () { "-" } else { `${c.last_eval.round()}` };
     let spi = if this.spi == () { "-" } else { `${(this.spi * 1000.0).round() / 1000.0}s` };
-    let eta = if this.spi == () { "after the first updates" } else { short_time(this.updates_left() * this.spi) };
-    if this.c.updates > 0 {
-        if this.pace == () {
-            this.pace = #{ t0: timestamp(), steps0: this.c.env_steps };
-        } else {
-            let done = this.c.env_steps - this.pace.steps0;
-            let secs = this.pace.t0.elapsed;
-            if done > 0 && secs > 0.0 {
-                let left = if this.cfg.steps > this.c.env_steps { this.cfg.steps - this.c.env_steps } else { 0 };
-                eta = short_time(left * secs / done);
-            }
-        }
+    let eta = this.eta_parts();
+    let eta = if eta == () { "after the first updates" } else { short_time(eta.total) };
+    let phase = if this.updating != () { this.updating }
+        else if this.activity != () { this.activity }
+        else if c.env_steps < cfg.prefill { "prefill" }
+        else { "collect" };
+    this.bar.set_position(c.env_steps);
+    this.bar.set_message(`${phase} | ${c.env_steps}/${cfg.steps} env steps | return ${c.last_return.round()} | eval ${ev} | SPI ${spi} | ETA ${eta}`);
+}
+
+/// Once, after the first training phase: the projected wall time of the
+/// whole run, and on a CPU-only machine where that is over a day, the
+/// CPU-sized scripts and `--device cuda`. It never stops the run.
+private fn announce_projection() {
+    if this.projected { return; }
+    let eta = this.eta_parts();
+    if eta == () { return; }
+    this.projected = true;
+    let spent = this.wall_before + this.started.elapsed;
+    let total = spent + eta.total;
+    info(`projected wall time ${short_time(total)} (${short_time(eta.total)} to go: collection ${short_time(eta.collect)}, ${this.updates_left()} updates x SPI ${(this.spi * 1000.0).round() / 1000.0}s = ${short_time(eta.updates)}, evaluation ${short_time(eta.evals)})`);
+    if total > 86400.0 && !device().starts_with("cuda") {
+        warn(`this run takes over a day on this CPU. CPU-sized scripts: scripts/quick.rhai (state vector, minutes), scripts/mini.rhai (the mini suite), scripts/pixels.rhai (pixels at CPU sizes); with a GPU, add --device cuda`);
     }
-    let phase = if this.updating == () { "" } else { ` | ${this.updating}` };
-    this.bar.set_message(`${this.c.env_steps} env steps | return ${this.c.last_return.round()} | eval ${ev} | SPI ${spi} | ${this.c.updates} updates${phase} | ETA ${eta}`);
+}
+
+/// Where a user looks while the run trains, printed at its start.
+private fn announce_files() {
+    if this.cfg.quiet { return; }
+    let dir = this.run.path;
+    let cmd = command_line();
+    let again = if cmd.contains("--run-dir") { cmd } else { `${cmd} --run-dir ${dir}` };
+    info(`run folder ${dir}`);
+    info(`  updating while it trains: ${this.run.metrics_path} (one JSON record per episode, update phase and eval), ${this.run.plot_path("learning_curve.png")} (after each eval)${if this.cfg.pixels && this.cfg.video { ", videos/" } else { "" }}`);
+    info(`  stop with Ctrl-C (it saves a checkpoint); resume with: ${again}`);
+    info(`  inspect it: drive repl, then  let m = train::load_agent("${dir}"); print(return_histogram(train::return_dist_at(m, 20), 20));`);
 }
 
 /// The learning curve, the objective terms and the last state of the run, as PNGs.
@@ -730,7 +855,10 @@ fn run(cfg) {
     check_schedule(cfg);
     handle_interrupts(true);
     if cfg.threads > 0 { set_torch_threads(cfg.threads); }
-    let s = #{ cfg: cfg, spi: (), pace: (), updating: (), wall_before: 0.0, started: timestamp(), saved: () };
+    let s = #{ cfg: cfg, spi: (), updating: (), activity: (), projected: false,
+               wall_before: 0.0, started: timestamp(), saved: (),
+               // Collection and eval times measured in this process, for the ETA.
+               pace: #{ prefill_secs: 0.0, prefill_steps: 0, policy_secs: 0.0, policy_steps: 0, eval_secs: () } };
     s.run = open_run(run_dir(), resolved(cfg));
     s.env = make_env(cfg);
     s.eval_env = make_env(cfg);
@@ -746,8 +874,8 @@ fn run(cfg) {
     s.c = fresh_counters(cfg);
     let run = s.run;
     let ck = run.resume(|ck| s.restore(ck));
-    s.start_steps = s.c.env_steps;
-    s.bar = progress(if cfg.steps > s.start_steps { cfg.steps - s.start_steps } else { 0 }, cfg.task);
+    s.announce_files();
+    s.bar = progress(cfg.steps, cfg.task, #{ counts: false });
     s.show();
     let stopped = false;
     while true {

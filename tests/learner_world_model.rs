@@ -620,3 +620,36 @@ fn bf16_and_fp32_losses_of_one_update_agree() {
     );
     close("j_u", b32.j_u, b16.j_u, b32.j_u.abs().max(1.0));
 }
+
+/// CRC-32 over every variable of `wm`, sorted by name: its name, shape and
+/// the bits of its values.
+fn init_fingerprint(wm: &WorldModel) -> (usize, u32) {
+    let mut vars: Vec<(String, Tensor)> = wm.var_store().variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut crc = crc32fast::Hasher::new();
+    for (name, t) in &vars {
+        crc.update(name.as_bytes());
+        for d in t.size() {
+            crc.update(&d.to_le_bytes());
+        }
+        let v: Vec<f32> = Vec::try_from(t.detach().flatten(0, -1).to_kind(Kind::Float)).unwrap();
+        for x in v {
+            crc.update(&x.to_bits().to_le_bytes());
+        }
+    }
+    (vars.len(), crc.finalize())
+}
+
+/// The paper-size pixel model (64x64, 6 actions) at seed 7, as the code
+/// before `cnn_depth` built it: its variables' count and CRC-32
+/// (`init_fingerprint`), read off commit 4f4805d.
+const PAPER_PIXEL_MODEL_AT_SEED_7: (usize, u32) = (40, 2_592_005_328);
+
+#[test]
+fn cnn_depth_32_builds_the_paper_model_bit_for_bit() {
+    let _g = RNG.lock().unwrap();
+    let wm = WorldModel::new_seeded(WorldModelConfig::default(), Device::Cpu, 7).unwrap();
+    let got = init_fingerprint(&wm);
+    println!("paper pixel model at seed 7: {got:?}");
+    assert_eq!(got, PAPER_PIXEL_MODEL_AT_SEED_7);
+}

@@ -5,6 +5,19 @@
 //! regresses on the stop-gradient λ-returns (eq. 8). Everything outside the
 //! behavior (world model, replay, schedule, evaluation) is shared with DRIVE,
 //! so a comparison of the two isolates behavior learning.
+//!
+//! Where the control differs from Dreamer v1, each a setting that `--set`
+//! turns back to v1's value (DESIGN.md, "The Dreamer control"):
+//! - reward noise: the shared world model adds Table 2's kappa to the
+//!   reward targets of sparse tasks (0.3) for both behaviors; v1 adds none
+//!   (`--set wm.kappa=0`);
+//! - gradient clip of the shared world model: 150 (Table 2); v1's is 100
+//!   (`--set wm.clip=100`);
+//! - evaluation action: `tanh(mean)`; v1 takes the most likely of 100 draws
+//!   (`--set agent.eval_action=sample_mode`);
+//! - sizes: the DRIVE agent's `layers` x `units` (3 x 300); v1's actor has
+//!   4 x 400 and its value 3 x 400 ELU layers (`--set agent.layers=4
+//!   --set agent.units=400` gives both 4 x 400).
 
 use super::actor_critic::{check_features, check_positive_finite, ActorCritic, Optimisers};
 use super::config::{cpu, AgentConfig};
@@ -58,6 +71,11 @@ pub struct DreamerConfig {
     pub min_std: f64,
     /// Bound of the actor's pre-tanh mean, `mean_scale * tanh(mu / mean_scale)` (5).
     pub mean_scale: f64,
+    /// The action of `act` in mode "mean" (evaluation): `"tanh_mean"`, the
+    /// squashed Normal's median `tanh(mean)` (drive's default, the same
+    /// deterministic rule as DRIVE's policy mean), or `"sample_mode"`,
+    /// Dreamer v1's `mode()` of its tanh-Normal: the most likely of 100 draws.
+    pub eval_action: EvalAction,
     /// Where the networks live.
     #[serde(skip, default = "cpu")]
     pub device: Device,
@@ -66,6 +84,21 @@ pub struct DreamerConfig {
     #[serde(skip)]
     pub precision: Precision,
 }
+
+/// How the Dreamer control picks its evaluation action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalAction {
+    /// `tanh(mean)`: deterministic, the median of the tanh-Normal.
+    #[default]
+    TanhMean,
+    /// Dreamer v1's `SampleDist.mode()`: of 100 draws, the one of highest
+    /// log density.
+    SampleMode,
+}
+
+/// Draws Dreamer v1's `mode()` takes the best of.
+pub const MODE_SAMPLES: i64 = 100;
 
 impl Default for DreamerConfig {
     fn default() -> Self {
@@ -86,6 +119,7 @@ impl Default for DreamerConfig {
             init_std: 5.0,
             min_std: 1e-4,
             mean_scale: 5.0,
+            eval_action: EvalAction::default(),
             device: Device::Cpu,
             precision: Precision::Fp32,
         }
@@ -284,11 +318,18 @@ impl DreamerAgent {
         if mode == ActMode::Sample {
             self.params.counters.seed_next("act");
         }
+        if mode == ActMode::Mean && self.cfg.eval_action == EvalAction::SampleMode {
+            // Draws seeded from the act counter without advancing it, so
+            // evaluation leaves collection's random stream as it was.
+            let seed = self.params.counters.seed;
+            crate::nn::seeding::seed_step(seed, "eval_mode", self.params.counters.get("act"));
+        }
         Ok(tch::no_grad(|| {
             let dist = self.actor_dist(&features);
-            match mode {
-                ActMode::Sample => dist.rsample().1,
-                ActMode::Mean => dist.mean_action(),
+            match (mode, self.cfg.eval_action) {
+                (ActMode::Sample, _) => dist.rsample().1,
+                (ActMode::Mean, EvalAction::TanhMean) => dist.mean_action(),
+                (ActMode::Mean, EvalAction::SampleMode) => dist.sample_mode(MODE_SAMPLES),
             }
         }))
     }

@@ -9,7 +9,7 @@ pub mod dreamer;
 
 pub use behavior_agent::BehaviorAgent;
 pub use config::{AgentConfig, ValueLoss};
-pub use dreamer::{DreamerAgent, DreamerConfig, DreamerStats};
+pub use dreamer::{DreamerAgent, DreamerConfig, DreamerStats, EvalAction};
 
 use crate::behavior::distributions::{Beta, Normal};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};

@@ -64,6 +64,20 @@ impl TanhNormal {
         self.mean.tanh()
     }
 
+    /// Dreamer v1's `SampleDist.mode()`: of `n` draws per row, the action
+    /// of highest log density (`[.., A]` like the mean; the density is of
+    /// the whole action, summed over its dimensions).
+    pub fn sample_mode(&self, n: i64) -> Tensor {
+        let expand = |t: &Tensor| t.unsqueeze(0).expand([&[n], &t.size()[..]].concat(), false);
+        let draws = TanhNormal::new(expand(&self.mean), expand(&self.std));
+        let (pre, action) = draws.rsample();
+        let log_prob = draws
+            .log_prob_pre(&pre)
+            .sum_dim_intlist(-1, true, Kind::Float); // [n, .., 1]
+        let best = log_prob.argmax(0, true).expand_as(&action.narrow(0, 0, 1)); // [1, .., A]
+        action.gather(0, &best, false).squeeze_dim(0)
+    }
+
     /// Log density of the action `tanh(u)`, given the pre-squash value `u`,
     /// elementwise: `log N(u; mean, std) - log(1 - tanh(u)^2)`, with the
     /// Jacobian in the stable form `2 (ln 2 - u - softplus(-2 u))`.
@@ -157,6 +171,37 @@ mod tests {
 
     fn max_abs(t: &Tensor) -> f64 {
         t.abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn sample_mode_is_the_most_likely_of_its_draws() {
+        tch::manual_seed(3);
+        // A narrow Normal: the mode of the tanh-Normal is near tanh(mean).
+        let mean = Tensor::from_slice(&[0.3f32, -0.8, 1.2, 0.0, 0.5, -0.2]).view([3, 2]);
+        let narrow = TanhNormal::new(mean.shallow_clone(), mean.ones_like() * 0.05);
+        let mode = narrow.sample_mode(100);
+        assert_eq!(mode.size(), vec![3, 2]);
+        assert!(max_abs(&(&mode - mean.tanh())) < 0.05, "{mode}");
+        // A wide Normal piles its mass at +-1 after the tanh: the most likely
+        // draw sits near a bound, far from tanh(mean), and no other of the
+        // 100 draws with the same seed has a higher density.
+        let wide = TanhNormal::new(mean.zeros_like(), mean.ones_like() * 5.0);
+        tch::manual_seed(4);
+        let mode = wide.sample_mode(100);
+        assert!(mode.abs().min().double_value(&[]) > 0.9, "{mode}");
+        tch::manual_seed(4);
+        let n = 100;
+        let expand = |t: &Tensor| t.unsqueeze(0).expand([n, 3, 2], false);
+        let draws = TanhNormal::new(expand(&wide.mean), expand(&wide.std));
+        let (pre, action) = draws.rsample();
+        let lp = draws
+            .log_prob_pre(&pre)
+            .sum_dim_intlist(-1, false, Kind::Float); // [n, 3]
+        let best = lp.argmax(0, false);
+        for row in 0..3 {
+            let k = best.int64_value(&[row]);
+            assert!(max_abs(&(action.get(k).get(row) - mode.get(row))) < 1e-6);
+        }
     }
 
     /// Random `[T, B]` rewards and next values in double precision.

@@ -142,6 +142,7 @@ pub fn rust_rate(task: &str, steps: usize, workload: Workload, size: usize) -> R
             action_repeat: 1,
             seed: 0,
             camera: None,
+            render: dmc::RenderQuality::Exact,
         },
     )?;
     let spec = env.action_spec();

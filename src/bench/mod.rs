@@ -5,6 +5,7 @@
 
 pub mod env;
 pub mod learner;
+pub mod render;
 
 use anyhow::bail;
 
@@ -12,6 +13,10 @@ use anyhow::bail;
 pub const BENCHES: &[(&str, &str)] = &[
     ("env", "environment stepping and rendering throughput"),
     ("learner", "world-model and behaviour update throughput"),
+    (
+        "render",
+        "64x64 frames: exact against fast render quality, speed and pixel difference",
+    ),
 ];
 
 /// Runs bench `what` with its command-line `args`.
@@ -19,6 +24,7 @@ pub fn run(what: &str, args: &[String]) -> anyhow::Result<()> {
     match what {
         "learner" => learner::run(args),
         "env" => env::run(args),
+        "render" => render::run(args),
         other => {
             let known: Vec<String> = BENCHES
                 .iter()

@@ -420,6 +420,18 @@ impl ReplayBuffer {
         self.gather(&windows)
     }
 
+    /// [`ReplayBuffer::sample`] drawn with a generator of its own, seeded by
+    /// `seed`, leaving the buffer's sampling RNG where it was: diagnostics
+    /// (the open-loop video at each eval) read the replay without changing
+    /// which batches training draws.
+    pub fn sample_seeded(&mut self, batch: usize, length: usize, seed: u64) -> Result<Batch> {
+        let saved = self.rng.state();
+        self.rng = SplitMix64::new(seed);
+        let out = self.sample(batch, length);
+        self.rng.set_state(saved);
+        out
+    }
+
     fn episode_by_id(&self, id: u64) -> Result<&Episode> {
         let first = self.episodes.front().map_or(0, |e| e.id);
         let idx = id.checked_sub(first).map(|i| i as usize);

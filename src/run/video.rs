@@ -63,6 +63,28 @@ pub fn write_comparison_gif(
         recon.height,
         recon.width
     );
+    write_panels_gif(path, &[env, recon], fps, scale)
+}
+
+/// Writes an animated GIF whose frame `t` shows `panels[k][t]` side by side,
+/// left to right, with a white gap between them, each enlarged `scale` times
+/// (nearest neighbour), playing at `fps` frames per second and looping.
+/// Every panel must hold the same number of frames of the same size.
+pub fn write_panels_gif(path: &Path, panels: &[Frames<'_>], fps: u32, scale: u32) -> Result<()> {
+    let first = panels.first().context("a video needs at least one panel")?;
+    for (k, p) in panels.iter().enumerate() {
+        p.check(&format!("panel {k}"))?;
+        ensure!(
+            (p.count, p.height, p.width) == (first.count, first.height, first.width),
+            "panel {k} is {}x{}x{}, panel 0 {}x{}x{}: they must match",
+            p.count,
+            p.height,
+            p.width,
+            first.count,
+            first.height,
+            first.width
+        );
+    }
     ensure!(
         (1..=100).contains(&fps),
         "video fps must be in 1..=100, got {fps}"
@@ -72,8 +94,9 @@ pub fn write_comparison_gif(
         "video scale must be in 1..=8, got {scale}"
     );
     let s = scale as usize;
-    let (h, w) = (env.height, env.width);
-    let out_w = (2 * w + GAP) * s;
+    let (h, w) = (first.height, first.width);
+    let n = panels.len();
+    let out_w = (n * w + (n - 1) * GAP) * s;
     let out_h = h * s;
     let file = File::create(path).with_context(|| format!("creating video {}", path.display()))?;
     let mut encoder = GifEncoder::new_with_speed(BufWriter::new(file), 10);
@@ -81,13 +104,12 @@ pub fn write_comparison_gif(
         .set_repeat(Repeat::Infinite)
         .with_context(|| format!("writing {}", path.display()))?;
     let delay = Delay::from_numer_denom_ms(1000, fps);
-    for t in 0..env.count {
+    for t in 0..first.count {
         let image = RgbaImage::from_fn(out_w as u32, out_h as u32, |x, y| {
             let (x, y) = (x as usize / s, y as usize / s);
-            let rgb = if x < w {
-                env.pixel(t, y, x)
-            } else if x >= w + GAP {
-                recon.pixel(t, y, x - w - GAP)
+            let (k, within) = (x / (w + GAP), x % (w + GAP));
+            let rgb = if within < w {
+                panels[k].pixel(t, y, within)
             } else {
                 [255, 255, 255]
             };
@@ -157,6 +179,54 @@ mod tests {
             width: w,
         };
         assert!(write_comparison_gif(&path, short, recon_f, 10, 2).is_err());
+        let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn three_panels_sit_left_to_right_with_gaps() {
+        use image::AnimationDecoder;
+        let (t, h, w) = (2, 3, 4);
+        let colour = |c: usize| -> Vec<u8> {
+            (0..t * h * w * 3)
+                .map(|i| if i % 3 == c { 240 } else { 0 })
+                .collect()
+        };
+        let (r, g, b) = (colour(0), colour(1), colour(2));
+        let frames = |data: &Vec<u8>| Frames {
+            data,
+            count: t,
+            height: h,
+            width: w,
+        };
+        let path = std::env::temp_dir().join(format!("drive-panels-{}.gif", std::process::id()));
+        write_panels_gif(&path, &[frames(&r), frames(&g), frames(&b)], 10, 1).unwrap();
+        let file = std::io::BufReader::new(File::open(&path).unwrap());
+        let decoded = image::codecs::gif::GifDecoder::new(file)
+            .unwrap()
+            .into_frames()
+            .collect_frames()
+            .unwrap();
+        assert_eq!(decoded.len(), t);
+        let img = decoded[1].buffer();
+        assert_eq!(img.dimensions(), ((3 * w + 2 * GAP) as u32, h as u32));
+        for (k, channel) in [0usize, 1, 2].into_iter().enumerate() {
+            let px = img.get_pixel((k * (w + GAP) + 1) as u32, 1).0;
+            assert!(px[channel] > 200, "panel {k}: {px:?}");
+            assert!(
+                (0..3).filter(|&c| c != channel).all(|c| px[c] < 50),
+                "panel {k}: {px:?}"
+            );
+        }
+        let gap = img.get_pixel(w as u32, 0).0;
+        assert_eq!(&gap[..3], &[255, 255, 255]);
+        let fewer = Frames {
+            data: &r[..h * w * 3],
+            count: 1,
+            height: h,
+            width: w,
+        };
+        assert!(write_panels_gif(&path, &[frames(&r), fewer], 10, 1).is_err());
+        assert!(write_panels_gif(&path, &[], 10, 1).is_err());
         let _ = std::fs::remove_file(&path);
     }
 }

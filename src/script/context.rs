@@ -256,6 +256,33 @@ pub fn utc_stamp() -> String {
     )
 }
 
+/// `args` as one POSIX shell command: the program by its file name, each
+/// argument single-quoted unless it holds only characters a shell reads
+/// literally.
+pub fn command_line_text(args: &[String]) -> String {
+    let plain = |a: &str| {
+        !a.is_empty()
+            && a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_-./=:,+@%".contains(c))
+    };
+    let quote = |a: &str| {
+        if plain(a) {
+            a.to_string()
+        } else {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        }
+    };
+    let mut words = Vec::with_capacity(args.len());
+    if let Some(program) = args.first() {
+        let name = std::path::Path::new(program)
+            .file_name()
+            .map_or(program.clone(), |n| n.to_string_lossy().into_owned());
+        words.push(quote(&name));
+    }
+    words.extend(args.iter().skip(1).map(|a| quote(a)));
+    words.join(" ")
+}
+
 /// Registers the run-context functions, bound to `ctx`.
 pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     let c = ctx.clone();
@@ -323,6 +350,16 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
             "/// The run's output folder (`--run-dir`, default `runs/<script>/<utc time>`), created on first use.",
         ])
         .register_into_engine(engine, move || c.run_dir());
+    FuncRegistration::new("command_line")
+        .with_params_info(["String"])
+        .with_comments([
+            "/// The command that started this process, quoted for a POSIX shell (`drive run s.rhai --set k=v`),",
+            "/// so that a script can tell the user how to run it again (train.rhai's resume hint).",
+        ])
+        .register_into_engine(engine, || {
+            let args: Vec<String> = std::env::args().collect();
+            command_line_text(&args)
+        });
     FuncRegistration::new("interrupted")
         .with_params_info(["bool"])
         .with_comments(["/// Whether Ctrl-C (or SIGTERM) has been received."])
@@ -425,6 +462,25 @@ mod tests {
             Ok(7)
         );
         assert!(ctx.unread_settings().is_empty());
+    }
+
+    #[test]
+    fn the_command_line_is_quoted_for_a_shell() {
+        let args: Vec<String> = [
+            "/opt/x/target/release/drive",
+            "run",
+            "scripts/walker.rhai",
+            "--set",
+            "note=a b",
+            "--set",
+            "q=it's",
+        ]
+        .map(String::from)
+        .to_vec();
+        assert_eq!(
+            command_line_text(&args),
+            "drive run scripts/walker.rhai --set 'note=a b' --set 'q=it'\\''s'"
+        );
     }
 
     #[test]

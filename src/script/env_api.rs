@@ -23,19 +23,27 @@ use tch::Kind;
 use super::args::{anyhow_err, err, ApiResult, Options};
 use super::tensor::{torch_error, Tensor};
 use crate::env::bandit::Bandit;
-use crate::env::dmc::{self, DmcEnv, DmcOptions, ObsMode};
+use crate::env::dmc::{self, DmcEnv, DmcOptions, ObsMode, RenderQuality};
 use crate::env::vector::VecEnv;
 use crate::env::{Env as _, Frame, Observation, TimeStep};
 
 // ---- options ----------------------------------------------------------------
 
-const ENV_KEYS: &[&str] = &["pixels", "size", "action_repeat", "seed", "camera"];
+const ENV_KEYS: &[&str] = &[
+    "pixels",
+    "size",
+    "action_repeat",
+    "seed",
+    "camera",
+    "render",
+];
 const ENVS_KEYS: &[&str] = &[
     "pixels",
     "size",
     "action_repeat",
     "seed",
     "camera",
+    "render",
     "threads",
 ];
 
@@ -100,6 +108,8 @@ fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
             camera,
             action_repeat: repeat as usize,
             seed,
+            render: RenderQuality::parse(&o.string("render", "exact")?)
+                .map_err(|e| err(format!("{what}: option `render`: {e}")))?,
         },
         pixels,
         threads,
@@ -478,8 +488,10 @@ pub mod env_module {
     /// action_repeat: 2, seed: 1, camera: -1})`. `pixels: false` gives the
     /// observation dict flattened in dm_control's order as float32 `[D]`;
     /// `camera: -1` (the default) takes the task's pixel camera (0; 2 for
-    /// quadruped); `seed` defaults to the run's seed. An unknown name lists
-    /// the valid ones.
+    /// quadruped); `seed` defaults to the run's seed; `render` is "exact" (dm_control's
+    /// pixels, the default) or "fast" (no shadow map and no multisampling: several times
+    /// faster on a software renderer, with pixels that differ from dm_control's; see
+    /// `drive bench render`). An unknown name lists the valid ones.
     #[rhai_fn(return_raw)]
     pub fn env(name: &str, opts: Map) -> ApiResult<ScriptEnv> {
         let o = parse_opts(&opts, "env", ENV_KEYS)?;

@@ -10,6 +10,12 @@
 //! stdout and writes a plain line to stderr at most every
 //! `DRIVE_PROGRESS_INTERVAL` seconds (default 10) and once at the end, so
 //! logs of batch jobs stay readable.
+//!
+//! `progress(total, label, #{counts: false})` shows only the bar, the
+//! elapsed time and the message: a caller whose work is not paced by its
+//! counter (training: fast random prefill, then long update phases between
+//! episodes) writes its own step count and ETA into the message, so that a
+//! user sees one of each and no rate that stops while updates run.
 
 use rhai::plugin::*;
 use rhai::CustomType;
@@ -30,6 +36,8 @@ struct State {
     message: String,
     started: Instant,
     finished: bool,
+    /// Show the position, rate and ETA (else only the bar, time and message).
+    counts: bool,
     display: Display,
 }
 
@@ -41,6 +49,12 @@ enum Display {
 impl Progress {
     /// A progress counter towards `total` (0 means unknown).
     pub fn new(total: u64, label: &str) -> Self {
+        Self::with_counts(total, label, true)
+    }
+
+    /// [`Progress::new`]; with `counts` false the display leaves out the
+    /// position, the rate and the ETA (the message carries its own).
+    pub fn with_counts(total: u64, label: &str, counts: bool) -> Self {
         let display = if std::io::stderr().is_terminal()
             && std::env::var_os("DRIVE_PROGRESS_PLAIN").is_none()
         {
@@ -49,10 +63,13 @@ impl Progress {
             } else {
                 indicatif::ProgressBar::new_spinner()
             };
-            let template = if total > 0 {
-                "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} ({per_sec}, eta {eta}) {msg}"
-            } else {
-                "{prefix} [{elapsed_precise}] {spinner} {pos} ({per_sec}) {msg}"
+            let template = match (total > 0, counts) {
+                (true, true) => {
+                    "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} ({per_sec}, eta {eta}) {msg}"
+                }
+                (false, true) => "{prefix} [{elapsed_precise}] {spinner} {pos} ({per_sec}) {msg}",
+                (true, false) => "{prefix} [{elapsed_precise}] {bar:30} {percent}% | {msg}",
+                (false, false) => "{prefix} [{elapsed_precise}] {spinner} | {msg}",
             };
             if let Ok(style) = indicatif::ProgressStyle::with_template(template) {
                 bar.set_style(style);
@@ -79,6 +96,7 @@ impl Progress {
             message: String::new(),
             started: Instant::now(),
             finished: false,
+            counts,
             display,
         })))
     }
@@ -118,7 +136,8 @@ impl Progress {
 }
 
 impl State {
-    /// `train 500/1000 (50%) 120.5/s 4s eta 4s | loss 0.3`
+    /// `train 500/1000 (50%) 120.5/s 4s eta 4s | loss 0.3`, or without the
+    /// counts `train [0:00:04] 50% | loss 0.3`.
     fn line(&self) -> String {
         let secs = self.started.elapsed().as_secs_f64();
         let rate = if secs > 0.0 {
@@ -126,8 +145,16 @@ impl State {
         } else {
             0.0
         };
-        let mut line = if self.total > 0 {
-            let pct = 100.0 * self.position as f64 / self.total as f64;
+        let pct = 100.0 * self.position as f64 / self.total.max(1) as f64;
+        let mut line = if !self.counts {
+            let s = secs as u64;
+            let clock = format!("[{}:{:02}:{:02}]", s / 3600, s / 60 % 60, s % 60);
+            if self.total > 0 {
+                format!("{} {clock} {pct:.0}%", self.label)
+            } else {
+                format!("{} {clock}", self.label)
+            }
+        } else if self.total > 0 {
             let eta = if rate > 0.0 {
                 format!(
                     " eta {:.0}s",
@@ -158,6 +185,22 @@ pub mod progress_module {
     /// A progress display towards `total` steps (0 if unknown), labelled `label`.
     pub fn progress(total: INT, label: &str) -> Progress {
         Progress::new(total.max(0) as u64, label)
+    }
+    /// `progress(total, label)` with options: `counts` (true) shows the position, the rate
+    /// and the ETA; false leaves only the bar, the elapsed time and the message, for a
+    /// caller that writes its own step count and ETA into the message (train.rhai).
+    #[rhai_fn(name = "progress", return_raw)]
+    pub fn progress_with(
+        total: INT,
+        label: &str,
+        opts: rhai::Map,
+    ) -> Result<Progress, Box<rhai::EvalAltResult>> {
+        let o = crate::script::args::Options::new(&opts, "progress", &["counts"])?;
+        Ok(Progress::with_counts(
+            total.max(0) as u64,
+            label,
+            o.bool("counts", true)?,
+        ))
     }
     /// Advances by `n` steps.
     #[rhai_fn(pure)]
@@ -195,4 +238,42 @@ pub mod progress_module {
 pub fn register(engine: &mut rhai::Engine) {
     engine.build_type::<Progress>();
     engine.register_global_module(rhai::exported_module!(progress_module).into());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(total: u64, position: u64, counts: bool) -> State {
+        State {
+            label: "walker-walk".into(),
+            total,
+            position,
+            message: "prefill | 984/1000000 env steps | ETA 3h20m".into(),
+            started: Instant::now(),
+            finished: false,
+            counts,
+            display: Display::Lines {
+                every: Duration::from_secs(10),
+                last: Instant::now(),
+            },
+        }
+    }
+
+    #[test]
+    fn a_line_without_counts_has_no_position_rate_or_eta_of_its_own() {
+        let line = state(1_000_000, 984, false).line();
+        assert_eq!(
+            line,
+            "walker-walk [0:00:00] 0% | prefill | 984/1000000 env steps | ETA 3h20m"
+        );
+        assert!(!line.contains("/s") && !line.contains("eta"), "{line}");
+    }
+
+    #[test]
+    fn a_line_with_counts_keeps_the_counter_rate_and_eta() {
+        let line = state(100, 50, true).line();
+        assert!(line.starts_with("walker-walk 50/100 (50%) "), "{line}");
+        assert!(line.contains("/s"), "{line}");
+    }
 }

@@ -160,17 +160,22 @@ fn check_batch(rb: &Replay, op: &str, b: INT, l: INT) -> ApiResult<()> {
 
 /// Samples a `[B, L]` batch on the default device, as replay builds it:
 /// batch-major, pixels uint8 (the world model maps them to `x/255 - 0.5`).
-fn sample_batch(rb: &Replay, b: INT, l: INT) -> ApiResult<Map> {
+/// With `seed`, the windows come from a generator of their own and the
+/// buffer's RNG does not move.
+fn sample_batch(rb: &Replay, b: INT, l: INT, seed: Option<INT>) -> ApiResult<Map> {
     if b <= 0 || l <= 0 {
         return Err(err(format!(
             "rb.sample: B and L must be positive, got B={b}, L={l}"
         )));
     }
     check_batch(rb, "rb.sample", b, l)?;
-    let batch =
-        rb.0.borrow_mut()
-            .sample(b as usize, l as usize)
-            .map_err(|e| err(format!("rb.sample: {e:#}")))?;
+    let mut replay = rb.0.borrow_mut();
+    let batch = match seed {
+        None => replay.sample(b as usize, l as usize),
+        Some(seed) => replay.sample_seeded(b as usize, l as usize, seed as u64),
+    }
+    .map_err(|e| err(format!("rb.sample: {e:#}")))?;
+    drop(replay);
     let device = crate::device::default_device();
     let on_device = |t: &tch::Tensor| -> ApiResult<Dynamic> {
         t.f_to_device(device)
@@ -241,7 +246,15 @@ pub mod replay_module {
     /// first [B,L]}`; `first` is 1 at an episode's reset step.
     #[rhai_fn(return_raw, pure)]
     pub fn sample(rb: &mut Replay, b: INT, l: INT) -> ApiResult<Map> {
-        sample_batch(rb, b, l)
+        sample_batch(rb, b, l, None)
+    }
+
+    /// `sample(b, l)` drawn with a generator of its own seeded by `seed` (any int): the
+    /// buffer's sampling RNG stays where it was, so a diagnostic (the open-loop video of
+    /// each eval) does not change the batches training draws.
+    #[rhai_fn(name = "sample", return_raw, pure)]
+    pub fn sample_seeded(rb: &mut Replay, b: INT, l: INT, seed: INT) -> ApiResult<Map> {
+        sample_batch(rb, b, l, Some(seed))
     }
 
     /// The windows `sample(b, l)` would draw (and advances the RNG as it would):

@@ -777,6 +777,35 @@ pub mod run_module {
         )
         .map_err(ctx_err("write_video"))
     }
+    /// An animated GIF at `out` of several frame sequences side by side, left to right
+    /// (the open-loop video: real | predicted | error). Each element of `panels` is frames
+    /// as `write_video` takes them; all must have the same count and size.
+    #[rhai_fn(return_raw)]
+    pub fn write_video_panels(out: &str, panels: Array, fps: INT) -> ApiResult<()> {
+        if panels.is_empty() || panels.len() > 16 {
+            return Err(err(format!(
+                "write_video_panels: expected 1 to 16 panels, got {}",
+                panels.len()
+            )));
+        }
+        let decoded = panels
+            .iter()
+            .map(|p| frames_arg(p, "write_video_panels"))
+            .collect::<ApiResult<Vec<_>>>()?;
+        let frames: Vec<video::Frames> = decoded
+            .iter()
+            .map(|(data, count, height, width)| video::Frames {
+                data,
+                count: *count,
+                height: *height,
+                width: *width,
+            })
+            .collect();
+        let scale = if frames[0].height <= 128 { 4 } else { 1 };
+        crate::script::permissions::check_write("write_video_panels", Path::new(out))?;
+        video::write_panels_gif(Path::new(out), &frames, fps.clamp(1, 100) as u32, scale)
+            .map_err(ctx_err("write_video_panels"))
+    }
     /// Whether the default device runs bf16 matmuls natively (a CUDA GPU, or a CPU with
     /// AVX512-BF16 / AMX-BF16), so that `precision: "bf16"` takes effect rather than
     /// falling back to fp32.

@@ -68,6 +68,7 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
             }
             ObservationConfig::Pixels {
                 size: o.int("size", 64)?,
+                depth: settings.cnn_depth, // `settings.config` sets it again
             }
         }
         "vector" | "proprio" => {
@@ -190,6 +191,11 @@ pub mod world_model_module {
     pub fn world_model_defaults() -> ApiResult<Map> {
         settings_map(&WorldModelSettings::default())
     }
+    /// The decoder's sigma `world_model()` takes when `obs_std` is left open (`()`): 1 on
+    /// pixels (the base code's, Dreamer's), 0.1 on state vectors (DESIGN.md, decision 6).
+    pub fn default_obs_std(pixels: bool) -> f64 {
+        crate::world_model::config::default_obs_std(pixels)
+    }
     /// A world model (Dreamer's RSSM, eq. 16) with the paper's sizes unless given.
     /// Environment keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv
     /// decoder, or "vector" with MLPs; then `obs_dim` is required), `action_dim` (required),
@@ -202,10 +208,13 @@ pub mod world_model_module {
     /// floor of the reward head's learned std), `free_nats`, `kappa` (alias `reward_noise`:
     /// the std of the Normal noise added to the reward targets, App. B.1; `train::config`
     /// sets Table 2's value for the task, see `task_kappa`), `lr`, `eps`, `clip` (0
-    /// disables), `reconstruction` ("normal_log_lik", the sigma-1 Normal log-likelihood as
-    /// the base code and Dreamer, or "squared_error", `-sum (x - mu)^2`, twice it), `obs_std`
-    /// (the decoder Normal's sigma, 1; the term scales as 1/sigma^2, and a state vector needs
-    /// less than 1 to outweigh the KL, as `scripts/mini.rhai` sets). Every
+    /// disables), `reconstruction` ("normal_log_lik", the Normal log-likelihood with sigma `obs_std`, as
+    /// the base code and Dreamer; "squared_error", `-sum (x - mu)^2 / sigma^2`, twice it; or
+    /// "symlog_mse", DreamerV3's `-sum (mu - symlog x)^2`, whose decoded values are mapped
+    /// back with symexp), `obs_std` (the decoder Normal's sigma; () takes
+    /// `default_obs_std(pixels)`: 1 on pixels, 0.1 on state vectors, where the term, which
+    /// scales as 1/sigma^2, must outweigh the KL), `cnn_depth` (the pixel encoder's and
+    /// decoder's convolution depth d: channels d, 2d, 4d, 8d, embedding 32d; 32, the paper's). Every
     /// sampling step reseeds from (seed, step counter), so runs are reproducible.
     #[rhai_fn(return_raw)]
     pub fn world_model(cfg: Map) -> ApiResult<WorldModelHandle> {

@@ -27,22 +27,32 @@ pub fn channels_last(x: &Tensor) -> Tensor {
     x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
 }
 
-/// Conv encoder: 32-64-128-256 channels, kernel 4, stride 2, ReLU;
-/// 64x64x3 gives 256x2x2 = 1024 features.
+/// Conv encoder: `d, 2d, 4d, 8d` channels for the depth `d` (Dreamer's
+/// `cnn_depth`, 32 in the paper: 32-64-128-256), kernel 4, stride 2, ReLU;
+/// 64x64x3 gives `8d x 2 x 2 = 32 d` features (1024 at the paper's depth).
 #[derive(Debug)]
 pub struct PixelEncoder {
     layers: Vec<(Tensor, Tensor)>,
 }
 
-/// Width of the pixel encoder's output.
-pub const PIXEL_EMBED: i64 = 1024;
+/// The paper's (Dreamer's) convolution depth.
+pub const PAPER_CNN_DEPTH: i64 = 32;
+
+/// Width of the pixel encoder's output for the depth `d`: `8d` channels on a
+/// 2x2 map.
+pub fn pixel_embed(depth: i64) -> i64 {
+    32 * depth
+}
 
 impl PixelEncoder {
-    /// Builds the four conv layers under `path` (`c0` .. `c3`).
-    pub fn new(path: nn::Path) -> Self {
+    /// Builds the four conv layers of depth `depth` under `path` (`c0` .. `c3`).
+    pub fn new(path: nn::Path, depth: i64) -> Self {
         let mut layers = Vec::new();
         let mut in_ch = 3;
-        for (k, out_ch) in [32i64, 64, 128, 256].into_iter().enumerate() {
+        for (k, out_ch) in [depth, 2 * depth, 4 * depth, 8 * depth]
+            .into_iter()
+            .enumerate()
+        {
             let p = &path / format!("c{k}");
             let init = conv_init(in_ch * 16);
             let w = p.var("weight", &[out_ch, in_ch, 4, 4], init);
@@ -53,7 +63,7 @@ impl PixelEncoder {
         Self { layers }
     }
 
-    /// `[N, 3, 64, 64]` floats in `[-0.5, 0.5]` to `[N, 1024]`.
+    /// `[N, 3, 64, 64]` floats in `[-0.5, 0.5]` to `[N, 32 d]`.
     pub fn forward(&self, obs: &Tensor) -> Tensor {
         let mut x = channels_last(obs);
         for (w, b) in &self.layers {
@@ -66,22 +76,25 @@ impl PixelEncoder {
     }
 }
 
-/// Deconv decoder: dense to 1024, then transposed convs 128 (k5), 64 (k5),
-/// 32 (k6), 3 (k6), stride 2, ReLU between; gives the mean of a 64x64x3
-/// Normal with sigma 1.
+/// Deconv decoder for the depth `d`: dense to `32 d`, then transposed convs
+/// `4d` (k5), `2d` (k5), `d` (k6), 3 (k6), stride 2, ReLU between (at the
+/// paper's d = 32: 1024, 128, 64, 32, 3); gives the mean of a 64x64x3
+/// Normal with sigma `obs_std`.
 #[derive(Debug)]
 pub struct PixelDecoder {
     dense: nn::Linear,
     /// The first deconv acts on a 1x1 map, so it is a matrix product:
-    /// weight `[1024, 128, 5, 5]` as in `ConvTranspose2d`.
+    /// weight `[32d, 4d, 5, 5]` as in `ConvTranspose2d`.
     first: (Tensor, Tensor),
     deconvs: Vec<(Tensor, Tensor, i64)>,
+    depth: i64,
 }
 
 impl PixelDecoder {
-    /// Builds the dense layer and four deconvs under `path`.
-    pub fn new(path: nn::Path, feature_size: i64) -> Self {
-        let dense = linear(&path / "dense", feature_size, 1024);
+    /// Builds the dense layer and four deconvs of depth `depth` under `path`.
+    pub fn new(path: nn::Path, feature_size: i64, depth: i64) -> Self {
+        let d = depth;
+        let dense = linear(&path / "dense", feature_size, pixel_embed(d));
         let deconv = |k: usize, in_ch: i64, out_ch: i64, ks: i64| {
             let p = &path / format!("d{k}");
             let init = conv_init(out_ch * ks * ks);
@@ -90,25 +103,20 @@ impl PixelDecoder {
                 p.var("bias", &[out_ch], init),
             )
         };
-        let first = deconv(0, 1024, 128, 5);
-        let deconvs = vec![
-            {
-                let (w, b) = deconv(1, 128, 64, 5);
-                (w, b, 5)
-            },
-            {
-                let (w, b) = deconv(2, 64, 32, 6);
-                (w, b, 6)
-            },
-            {
-                let (w, b) = deconv(3, 32, 3, 6);
-                (w, b, 6)
-            },
-        ];
+        let first = deconv(0, pixel_embed(d), 4 * d, 5);
+        let deconvs = [(4 * d, 2 * d, 5), (2 * d, d, 6), (d, 3, 6)]
+            .into_iter()
+            .enumerate()
+            .map(|(k, (in_ch, out_ch, ks))| {
+                let (w, b) = deconv(k + 1, in_ch, out_ch, ks);
+                (w, b, ks)
+            })
+            .collect();
         Self {
             dense,
             first,
             deconvs,
+            depth,
         }
     }
 
@@ -125,9 +133,10 @@ impl PixelDecoder {
         let x = precision::apply_linear(&self.dense, features);
         // A stride-2 transposed conv of a 1x1 input is x @ W: one GEMM instead of col2im.
         let (w, b) = &self.first;
+        let (embed, ch) = (pixel_embed(self.depth), 4 * self.depth);
         let mut x = channels_last(
-            &(precision::matmul(&x, &w.view([1024, 128 * 25])).view([n, 128, 5, 5])
-                + b.view([1, 128, 1, 1]))
+            &(precision::matmul(&x, &w.view([embed, ch * 25])).view([n, ch, 5, 5])
+                + b.view([1, ch, 1, 1]))
             .relu(),
         );
         let last = self.deconvs.len() - 1;

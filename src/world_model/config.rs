@@ -13,6 +13,10 @@ pub enum ObservationConfig {
     Pixels {
         /// Image height and width (64).
         size: i64,
+        /// Convolution depth `d` of the encoder (`d, 2d, 4d, 8d` channels)
+        /// and the decoder (Dreamer's `cnn_depth`; 32, the paper's).
+        #[serde(default = "paper_cnn_depth")]
+        depth: i64,
     },
     /// State vectors of `dim` floats; MLP encoder and decoder.
     Proprio {
@@ -23,6 +27,23 @@ pub enum ObservationConfig {
         /// Hidden layers of the encoder and decoder MLPs.
         mlp: MlpConfig,
     },
+}
+
+/// The decoder's sigma when a script leaves `obs_std` open, by observation
+/// kind: 1 on pixels (the base code's and Dreamer's), 0.1 on state vectors
+/// (DESIGN.md, decision 6: over a few values sigma 1 lets the KL outweigh
+/// the observation). Every entry point resolves it here: `world_model()`,
+/// `train::config` and the settings structs.
+pub fn default_obs_std(pixels: bool) -> f64 {
+    if pixels {
+        1.0
+    } else {
+        0.1
+    }
+}
+
+fn paper_cnn_depth() -> i64 {
+    crate::world_model::codec::PAPER_CNN_DEPTH
 }
 
 /// How the decoder's Normal (sigma 1) log-likelihood is scored.
@@ -39,6 +60,23 @@ pub enum ReconstructionLoss {
     /// `Normal(mean, 1).log_prob(x)` summed over pixels) and Dreamer score it.
     #[default]
     NormalLogLik,
+    /// DreamerV3's `symlog_mse`: the decoder predicts `symlog(x)` and the
+    /// term is `-sum (mu - symlog(x))^2`, with `symlog(x) = sign(x) ln(1 + |x|)`,
+    /// which compresses large entries (walker's and cheetah's velocities)
+    /// instead of weighing every raw value alike. `obs_std` does not apply.
+    /// Decoded observations (`wm.decode`, the open loop) are mapped back with
+    /// `symexp`, so they are in the observation's own units.
+    SymlogMse,
+}
+
+/// `sign(x) ln(1 + |x|)` (DreamerV3, eq. 1).
+pub fn symlog(x: &tch::Tensor) -> tch::Tensor {
+    x.sign() * x.abs().log1p()
+}
+
+/// `sign(x) (exp(|x|) - 1)`, the inverse of [`symlog`].
+pub fn symexp(x: &tch::Tensor) -> tch::Tensor {
+    x.sign() * x.abs().expm1()
 }
 
 /// Every size and hyperparameter of [`crate::world_model::WorldModel`].
@@ -93,7 +131,13 @@ pub struct WorldModelConfig {
 impl Default for WorldModelConfig {
     /// [`WorldModelSettings::default`] for 64x64 pixels and 6 actions.
     fn default() -> Self {
-        WorldModelSettings::default().config(ObservationConfig::Pixels { size: 64 }, 6)
+        WorldModelSettings::default().config(
+            ObservationConfig::Pixels {
+                size: 64,
+                depth: paper_cnn_depth(),
+            },
+            6,
+        )
     }
 }
 
@@ -136,9 +180,15 @@ pub struct WorldModelSettings {
     pub clip: f64,
     /// Scoring of the reconstruction term (`"normal_log_lik"`).
     pub reconstruction: ReconstructionLoss,
-    /// Std of the decoder's Normal (1; smaller weighs the observation more
-    /// against the KL, see [`WorldModelConfig::obs_std`]).
-    pub obs_std: f64,
+    /// Std of the decoder's Normal; `None` (a script's `()`) takes the
+    /// observation kind's default, [`default_obs_std`]: 1 on pixels, 0.1 on
+    /// state vectors (smaller weighs the observation more against the KL,
+    /// see [`WorldModelConfig::obs_std`]).
+    pub obs_std: Option<f64>,
+    /// Convolution depth of the pixel encoder and decoder (32, the paper's;
+    /// Dreamer's `cnn_depth`): channels `d, 2d, 4d, 8d`, embedding `32 d`.
+    /// State vectors ignore it.
+    pub cnn_depth: i64,
 }
 
 impl Default for WorldModelSettings {
@@ -158,7 +208,8 @@ impl Default for WorldModelSettings {
             eps: 1e-7,
             clip: 150.0,
             reconstruction: ReconstructionLoss::default(),
-            obs_std: 1.0,
+            obs_std: None,
+            cnn_depth: paper_cnn_depth(),
         }
     }
 }
@@ -178,8 +229,14 @@ impl WorldModelSettings {
                 embed: self.embed.unwrap_or(self.units),
                 mlp,
             },
-            pixels => pixels,
+            ObservationConfig::Pixels { size, .. } => ObservationConfig::Pixels {
+                size,
+                depth: self.cnn_depth,
+            },
         };
+        let obs_std = self.obs_std.unwrap_or_else(|| {
+            default_obs_std(matches!(observation, ObservationConfig::Pixels { .. }))
+        });
         WorldModelConfig {
             observation,
             action_dim,
@@ -192,7 +249,7 @@ impl WorldModelSettings {
             free_nats: self.free_nats,
             reward_noise: self.kappa,
             reconstruction: self.reconstruction,
-            obs_std: self.obs_std,
+            obs_std,
             optimizer: AdamConfig {
                 lr: self.lr,
                 eps: self.eps,
@@ -221,14 +278,29 @@ impl WorldModelConfig {
             );
         }
         match &self.observation {
-            ObservationConfig::Pixels { size } => anyhow::ensure!(
-                *size == 64,
-                "world model config: pixel observations must be 64x64 for the paper's conv stack, got {size}"
-            ),
+            ObservationConfig::Pixels { size, depth } => {
+                anyhow::ensure!(
+                    *size == 64,
+                    "world model config: pixel observations must be 64x64 for the paper's conv stack, got {size}"
+                );
+                anyhow::ensure!(
+                    (1..=256).contains(depth),
+                    "world model config: 'cnn_depth' must be in 1..=256, got {depth}"
+                );
+            }
             ObservationConfig::Proprio { dim, embed, mlp } => {
-                anyhow::ensure!(*dim > 0, "world model config: 'obs_dim' must be positive, got {dim}");
-                anyhow::ensure!(*embed > 0, "world model config: 'embed' must be positive, got {embed}");
-                anyhow::ensure!(mlp.units > 0, "world model config: 'proprio_mlp.units' must be positive");
+                anyhow::ensure!(
+                    *dim > 0,
+                    "world model config: 'obs_dim' must be positive, got {dim}"
+                );
+                anyhow::ensure!(
+                    *embed > 0,
+                    "world model config: 'embed' must be positive, got {embed}"
+                );
+                anyhow::ensure!(
+                    mlp.units > 0,
+                    "world model config: 'proprio_mlp.units' must be positive"
+                );
             }
         }
         anyhow::ensure!(

@@ -2,9 +2,9 @@
 //! by maximising the ELBO of Dreamer (eq. 16) with free nats.
 
 use super::codec::{
-    channels_last, PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder, PIXEL_EMBED,
+    channels_last, pixel_embed, PixelDecoder, PixelEncoder, ProprioDecoder, ProprioEncoder,
 };
-use super::config::{ObservationConfig, ReconstructionLoss, WorldModelConfig};
+use super::config::{symexp, symlog, ObservationConfig, ReconstructionLoss, WorldModelConfig};
 use super::rssm::{NormalStats, Observed, Rssm};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
 use crate::nn::{checkpoint, dist, profile, Adam, Mlp, StepCounters};
@@ -125,10 +125,10 @@ impl WorldModel {
         let root = vs.root();
         let features = cfg.feature_size();
         let (encoder, decoder, embed) = match &cfg.observation {
-            ObservationConfig::Pixels { .. } => (
-                Encoder::Pixels(PixelEncoder::new(&root / "encoder")),
-                Decoder::Pixels(PixelDecoder::new(&root / "decoder", features)),
-                PIXEL_EMBED,
+            ObservationConfig::Pixels { depth, .. } => (
+                Encoder::Pixels(PixelEncoder::new(&root / "encoder", *depth)),
+                Decoder::Pixels(PixelDecoder::new(&root / "decoder", features, *depth)),
+                pixel_embed(*depth),
             ),
             ObservationConfig::Proprio { dim, embed, mlp } => (
                 Encoder::Proprio(ProprioEncoder::new(&root / "encoder", *dim, *embed, mlp)),
@@ -227,7 +227,7 @@ impl WorldModel {
     pub fn preprocess(&self, obs: &Tensor) -> Result<Tensor> {
         let size = obs.size();
         match &self.cfg.observation {
-            ObservationConfig::Pixels { size: side } => {
+            ObservationConfig::Pixels { size: side, .. } => {
                 ensure!(
                     size.len() == 5 && size[2..] == [3, *side, *side],
                     "pixel observations must be [B, L, 3, {side}, {side}], got {size:?}"
@@ -297,7 +297,16 @@ impl WorldModel {
 
     /// Decodes features `[B, L, F]` to observation means `[B, L, ..]` (any two leading dimensions).
     fn decode_sequence(&self, features: &Tensor) -> Tensor {
-        self.decode_sequence_in_place(features).contiguous()
+        self.to_observation_space(self.decode_sequence_in_place(features).contiguous())
+    }
+
+    /// The decoder's mean in the observation's units: `symexp` of it under
+    /// `reconstruction: "symlog_mse"`, whose decoder predicts `symlog(x)`.
+    fn to_observation_space(&self, decoded: Tensor) -> Tensor {
+        match self.cfg.reconstruction {
+            ReconstructionLoss::SymlogMse => symexp(&decoded),
+            _ => decoded,
+        }
     }
 
     /// [`WorldModel::decode_sequence`] in the layout the decoder leaves
@@ -397,9 +406,11 @@ impl WorldModel {
             "world model decode: the latent state must be [n, ..], got {:?}",
             features.size()
         );
-        Ok(tch::no_grad(|| match &self.decoder {
-            Decoder::Pixels(dec) => dec.forward(&features),
-            Decoder::Proprio(dec) => dec.forward(&features),
+        Ok(tch::no_grad(|| {
+            self.to_observation_space(match &self.decoder {
+                Decoder::Pixels(dec) => dec.forward(&features),
+                Decoder::Proprio(dec) => dec.forward(&features),
+            })
         }))
     }
 
@@ -542,15 +553,7 @@ impl WorldModel {
         // Decoder: Normal with std `obs_std` (1), summed over the observation, mean over steps
         // (eq. 16): by default the exact log-likelihood, as the base code and Dreamer.
         let decoded = profile::time("wm/decode", || self.decode_sequence_in_place(&features));
-        let variance = self.cfg.obs_std * self.cfg.obs_std;
-        let squared = decoded.mse_loss(&x, Reduction::Sum) * (per_step / variance);
-        let recon = match self.cfg.reconstruction {
-            ReconstructionLoss::SquaredError => -squared,
-            ReconstructionLoss::NormalLogLik => {
-                let dims = x.numel() as f64 * per_step;
-                -(squared * 0.5) - (HALF_LOG_2PI + self.cfg.obs_std.ln()) * dims
-            }
-        };
+        let recon = reconstruction_log_lik(&self.cfg, &decoded, &x, per_step);
         // Reward head: Normal log-likelihood of the targets plus N(0, kappa^2) noise.
         let rewards = batch.reward.to_device(self.device).to_kind(Kind::Float);
         let targets = if self.cfg.reward_noise > 0.0 {
@@ -698,5 +701,32 @@ impl LatentDynamics for WorldModel {
     }
     fn device(&self) -> Device {
         self.device
+    }
+}
+
+/// The reconstruction term of eq. 16, per step (`per_step` = 1 / (B L)),
+/// summed over the observation: `decoded` is the decoder's output and `x`
+/// the preprocessed observation, in one layout.
+/// - `normal_log_lik`: `sum log N(x; mu, sigma)` with sigma = `obs_std`,
+///   `-0.5 SSE / sigma^2 - (0.5 ln 2 pi + ln sigma) D` (the base code, Dreamer);
+/// - `squared_error`: `-SSE / sigma^2`, twice the first without its constant;
+/// - `symlog_mse`: `-sum (mu - symlog(x))^2` (DreamerV3).
+fn reconstruction_log_lik(
+    cfg: &WorldModelConfig,
+    decoded: &Tensor,
+    x: &Tensor,
+    per_step: f64,
+) -> Tensor {
+    let variance = cfg.obs_std * cfg.obs_std;
+    match cfg.reconstruction {
+        ReconstructionLoss::SquaredError => {
+            -(decoded.mse_loss(x, Reduction::Sum) * (per_step / variance))
+        }
+        ReconstructionLoss::NormalLogLik => {
+            let squared = decoded.mse_loss(x, Reduction::Sum) * (per_step / variance);
+            let dims = x.numel() as f64 * per_step;
+            -(squared * 0.5) - (HALF_LOG_2PI + cfg.obs_std.ln()) * dims
+        }
+        ReconstructionLoss::SymlogMse => -(decoded.mse_loss(&symlog(x), Reduction::Sum) * per_step),
     }
 }

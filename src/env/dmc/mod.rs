@@ -31,6 +31,7 @@ use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 
 use self::physics::Physics;
+pub use self::render::RenderQuality;
 use self::render::Renderer;
 use super::{ActionSpec, Env, ObsArray, Observation, StepType, TimeStep};
 
@@ -194,6 +195,9 @@ pub struct DmcOptions {
     pub action_repeat: usize,
     /// Seed of the task's random generator (initial states, targets).
     pub seed: u64,
+    /// How frames are drawn: dm_control's pixels (`Exact`) or the faster
+    /// `Fast` (no shadows, no multisampling; see [`RenderQuality`]).
+    pub render: RenderQuality,
 }
 
 impl Default for DmcOptions {
@@ -204,6 +208,7 @@ impl Default for DmcOptions {
             camera: None,
             action_repeat: 2,
             seed: 0,
+            render: RenderQuality::Exact,
         }
     }
 }
@@ -325,8 +330,12 @@ impl DmcEnv {
                 if self.renderers.len() >= MAX_RENDERERS {
                     self.renderers.remove(0);
                 }
-                self.renderers
-                    .push(Renderer::new(&mut self.physics, width, height)?);
+                self.renderers.push(Renderer::new(
+                    &mut self.physics,
+                    width,
+                    height,
+                    self.options.render,
+                )?);
                 self.renderers.len() - 1
             }
         };

@@ -23,6 +23,59 @@ fn prepare_headless_egl() {
     });
 }
 
+/// How a frame is drawn. `Exact` is dm_control's (the model's shadow map
+/// and multisampling), pixel for pixel. The others leave out the shadow map
+/// (`NoShadows`), the multisampled framebuffer (`NoMultisample`) or both
+/// (`Fast`), which on the software renderer (llvmpipe) are most of a small
+/// frame's time (env/dmc/NOTES.md). Their pixels differ from dm_control's:
+/// no shadows, hard edges (`drive bench render` measures the speed and the
+/// difference).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RenderQuality {
+    #[default]
+    Exact,
+    NoShadows,
+    NoMultisample,
+    Fast,
+}
+
+impl RenderQuality {
+    /// Every quality, `Exact` first.
+    pub const ALL: [RenderQuality; 4] = [
+        RenderQuality::Exact,
+        RenderQuality::NoShadows,
+        RenderQuality::NoMultisample,
+        RenderQuality::Fast,
+    ];
+
+    /// Parses a name of [`RenderQuality::name`].
+    pub fn parse(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|q| q.name() == name)
+            .ok_or_else(|| anyhow!("render quality must be \"exact\" (dm_control's pixels), \"fast\" (no shadows, no multisampling), \"no_shadows\" or \"no_multisample\", got \"{name}\""))
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RenderQuality::Exact => "exact",
+            RenderQuality::NoShadows => "no_shadows",
+            RenderQuality::NoMultisample => "no_multisample",
+            RenderQuality::Fast => "fast",
+        }
+    }
+
+    /// Whether frames are drawn with the model's shadow map.
+    fn shadows(self) -> bool {
+        matches!(self, RenderQuality::Exact | RenderQuality::NoMultisample)
+    }
+
+    /// Whether frames are drawn multisampled (the model's `offsamples`).
+    fn multisample(self) -> bool {
+        matches!(self, RenderQuality::Exact | RenderQuality::NoShadows)
+    }
+}
+
 /// An offscreen renderer of one fixed size for one model.
 ///
 /// An EGL context stays current on the thread that created it, so the
@@ -54,7 +107,12 @@ impl Drop for Renderer {
 impl Renderer {
     /// A `width` x `height` renderer. The size must fit the model's
     /// offscreen buffer (`<global offwidth offheight>`, 640x480 by default).
-    pub fn new(physics: &mut Physics, width: usize, height: usize) -> Result<Self> {
+    pub fn new(
+        physics: &mut Physics,
+        width: usize,
+        height: usize,
+        quality: RenderQuality,
+    ) -> Result<Self> {
         prepare_headless_egl();
         let vis = &physics.model().vis().global;
         let (max_w, max_h) = (vis.offwidth as usize, vis.offheight as usize);
@@ -70,6 +128,21 @@ impl Renderer {
         // its pixels do not change (the parity tests check this).
         let fit = std::env::var_os("DRIVE_RENDER_FULL_OFFSCREEN").is_none();
         let saved = (max_w as i32, max_h as i32);
+        // SAFETY: value edits of rendering-only fields, restored below; the
+        // rendering context reads them once, when it is made.
+        let quality_saved = unsafe {
+            let q = &mut physics.model_mut().vis_mut().quality;
+            let saved = (q.shadowsize, q.offsamples);
+            // Without a shadow framebuffer MuJoCo draws no shadows; without
+            // samples it draws into a plain framebuffer.
+            if !quality.shadows() {
+                q.shadowsize = 0;
+            }
+            if !quality.multisample() {
+                q.offsamples = 0;
+            }
+            saved
+        };
         if fit {
             // SAFETY: a value edit of two rendering-only fields, restored below.
             let global = unsafe { &mut physics.model_mut().vis_mut().global };
@@ -84,6 +157,11 @@ impl Renderer {
             // SAFETY: as above.
             let global = unsafe { &mut physics.model_mut().vis_mut().global };
             (global.offwidth, global.offheight) = saved;
+        }
+        // SAFETY: as above.
+        unsafe {
+            let q = &mut physics.model_mut().vis_mut().quality;
+            (q.shadowsize, q.offsamples) = quality_saved;
         }
         let inner = built.map_err(|e| anyhow!("{e:?}")).context(
             "creating a headless EGL renderer (needs libEGL + Mesa; see tools/setup.sh)",
