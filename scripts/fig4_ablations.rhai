@@ -1,7 +1,8 @@
 // Fig. 4 of the paper (App. C.2): what each part of DRIVE's objective does.
 // (a) full DRIVE against posterior = policy (no branching, J_KL1 = 0) and
 //     against no regularizer (J_KL2 = 0), aggregated over tasks;
-// (b) the number N of imagined trajectories per start state, on one task.
+// (b) the number N of imagined trajectories per start state, on one task;
+// (c) seconds per iteration for each N, from the runs' own records.
 //
 //   drive run scripts/fig4_ablations.rhai                     # CPU preset (state-based, small)
 //   drive run scripts/fig4_ablations.rhai --set preset=paper  # 5 pixel tasks x 5 seeds, 1M steps
@@ -17,7 +18,7 @@ import "figures" as figures;
 let preset = setting("preset", "cpu");
 let p = switch preset {
     // The mini suite's run script (state vector, small networks) on one task.
-    "cpu" => #{ script: "mini.rhai", tasks: ["cartpole-balance"], seeds: [0, 1], ns: [1, 3],
+    "cpu" => #{ script: "mini.rhai", tasks: ["cartpole-balance"], seeds: [0, 1], ns: [1, 3, 5],
                 set: #{ steps: 15000 } },
     // App. C.2: walker-walk, cheetah-run, quadruped-run, ball_in_cup-catch and
     // finger-spin from pixels with the paper's defaults; N on walker-walk.
@@ -45,8 +46,10 @@ let variants = [
 ];
 let curves_a = [];
 let drive_runs = [];
-let rows = "| variant | " + p.tasks.reduce(|s, t| s + t + " | ", "") + "all tasks |\n";
-rows += "|---|" + p.tasks.reduce(|s, t| s + "---|", "") + "---|\n";
+// "all tasks" is the paper's aggregate (App. C.2): the task mean with the
+// mean of the per-task 95% CIs; "pooled" bootstraps every task x seed run together.
+let rows = "| variant | " + p.tasks.reduce(|s, t| s + t + " | ", "") + "all tasks: mean of task CIs | all tasks: pooled bootstrap |\n";
+rows += "|---|" + p.tasks.reduce(|s, t| s + "---|", "") + "---|---|\n";
 for v in variants {
     let set = passed;
     set.mixin(v.set);
@@ -60,14 +63,16 @@ for v in variants {
         dirs += d;
         row += figures::ci_text(figures::final_summary(d)) + " | ";
     }
-    rows += row + figures::ci_text(figures::final_summary(dirs)) + " |\n";
+    rows += row + figures::ci_text(figures::mean_of_task_cis(runs, p.tasks)) + " | "
+        + figures::ci_text(figures::final_summary(dirs)) + " |\n";
     let c = figures::curve(dirs, "eval", "eval_return");
     curves_a.push(#{ name: v.name, x: c.x, y: c.y, lo: c.lo, hi: c.hi });
 }
 
 // (b) N on the first task, the other settings DRIVE's.
 let curves_b = [];
-let rows_b = "| N | final eval return |\n|---|---|\n";
+let rows_b = "| N | final eval return | seconds per iteration |\n|---|---|---|\n";
+let spis = [];
 for n in p.ns {
     // N = 1 is the default: (a)'s DRIVE runs on the first task are those runs already.
     let dirs = if n == 1 && !("agent.n" in passed) {
@@ -79,22 +84,34 @@ for n in p.ns {
                                     set: set, jobs: jobs });
         figures::select(runs, #{})
     };
-    rows_b += `| ${n} | ${figures::ci_text(figures::final_summary(dirs))} |` + "\n";
+    let spi = figures::spi_summary(dirs);
+    spis.push(spi);
+    rows_b += `| ${n} | ${figures::ci_text(figures::final_summary(dirs))} | ${figures::num(spi.mean, 3)} [${figures::num(spi.lo, 3)}, ${figures::num(spi.hi, 3)}] |` + "\n";
     let c = figures::curve(dirs, "eval", "eval_return");
     curves_b.push(#{ name: `N = ${n}`, x: c.x, y: c.y, lo: c.lo, hi: c.hi });
+}
+// (c) seconds per iteration against N, from the runs' own "train" records.
+let curve_c = #{ name: "DRIVE", x: [], y: [], lo: [], hi: [] };
+for i in 0..p.ns.len() {
+    if spis[i].mean == () { continue; }
+    curve_c.x.push(p.ns[i].to_float());
+    curve_c.y.push(spis[i].mean);
+    curve_c.lo.push(spis[i].lo);
+    curve_c.hi.push(spis[i].hi);
 }
 
 let png = `${out}/fig4_ablations.png`;
 plot_figure(png, #{
     title: `Fig. 4: ablations (${p.seeds.len()} seeds, 95% bootstrap CIs)`,
-    columns: 2,
+    columns: 3,
     panels: [
         #{ title: `(a) mean over ${p.tasks.len()} task(s)`, x_label: "env steps", y_label: "eval return", series: curves_a },
         #{ title: `(b) trajectories N on ${p.tasks[0]}`, x_label: "env steps", y_label: "eval return", series: curves_b },
+        #{ title: `(c) seconds per iteration on ${p.tasks[0]}`, x_label: "N", y_label: "seconds per iteration", series: [curve_c] },
     ],
 });
 let md = `${out}/fig4_ablations.md`;
 write_text(md, `# Fig. 4: ablations (preset ${preset}; final eval return, mean [95% CI] over seeds ${p.seeds})`
-    + "\n\n## (a) branching and the regularizer\n\n" + rows + "\n## (b) the number of trajectories N on " + p.tasks[0] + "\n\n" + rows_b);
+    + "\n\n## (a) branching and the regularizer\n\n" + rows + "\n## (b), (c) the number of trajectories N on " + p.tasks[0] + ": final return and seconds per iteration\n\n" + rows_b);
 print(`fig4: ${png}, ${md}`);
 #{ png: png, table: md }

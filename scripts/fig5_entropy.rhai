@@ -38,7 +38,12 @@ let methods = sweep(script, #{ dir: `${out}/a`, grid: #{ task: [p.task], behavio
                                seeds: p.seeds, set: passed, jobs: jobs });
 let entropy = [];
 let returns = [];
-let rows = "| method | final eval return | final policy entropy |\n|---|---|---|\n";
+// The entropy at the first training phase (the mean over its updates, the
+// nearest record to initialisation) beside the last, so that a reader sees
+// where each method starts: a tanh-Normal at Dreamer's initial std piles its
+// mass at +-1 and already scores far below a uniform action (0 nats per
+// dimension on [-1, 1] is ln 2; see README "Fig. 5").
+let rows = "| method | final eval return | policy entropy, first training phase | final policy entropy |\n|---|---|---|---|\n";
 for m in ["drive", "dreamer"] {
     let dirs = figures::select(methods, #{ behavior: m });
     let name = if m == "drive" { "DRIVE" } else { "Dreamer (control)" };
@@ -46,8 +51,9 @@ for m in ["drive", "dreamer"] {
     entropy.push(#{ name: name, x: e.x, y: e.y, lo: e.lo, hi: e.hi });
     let r = figures::curve(dirs, "eval", "eval_return");
     returns.push(#{ name: name, x: r.x, y: r.y, lo: r.lo, hi: r.hi });
+    let first = if e.y.is_empty() { () } else { e.y[0] };
     let last = if e.y.is_empty() { () } else { e.y[e.y.len() - 1] };
-    rows += `| ${name} | ${figures::ci_text(figures::final_summary(dirs))} | ${figures::num(last, 3)} |` + "\n";
+    rows += `| ${name} | ${figures::ci_text(figures::final_summary(dirs))} | ${figures::num(first, 3)} | ${figures::num(last, 3)} |` + "\n";
 }
 
 // (b) The horizon H of DRIVE's imagination.

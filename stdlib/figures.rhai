@@ -63,6 +63,45 @@ fn final_summary(dirs) {
     #{ values: values, mean: ci.mean, lo: ci.lo, hi: ci.hi }
 }
 
+/// The paper's aggregate over tasks (App. C.2: "the mean of 95% CIs across
+/// tasks"): a `final_summary` per task of `runs` (from `sweep`, the task under
+/// the settings key `task`), then the mean over tasks of their means, lower
+/// and upper bounds: `#{mean, lo, hi, tasks}` (() where a task has no eval).
+fn mean_of_task_cis(runs, tasks) {
+    let m = 0.0;
+    let lo = 0.0;
+    let hi = 0.0;
+    let per_task = #{};
+    for t in tasks {
+        let s = final_summary(select(runs, #{ task: t }));
+        per_task[t] = s;
+        if s.mean == () { return #{ mean: (), lo: (), hi: (), tasks: per_task }; }
+        m += s.mean;
+        lo += s.lo;
+        hi += s.hi;
+    }
+    let n = tasks.len().to_float();
+    #{ mean: m / n, lo: lo / n, hi: hi / n, tasks: per_task }
+}
+
+/// Seconds per iteration (one world-model and one behavior update) of each
+/// run folder in `dirs`, from its own "train" records (`spi`, the phase's
+/// mean; the median over the run's phases), with the mean and 95% bootstrap
+/// CI across the runs: `#{values, mean, lo, hi}`.
+fn spi_summary(dirs) {
+    let values = [];
+    for d in dirs {
+        let spis = [];
+        for r in records(d, "train") { if "spi" in r { spis.push(r.spi); } }
+        if spis.is_empty() { continue; }
+        spis.sort();
+        values.push(spis[spis.len() / 2]);
+    }
+    if values.is_empty() { return #{ values: values, mean: (), lo: (), hi: () }; }
+    let ci = bootstrap_ci(values, #{ seed: 0 });
+    #{ values: values, mean: ci.mean, lo: ci.lo, hi: ci.hi }
+}
+
 /// `x` rounded to `digits` decimals, as text ("-" for ()).
 fn num(x, digits) {
     if x == () { return "-"; }

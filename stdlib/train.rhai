@@ -792,8 +792,7 @@ fn show() {
         else if this.activity != () { this.activity }
         else if c.env_steps < cfg.prefill { "prefill" }
         else { "collect" };
-    this.bar.set_position(c.env_steps);
-    this.bar.set_message(`${phase} | ${c.env_steps}/${cfg.steps} env steps | return ${c.last_return.round()} | eval ${ev} | SPI ${spi} | ETA ${eta}`);
+    this.bar.set(c.env_steps, `${phase} | ${c.env_steps}/${cfg.steps} env steps | return ${c.last_return.round()} | eval ${ev} | SPI ${spi} | ETA ${eta}`);
 }
 
 /// Once, after the first training phase: the projected wall time of the
@@ -814,7 +813,6 @@ private fn announce_projection() {
 
 /// Where a user looks while the run trains, printed at its start.
 private fn announce_files() {
-    if this.cfg.quiet { return; }
     let dir = this.run.path;
     let cmd = command_line();
     let again = if cmd.contains("--run-dir") { cmd } else { `${cmd} --run-dir ${dir}` };

@@ -622,10 +622,10 @@ fn progress_ticks_during_update_phases() {
     let stderr = text(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     for phase in [
-        "pretrain update 1/4",
-        "pretrain update 4/4",
-        "train update 1/3",
-        "train update 3/3",
+        "| pretrain 1/4 |",
+        "| pretrain 4/4 |",
+        "| update 1/3 |",
+        "| update 3/3 |",
     ] {
         let line = stderr
             .lines()
@@ -636,6 +636,41 @@ fn progress_ticks_during_update_phases() {
             line.contains("ETA ") && !line.contains("ETA after"),
             "{line}"
         );
+    }
+    // One step count and one ETA on every progress line (the plain lines
+    // here; the terminal bar shows the same message), and none of the bar's
+    // own counts, rates or ETAs, which mislead while updates run.
+    let progress: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("cartpole-balance ["))
+        .collect();
+    assert!(progress.len() > 5, "{stderr}");
+    for line in &progress {
+        assert_eq!(line.matches("env steps").count(), 1, "{line}");
+        assert_eq!(line.matches("ETA").count(), 1, "{line}");
+        assert!(!line.contains("/s ") && !line.contains(" eta "), "{line}");
+        assert!(line.contains("/200 env steps"), "{line}");
+    }
+    assert!(
+        progress.iter().any(|l| l.contains("| prefill |")),
+        "{stderr}"
+    );
+    assert!(
+        progress.iter().any(|l| l.contains("| collect |")),
+        "{stderr}"
+    );
+    // The start lines say where to look and how to resume, and the first
+    // training phase projects the wall time.
+    for needle in [
+        "run folder ",
+        "metrics.jsonl",
+        "learning_curve.png",
+        "resume with: ",
+        "--run-dir ",
+        "train::load_agent(",
+        "projected wall time ",
+    ] {
+        assert!(stderr.contains(needle), "no `{needle}` in\n{stderr}");
     }
 }
 

@@ -123,9 +123,9 @@ fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
     let dir = scratch("fig4");
     let run = dir.join("run");
     run_figure("fig4_ablations.rhai", &run, &[]);
-    // (a) 3 variants x 1 task x 2 seeds, (b) N = 3 x 2 seeds (N = 1 is (a)'s DRIVE).
+    // (a) 3 variants x 1 task x 2 seeds, (b) N = 3, 5 x 2 seeds (N = 1 is (a)'s DRIVE).
     let runs = finished_runs(&run);
-    assert_eq!(runs.len(), 8, "{runs:?}");
+    assert_eq!(runs.len(), 10, "{runs:?}");
     let configs: Vec<serde_json::Value> = runs
         .iter()
         .map(|r| serde_json::from_slice(&std::fs::read(r.join("config.json")).unwrap()).unwrap())
@@ -134,8 +134,9 @@ fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
     assert_eq!(count(&|s| s["agent"]["branching"] == false), 2);
     assert_eq!(count(&|s| s["agent"]["regularizer"] == false), 2);
     assert_eq!(count(&|s| s["agent"]["n"] == 3), 2);
+    assert_eq!(count(&|s| s["agent"]["n"] == 5), 2);
     // The tiny settings reached every run.
-    assert_eq!(count(&|s| s["steps"] == 400), 8);
+    assert_eq!(count(&|s| s["steps"] == 400), 10);
     let table = std::fs::read_to_string(run.join("fig4_ablations.md")).unwrap();
     for row in [
         "| DRIVE |",
@@ -143,8 +144,42 @@ fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
         "| no regularizer |",
         "| 1 |",
         "| 3 |",
+        "| 5 |",
+        "all tasks: mean of task CIs",
+        "seconds per iteration",
     ] {
         assert!(table.contains(row), "{row} missing from\n{table}");
+    }
+    // With one task, the task's CI, the mean of the task CIs and the pooled
+    // bootstrap are the same numbers.
+    let drive_row = table.lines().find(|l| l.starts_with("| DRIVE |")).unwrap();
+    let cells: Vec<&str> = drive_row
+        .split('|')
+        .map(str::trim)
+        .filter(|c| !c.is_empty())
+        .collect();
+    assert_eq!(cells.len(), 4, "{drive_row}");
+    assert!(
+        cells[1] == cells[2] && cells[2] == cells[3] && cells[1] != "-",
+        "{drive_row}"
+    );
+    // (c): every N has a positive seconds-per-iteration from its runs' records.
+    for n in ["1", "3", "5"] {
+        let row = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {n} |")))
+            .unwrap();
+        let spi: f64 = row
+            .split('|')
+            .nth(3)
+            .unwrap()
+            .trim()
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(spi > 0.0, "{row}");
     }
     assert!(
         std::fs::metadata(run.join("fig4_ablations.png"))
@@ -254,6 +289,73 @@ fn imagination_check_compares_imagined_and_real_states_of_a_saved_agent() {
     assert!(err.contains("fewer than t + k + 1 = 56"), "{err}");
     let err = train::run_script(&script, &[&checkpoint, "k=0"], &out).unwrap_err();
     assert!(err.contains("needs t >= 0, k >= 1"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The frames of an animated GIF, decoded.
+fn gif_frames(path: &std::path::Path) -> Vec<image::Frame> {
+    use image::AnimationDecoder;
+    let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+    image::codecs::gif::GifDecoder::new(file)
+        .unwrap()
+        .into_frames()
+        .collect_frames()
+        .unwrap()
+}
+
+/// A tiny pixel run of `scripts/pixels.rhai` (cartpole at action repeat 8,
+/// depth-4 convolutions) writes Dreamer's open-loop video and the image
+/// error per imagined step at each eval, and `imagination_check.rhai` on it
+/// shows frames: real | imagined | error, one GIF frame per step ahead.
+#[test]
+fn a_pixel_run_writes_its_open_loop_video_and_imagination_check_shows_frames() {
+    let dir = scratch("imagination-pixels");
+    let trained = dir.join("trained");
+    run_with(
+        &repo().join("scripts/pixels.rhai"),
+        &tiny_with(&["pixels=true", "wm.cnn_depth=4", "video_frames=4"]),
+        &trained,
+    )
+    .unwrap();
+    let metrics = std::fs::read_to_string(trained.join("metrics.jsonl")).unwrap();
+    let evals: Vec<Value> = metrics
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|r| r["kind"] == "eval")
+        .collect();
+    assert_eq!(evals.len(), 2, "{metrics}");
+    for e in &evals {
+        // length 8 - 5 context frames = 3 imagined steps.
+        let by_step = e["openl_obs_mse_by_step"].as_array().unwrap();
+        assert_eq!(by_step.len(), 3, "{e}");
+        assert!(by_step.iter().all(|v| v.as_f64().unwrap() > 0.0), "{e}");
+        let steps = e["env_steps"].as_i64().unwrap();
+        let gif = trained.join(format!("videos/openl_{steps}.gif"));
+        let frames = gif_frames(&gif);
+        assert_eq!(frames.len(), 3);
+        // Three panels of 64 pixels with two gaps of 2, 4 windows high, at 4x.
+        assert_eq!(
+            frames[0].buffer().dimensions(),
+            ((3 * 64 + 2 * 2) * 4, 4 * 64 * 4)
+        );
+    }
+    let script = repo().join("scripts/imagination_check.rhai");
+    let checkpoint = format!("checkpoint={}", trained.display());
+    let out = dir.join("check");
+    let (result, _) =
+        train::run_script(&script, &[&checkpoint, "t=1", "k=5", "draws=2"], &out).unwrap();
+    let result = result.cast::<rhai::Map>();
+    let errors = result["squared_error"].clone().into_array().unwrap();
+    assert_eq!(errors.len(), 5);
+    assert!(errors.iter().all(|v| v.as_float().unwrap() > 0.0));
+    let frames = gif_frames(&out.join("imagination_check.gif"));
+    assert_eq!(frames.len(), 5);
+    assert_eq!(
+        frames[0].buffer().dimensions(),
+        ((3 * 64 + 2 * 2) * 4, 64 * 4)
+    );
+    let table = std::fs::read_to_string(out.join("imagination_check.md")).unwrap();
+    assert!(table.contains("imagined mean image"), "{table}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

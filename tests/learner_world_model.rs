@@ -45,7 +45,10 @@ fn proprio_config() -> WorldModelConfig {
 
 fn pixel_config() -> WorldModelConfig {
     WorldModelConfig {
-        observation: ObservationConfig::Pixels { size: 64 },
+        observation: ObservationConfig::Pixels {
+            size: 64,
+            depth: 32,
+        },
         action_dim: ACTIONS,
         stoch: 4,
         belief: 8,
@@ -306,6 +309,64 @@ fn obs_std_scales_the_reconstruction_log_likelihood() {
         panic!("NaN obs_std is refused");
     };
     assert!(format!("{err:#}").contains("obs_std"), "{err:#}");
+}
+
+/// DreamerV3's `symlog_mse`: the encoder reads symlog(x) and the term is
+/// `-sum (mu - symlog x)^2`. So on observations `symexp(X)` it is exactly
+/// `squared_error` (sigma 1) on `X`, with the same weights and draws; the
+/// decoded values come back in the observation's units (symexp).
+#[test]
+fn symlog_mse_is_the_squared_error_in_symlog_space() {
+    use drive::world_model::config::{symexp, symlog};
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(6, 3);
+    let wide = Batch::new(
+        symexp(&(&batch.obs * 4.0)),
+        batch.action.shallow_clone(),
+        batch.reward.shallow_clone(),
+    );
+    let plain = Batch::new(
+        &batch.obs * 4.0,
+        batch.action.shallow_clone(),
+        batch.reward.shallow_clone(),
+    );
+    let model = |reconstruction| {
+        let cfg = WorldModelConfig {
+            reconstruction,
+            obs_std: 1.0,
+            ..proprio_config()
+        };
+        WorldModel::new_seeded(cfg, Device::Cpu, 61).unwrap()
+    };
+    let symlog_terms = model(ReconstructionLoss::SymlogMse)
+        .evaluate(&wide)
+        .unwrap();
+    let squared_terms = model(ReconstructionLoss::SquaredError)
+        .evaluate(&plain)
+        .unwrap();
+    let (a, b) = (symlog_terms.recon_log_lik, squared_terms.recon_log_lik);
+    assert!(
+        (a - b).abs() < 1e-4 * b.abs(),
+        "symlog_mse on symexp(X) {a} is not squared_error on X {b}"
+    );
+    assert!((symlog_terms.kl - squared_terms.kl).abs() < 1e-4);
+    // The open loop compares predictions and targets in the observation's units.
+    let mut m = model(ReconstructionLoss::SymlogMse);
+    let ol = m.open_loop(&wide, 2).unwrap();
+    let target = wide.obs.narrow(1, 2, 4);
+    assert!((&ol.obs - &target).abs().max().double_value(&[]) < 1e-3);
+    // symlog and symexp are inverses.
+    let x = Tensor::from_slice(&[-50.0f32, -1.0, 0.0, 0.3, 7.0]);
+    assert!((symexp(&symlog(&x)) - &x).abs().max().double_value(&[]) < 1e-4);
+    // Pixels refuse it, naming the option.
+    let cfg = WorldModelConfig {
+        reconstruction: ReconstructionLoss::SymlogMse,
+        ..pixel_config()
+    };
+    let Err(err) = WorldModel::new_seeded(cfg, Device::Cpu, 1) else {
+        panic!("symlog_mse on pixels is refused");
+    };
+    assert!(format!("{err:#}").contains("symlog_mse"), "{err:#}");
 }
 
 #[test]

@@ -34,13 +34,51 @@
 
 use crate::agent::{Agent, AgentConfig};
 use crate::nn::Precision;
-use crate::world_model::{Batch, WorldModel, WorldModelConfig};
+use crate::world_model::{Batch, ObservationConfig, WorldModel, WorldModelSettings};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tch::{Device, Kind, Tensor};
 
+/// The model sizes a bench times: the paper's by default, `--preset
+/// pixels` for scripts/pixels.rhai's CPU sizes, or any of them by flag.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sizes {
+    cnn_depth: i64,
+    stoch: i64,
+    /// The belief width, also the RSSM's hidden units.
+    belief: i64,
+    units: i64,
+    layers: usize,
+}
+
+impl Sizes {
+    const PAPER: Sizes = Sizes {
+        cnn_depth: 32,
+        stoch: 30,
+        belief: 200,
+        units: 300,
+        layers: 3,
+    };
+    /// scripts/pixels.rhai's sizes (batch 8 x 32 goes with them).
+    const PIXELS: Sizes = Sizes {
+        cnn_depth: 16,
+        stoch: 30,
+        belief: 128,
+        units: 128,
+        layers: 2,
+    };
+
+    fn describe(&self) -> String {
+        format!(
+            "cnn_depth {}, belief {}, state {}, {}x{} MLPs",
+            self.cnn_depth, self.belief, self.stoch, self.layers, self.units
+        )
+    }
+}
+
 struct Args {
+    sizes: Sizes,
     iters: usize,
     threads: i32,
     device: Device,
@@ -57,6 +95,7 @@ struct Args {
 
 fn parse(args: &[String]) -> Result<Args> {
     let mut a = Args {
+        sizes: Sizes::PAPER,
         iters: 5,
         threads: 2,
         device: Device::Cpu,
@@ -95,9 +134,24 @@ fn parse(args: &[String]) -> Result<Args> {
             }
             "--force-precision" => a.force_precision = true,
             "--profile" => a.profile = true,
+            "--preset" => {
+                (a.sizes, a.batch, a.length) = match value()?.as_str() {
+                    "paper" => (Sizes::PAPER, 50, 50),
+                    "pixels" => (Sizes::PIXELS, 8, 32),
+                    other => bail!("bench learner: --preset must be paper or pixels, got {other}"),
+                }
+            }
+            "--cnn-depth" => {
+                a.sizes.cnn_depth = value()?.parse().context("bench learner: --cnn-depth")?
+            }
+            "--stoch" => a.sizes.stoch = value()?.parse().context("bench learner: --stoch")?,
+            "--belief" => a.sizes.belief = value()?.parse().context("bench learner: --belief")?,
+            "--units" => a.sizes.units = value()?.parse().context("bench learner: --units")?,
+            "--layers" => a.sizes.layers = value()?.parse().context("bench learner: --layers")?,
             "-h" | "--help" => {
                 println!(
                     "drive bench learner [--iters 5] [--threads 2] [--device cpu|cuda] [--B 50] [--L 50] \
+                     [--preset paper|pixels] [--cnn-depth 32] [--stoch 30] [--belief 200] [--units 300] [--layers 3] \
                      [--precision fp32|bf16] [--force-precision] [--profile] \
                      [--python PATH] [--reference tools/bench/ref_drive.py] [--no-reference] [--no-tuned]"
                 );
@@ -108,6 +162,10 @@ fn parse(args: &[String]) -> Result<Args> {
     }
     if a.iters < 1 || a.threads < 1 || a.batch < 1 || a.length < 1 {
         bail!("bench learner: --iters, --threads, --B and --L must be at least 1");
+    }
+    let z = a.sizes;
+    if z.cnn_depth < 1 || z.stoch < 1 || z.belief < 1 || z.units < 1 || z.layers < 1 {
+        bail!("bench learner: --cnn-depth, --stoch, --belief, --units and --layers must be at least 1");
     }
     Ok(a)
 }
@@ -170,17 +228,32 @@ type Timings = (
 );
 
 fn bench_drive(a: &Args, precision: Precision) -> Result<Timings> {
-    let wm_cfg = WorldModelConfig {
-        action_dim: 6,
-        precision,
-        ..WorldModelConfig::default()
+    let z = a.sizes;
+    let settings = WorldModelSettings {
+        stoch: z.stoch,
+        belief: z.belief,
+        hidden: z.belief,
+        units: z.units,
+        layers: z.layers,
+        cnn_depth: z.cnn_depth,
+        ..WorldModelSettings::default()
     };
+    let mut wm_cfg = settings.config(
+        ObservationConfig::Pixels {
+            size: 64,
+            depth: z.cnn_depth,
+        },
+        6,
+    );
+    wm_cfg.precision = precision;
     let mut wm = WorldModel::new_seeded(wm_cfg, a.device, 0)?;
     let agent_cfg = AgentConfig {
         feature_size: wm.feature_size(),
         action_size: 6,
         device: a.device,
         precision,
+        layers: z.layers,
+        units: z.units,
         ..AgentConfig::default()
     };
     let mut agent = Agent::new_seeded(agent_cfg, 0)?;
@@ -317,6 +390,11 @@ fn reference_once(a: &Args, py: &Path, script: &Path, tuned: bool) -> Result<Ref
         .args(["--iters", &a.iters.to_string()])
         .args(["--threads", &a.threads.to_string(), "--device", &device])
         .args(["--B", &a.batch.to_string(), "--L", &a.length.to_string()])
+        .args(["--cnn-depth", &a.sizes.cnn_depth.to_string()])
+        .args(["--stoch", &a.sizes.stoch.to_string()])
+        .args(["--belief", &a.sizes.belief.to_string()])
+        .args(["--units", &a.sizes.units.to_string()])
+        .args(["--layers", &a.sizes.layers.to_string()])
         .env("OMP_NUM_THREADS", a.threads.to_string());
     if tuned {
         cmd.arg("--tuned");
@@ -371,9 +449,9 @@ fn report_reference(name: &str, r: &Reference, drive: (f64, f64), target: f64) {
 }
 
 /// Multiply-adds of one forward pass, per sample, of the parts of one
-/// update at the paper's sizes (Dreamer's conv stack, RSSM, 3 x 300 heads),
-/// counted layer by layer from their shapes: convs and linears only, as the
-/// rest is a rounding error next to them.
+/// update (Dreamer's conv stack at depth d, RSSM, the MLP heads), counted
+/// layer by layer from their shapes: convs and linears only, as the rest is
+/// a rounding error next to them.
 mod flops {
     /// A linear layer `inp -> out`.
     fn linear(inp: i64, out: i64) -> f64 {
@@ -381,16 +459,16 @@ mod flops {
     }
 
     /// An MLP `inp -> layers x units -> out`.
-    fn mlp(inp: i64, layers: i64, units: i64, out: i64) -> f64 {
+    pub fn mlp(inp: i64, layers: i64, units: i64, out: i64) -> f64 {
         linear(inp, units) + (layers - 1) as f64 * linear(units, units) + linear(units, out)
     }
 
-    /// The conv encoder of a 64x64x3 image: 4 convs, kernel 4, stride 2.
-    pub fn encoder() -> f64 {
+    /// The conv encoder of a 64x64x3 image: 4 convs of depth d, kernel 4, stride 2.
+    pub fn encoder(d: i64) -> f64 {
         let mut size = 64;
         let mut macs = 0.0;
         let mut in_ch = 3;
-        for out_ch in [32, 64, 128, 256] {
+        for out_ch in [d, 2 * d, 4 * d, 8 * d] {
             size = (size - 4) / 2 + 1;
             macs += (size * size * out_ch * in_ch * 16) as f64;
             in_ch = out_ch;
@@ -398,12 +476,12 @@ mod flops {
         macs
     }
 
-    /// The decoder: dense 230 -> 1024, then transposed convs to 64x64x3.
-    pub fn decoder(features: i64) -> f64 {
-        let mut macs = linear(features, 1024);
+    /// The decoder: dense features -> 32 d, then transposed convs to 64x64x3.
+    pub fn decoder(features: i64, d: i64) -> f64 {
+        let mut macs = linear(features, 32 * d);
         let mut size = 1;
-        let mut in_ch = 1024;
-        for (out_ch, k) in [(128, 5), (64, 5), (32, 6), (3, 6)] {
+        let mut in_ch = 32 * d;
+        for (out_ch, k) in [(4 * d, 5), (2 * d, 5), (d, 6), (3, 6)] {
             macs += (size * size * in_ch * out_ch * k * k) as f64;
             size = (size - 1) * 2 + k;
             in_ch = out_ch;
@@ -412,7 +490,7 @@ mod flops {
     }
 
     /// One RSSM step without the posterior (`img_step`: input layer, GRU,
-    /// prior head), with belief = hidden = 200, state 30.
+    /// prior head), with hidden = belief.
     pub fn img_step(belief: i64, stoch: i64, actions: i64) -> f64 {
         let hidden = belief;
         linear(stoch + actions, hidden)
@@ -421,36 +499,31 @@ mod flops {
             + linear(hidden, 2 * stoch)
     }
 
-    /// The posterior of one filtering step, from the belief and the 1024-wide embedding.
-    pub fn posterior(belief: i64, stoch: i64) -> f64 {
-        linear(belief + 1024, belief) + linear(belief, 2 * stoch)
-    }
-
-    /// A 3 x 300 head of the features (reward, policy, posterior) or of
-    /// features and action (the value distribution).
-    pub fn head(inp: i64, out: i64) -> f64 {
-        mlp(inp, 3, 300, out)
+    /// The posterior of one filtering step, from the belief and the `embed`-wide embedding.
+    pub fn posterior(belief: i64, stoch: i64, embed: i64) -> f64 {
+        linear(belief + embed, belief) + linear(belief, 2 * stoch)
     }
 }
 
-/// Estimated FLOPs of one world-model update and one behavior update at the
-/// paper's sizes and `batch` x `length` (2 FLOPs a multiply-add). Trained
-/// layers cost 3 forward passes (forward, input and weight gradients);
-/// the frozen dynamics that imagination backpropagates through cost 2.
-fn update_flops(batch: i64, length: i64) -> (f64, f64) {
-    let (belief, stoch, actions) = (200, 30, 6);
+/// Estimated FLOPs of one world-model update and one behavior update at
+/// `sizes` and `batch` x `length` (2 FLOPs a multiply-add). Trained layers
+/// cost 3 forward passes (forward, input and weight gradients); the frozen
+/// dynamics that imagination backpropagates through cost 2.
+fn update_flops(sizes: &Sizes, batch: i64, length: i64) -> (f64, f64) {
+    let (belief, stoch, actions, d) = (sizes.belief, sizes.stoch, 6, sizes.cnn_depth);
+    let head = |inp: i64, out: i64| flops::mlp(inp, sizes.layers as i64, sizes.units, out);
     let features = belief + stoch;
     let samples = (batch * length) as f64;
-    let model_macs = flops::encoder()
-        + flops::decoder(features)
+    let model_macs = flops::encoder(d)
+        + flops::decoder(features, d)
         + flops::img_step(belief, stoch, actions)
-        + flops::posterior(belief, stoch)
-        + flops::head(features, 2);
+        + flops::posterior(belief, stoch, 32 * d)
+        + head(features, 2);
     let model = 2.0 * 3.0 * model_macs * samples;
     // Each imagined step: posterior or policy acts, the dynamics step, the
     // reward head and the value distribution read the new state.
-    let trained = 2.0 * flops::head(features, 2 * actions) + flops::head(features + actions, 2);
-    let frozen = flops::img_step(belief, stoch, actions) + flops::head(features, 2);
+    let trained = 2.0 * head(features, 2 * actions) + head(features + actions, 2);
+    let frozen = flops::img_step(belief, stoch, actions) + head(features, 2);
     let horizon = 15.0;
     let behavior = 2.0 * horizon * samples * (3.0 * trained + 2.0 * frozen);
     (model, behavior)
@@ -505,9 +578,10 @@ pub fn run(args: &[String]) -> Result<()> {
     tch::set_num_threads(a.threads);
     tch::set_num_interop_threads(1);
     println!(
-        "bench learner: B={} L={} 64x64x3 pixels, belief 200, state 30, H=15, N=1, 3x300 MLPs; {} iteration(s) after 1 warm-up; {} thread(s); device {}",
+        "bench learner: B={} L={} 64x64x3 pixels, {}, H=15, N=1; {} iteration(s) after 1 warm-up; {} thread(s); device {}",
         a.batch,
         a.length,
+        a.sizes.describe(),
         a.iters,
         a.threads,
         crate::device::device_name(a.device)
@@ -548,7 +622,7 @@ pub fn run(args: &[String]) -> Result<()> {
             m.behavior_peak - m.before
         );
     }
-    let (fm, fb) = update_flops(a.batch, a.length);
+    let (fm, fb) = update_flops(&a.sizes, a.batch, a.length);
     let rate = sgemm_gflops(2048, 5, a.device);
     let floor = (fm + fb) / 1e9 / rate;
     println!(
@@ -625,13 +699,13 @@ mod tests {
     #[test]
     fn the_flop_estimate_counts_the_paper_sizes() {
         // Hand counts of the conv stack (multiply-adds per image).
-        assert_eq!(flops::encoder(), 14_714_368.0);
-        assert_eq!(flops::decoder(230), 235_520.0 + 23_967_232.0);
-        let (model, behavior) = update_flops(50, 50);
+        assert_eq!(flops::encoder(32), 14_714_368.0);
+        assert_eq!(flops::decoder(230, 32), 235_520.0 + 23_967_232.0);
+        let (model, behavior) = update_flops(&Sizes::PAPER, 50, 50);
         // About 0.6 TFLOP for the model and 0.2 for the behavior at B = L = 50.
         assert!((550e9..650e9).contains(&model), "{model}");
         assert!((150e9..300e9).contains(&behavior), "{behavior}");
-        let (half, _) = update_flops(25, 50);
+        let (half, _) = update_flops(&Sizes::PAPER, 25, 50);
         assert!((half * 2.0 - model).abs() < 1.0);
     }
 
@@ -651,5 +725,28 @@ mod tests {
         assert!(parse(&["--iters".into(), "0".into()]).is_err());
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+    }
+
+    #[test]
+    fn presets_and_size_flags_set_the_model_and_the_flop_estimate() {
+        let a = parse(&["--preset".into(), "pixels".into()]).unwrap();
+        assert_eq!((a.sizes, a.batch, a.length), (Sizes::PIXELS, 8, 32));
+        let b = parse(&[
+            "--preset".into(),
+            "pixels".into(),
+            "--units".into(),
+            "64".into(),
+        ])
+        .unwrap();
+        assert_eq!(b.sizes.units, 64);
+        assert!(parse(&["--preset".into(), "tiny".into()]).is_err());
+        assert!(parse(&["--cnn-depth".into(), "0".into()]).is_err());
+        // Halving the depth quarters the convolutions' work.
+        let d16 = flops::encoder(16) + flops::decoder(230, 16);
+        let d32 = flops::encoder(32) + flops::decoder(230, 32);
+        assert!((3.5..4.5).contains(&(d32 / d16)), "{}", d32 / d16);
+        let (small, _) = update_flops(&Sizes::PIXELS, 8, 32);
+        let (paper, _) = update_flops(&Sizes::PAPER, 8, 32);
+        assert!(small < paper / 3.0, "{small} {paper}");
     }
 }

@@ -192,14 +192,23 @@ mod tests {
                 .collect()
         };
         let (r, g, b) = (colour(0), colour(1), colour(2));
-        let frames = |data: &Vec<u8>| Frames {
-            data,
-            count: t,
-            height: h,
-            width: w,
-        };
+        fn frames(data: &[u8], (count, height, width): (usize, usize, usize)) -> Frames<'_> {
+            Frames {
+                data,
+                count,
+                height,
+                width,
+            }
+        }
+        let shape = (t, h, w);
         let path = std::env::temp_dir().join(format!("drive-panels-{}.gif", std::process::id()));
-        write_panels_gif(&path, &[frames(&r), frames(&g), frames(&b)], 10, 1).unwrap();
+        write_panels_gif(
+            &path,
+            &[frames(&r, shape), frames(&g, shape), frames(&b, shape)],
+            10,
+            1,
+        )
+        .unwrap();
         let file = std::io::BufReader::new(File::open(&path).unwrap());
         let decoded = image::codecs::gif::GifDecoder::new(file)
             .unwrap()
@@ -225,7 +234,7 @@ mod tests {
             height: h,
             width: w,
         };
-        assert!(write_panels_gif(&path, &[frames(&r), fewer], 10, 1).is_err());
+        assert!(write_panels_gif(&path, &[frames(&r, shape), fewer], 10, 1).is_err());
         assert!(write_panels_gif(&path, &[], 10, 1).is_err());
         let _ = std::fs::remove_file(&path);
     }

@@ -118,8 +118,21 @@ pub fn settings_from_map<T: Serialize + DeserializeOwned>(
         if value.is_unit() {
             continue;
         }
+        // Whether the struct takes `v` for `key`, everything else at its default.
+        let accepts = |v: &Dynamic| {
+            let mut one = base.clone();
+            one.insert(key.clone(), v.clone());
+            rhai::serde::from_dynamic::<T>(&Dynamic::from_map(one)).is_ok()
+        };
         let value = match value.as_int() {
             Ok(i) if default.is::<FLOAT>() => Dynamic::from_float(i as FLOAT),
+            // A default left open (`()`, an Option) that is a number.
+            Ok(i) if default.is_unit()
+                && !accepts(value)
+                && accepts(&Dynamic::from_float(i as FLOAT)) =>
+            {
+                Dynamic::from_float(i as FLOAT)
+            }
             _ => value.clone(),
         };
         if !default.is_unit() && value.type_id() != default.type_id() {

@@ -222,6 +222,14 @@ pub mod progress_module {
     pub fn set_message(p: &mut Progress, message: &str) {
         p.update(|s| s.message = message.to_string());
     }
+    /// Sets the position to `n` steps and the message at once (one line, not two).
+    #[rhai_fn(name = "set", pure)]
+    pub fn set(p: &mut Progress, n: INT, message: &str) {
+        p.update(|s| {
+            s.position = n.max(0) as u64;
+            s.message = message.to_string();
+        });
+    }
     /// The current position.
     #[rhai_fn(get = "position", pure)]
     pub fn position(p: &mut Progress) -> INT {

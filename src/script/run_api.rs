@@ -801,7 +801,10 @@ pub mod run_module {
                 width: *width,
             })
             .collect();
-        let scale = if frames[0].height <= 128 { 4 } else { 1 };
+        // Enlarged up to 4x, the longer side at most 512 pixels (a GIF of
+        // four stacked 64x64 windows is drawn at 2x).
+        let longest = frames[0].height.max(frames[0].width).max(1);
+        let scale = (512 / longest).clamp(1, 4) as u32;
         crate::script::permissions::check_write("write_video_panels", Path::new(out))?;
         video::write_panels_gif(Path::new(out), &frames, fps.clamp(1, 100) as u32, scale)
             .map_err(ctx_err("write_video_panels"))

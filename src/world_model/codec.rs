@@ -166,7 +166,9 @@ impl ProprioEncoder {
     }
 }
 
-/// MLP decoder: features to the mean of a sigma-1 Normal over the state vector.
+/// MLP decoder: features to the mean of the decoder's Normal over the state
+/// vector (sigma `obs_std`, 0.1 by default on state vectors; or `symlog(x)`
+/// under `reconstruction: "symlog_mse"`).
 #[derive(Debug)]
 pub struct ProprioDecoder(Mlp);
 

@@ -46,11 +46,12 @@ fn paper_cnn_depth() -> i64 {
     crate::world_model::codec::PAPER_CNN_DEPTH
 }
 
-/// How the decoder's Normal (sigma 1) log-likelihood is scored.
+/// How the reconstruction term of eq. 16 is scored (`obs_std` is the
+/// decoder Normal's sigma).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ReconstructionLoss {
-    /// `-sum (x - mu)^2`: twice the sigma-1 log-likelihood, without its
+    /// `-sum (x - mu)^2 / sigma^2`: twice the log-likelihood, without its
     /// constant, which weights reconstruction double against the KL and
     /// reward terms. The convention of the project's timing script
     /// `ref_drive_torch.py`, not of the paper's base code.
@@ -60,12 +61,14 @@ pub enum ReconstructionLoss {
     /// `Normal(mean, 1).log_prob(x)` summed over pixels) and Dreamer score it.
     #[default]
     NormalLogLik,
-    /// DreamerV3's `symlog_mse`: the decoder predicts `symlog(x)` and the
-    /// term is `-sum (mu - symlog(x))^2`, with `symlog(x) = sign(x) ln(1 + |x|)`,
+    /// DreamerV3's `symlog_mse`, for state vectors: the encoder reads and
+    /// the decoder predicts `symlog(x)`, and the term is
+    /// `-sum (mu - symlog(x))^2`, with `symlog(x) = sign(x) ln(1 + |x|)`,
     /// which compresses large entries (walker's and cheetah's velocities)
     /// instead of weighing every raw value alike. `obs_std` does not apply.
     /// Decoded observations (`wm.decode`, the open loop) are mapped back with
-    /// `symexp`, so they are in the observation's own units.
+    /// `symexp`, so they are in the observation's own units. (DreamerV3
+    /// scores images with the plain squared error, so pixels refuse it.)
     SymlogMse,
 }
 
@@ -115,8 +118,8 @@ pub struct WorldModelConfig {
     pub reward_noise: f64,
     /// Scoring of the reconstruction term.
     pub reconstruction: ReconstructionLoss,
-    /// Std sigma of the decoder's Normal (1, as the base code and Dreamer).
-    /// The reconstruction term scales as 1/sigma^2 against the KL: on a
+    /// Std sigma of the decoder's Normal ([`default_obs_std`]: 1 on pixels,
+    /// as the base code and Dreamer; 0.1 on state vectors). The reconstruction term scales as 1/sigma^2 against the KL: on a
     /// 64x64x3 image the sum over 12288 values makes sigma 1 weigh enough,
     /// while a state vector of 5-24 values needs a smaller sigma, or the
     /// posterior carries little more than the free nats of information and
@@ -279,6 +282,10 @@ impl WorldModelConfig {
         }
         match &self.observation {
             ObservationConfig::Pixels { size, depth } => {
+                anyhow::ensure!(
+                    self.reconstruction != ReconstructionLoss::SymlogMse,
+                    "world model config: reconstruction \"symlog_mse\" is for state vectors (DreamerV3 scores images with the squared error); use \"normal_log_lik\" on pixels"
+                );
                 anyhow::ensure!(
                     *size == 64,
                     "world model config: pixel observations must be 64x64 for the paper's conv stack, got {size}"

@@ -260,7 +260,12 @@ impl WorldModel {
                     "state observations must be floats, got {:?}",
                     obs.kind()
                 );
-                Ok(obs.to_device(self.device).to_kind(Kind::Float))
+                let x = obs.to_device(self.device).to_kind(Kind::Float);
+                // DreamerV3: the encoder reads and the decoder predicts symlog(x).
+                Ok(match self.cfg.reconstruction {
+                    ReconstructionLoss::SymlogMse => symlog(&x),
+                    _ => x,
+                })
             }
         }
     }
@@ -532,7 +537,7 @@ impl WorldModel {
                     .to_kind(Kind::Float)
                     .narrow(1, context, steps - context),
                 obs_pred: self.decode_sequence(&features),
-                obs: x.narrow(1, context, steps - context).contiguous(),
+                obs: self.to_observation_space(x.narrow(1, context, steps - context).contiguous()),
             }
         }))
     }
@@ -550,7 +555,8 @@ impl WorldModel {
         // Back to the batch's layout for the heads: [B, L, F] (a small copy).
         let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1).transpose(0, 1);
         let per_step = 1.0 / (steps * size) as f64;
-        // Decoder: Normal with std `obs_std` (1), summed over the observation, mean over steps
+        // Decoder: Normal with std `obs_std` (1 on pixels, 0.1 on state vectors, or
+        // DreamerV3's symlog error), summed over the observation, mean over steps
         // (eq. 16): by default the exact log-likelihood, as the base code and Dreamer.
         let decoded = profile::time("wm/decode", || self.decode_sequence_in_place(&features));
         let recon = reconstruction_log_lik(&self.cfg, &decoded, &x, per_step);
@@ -710,7 +716,8 @@ impl LatentDynamics for WorldModel {
 /// - `normal_log_lik`: `sum log N(x; mu, sigma)` with sigma = `obs_std`,
 ///   `-0.5 SSE / sigma^2 - (0.5 ln 2 pi + ln sigma) D` (the base code, Dreamer);
 /// - `squared_error`: `-SSE / sigma^2`, twice the first without its constant;
-/// - `symlog_mse`: `-sum (mu - symlog(x))^2` (DreamerV3).
+/// - `symlog_mse`: `-sum (mu - symlog(x))^2` (DreamerV3; `x` arrives as
+///   `symlog(x)` from `preprocess`).
 fn reconstruction_log_lik(
     cfg: &WorldModelConfig,
     decoded: &Tensor,
@@ -727,6 +734,7 @@ fn reconstruction_log_lik(
             let dims = x.numel() as f64 * per_step;
             -(squared * 0.5) - (HALF_LOG_2PI + cfg.obs_std.ln()) * dims
         }
-        ReconstructionLoss::SymlogMse => -(decoded.mse_loss(&symlog(x), Reduction::Sum) * per_step),
+        // `x` is already symlog(observation): `preprocess` maps it.
+        ReconstructionLoss::SymlogMse => -(decoded.mse_loss(x, Reduction::Sum) * per_step),
     }
 }

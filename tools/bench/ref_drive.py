@@ -93,9 +93,19 @@ ACTION = 6
 STOCH = 30
 BELIEF = 200
 HIDDEN = 200
-EMBED = 1024  # 256 channels x 2 x 2 out of the conv encoder
+DEPTH = 32  # cnn_depth: conv channels d, 2d, 4d, 8d
+EMBED = 32 * DEPTH  # 8d channels x 2 x 2 out of the conv encoder
 FEATURES = BELIEF + STOCH
 UNITS, LAYERS = 300, 3
+
+
+def set_sizes(depth, stoch, belief, units, layers):
+    """The sizes `drive bench learner --cnn-depth .. --units ..` times (the
+    classes below read these globals when they are built)."""
+    global DEPTH, EMBED, STOCH, BELIEF, HIDDEN, FEATURES, UNITS, LAYERS
+    DEPTH, STOCH, BELIEF, HIDDEN = depth, stoch, belief, belief
+    EMBED, FEATURES = 32 * depth, belief + stoch
+    UNITS, LAYERS = units, layers
 HORIZON, TRAJECTORIES, GAMMA = 15, 1, 0.99
 STATE_MIN_STD, REWARD_MIN_STD, VALUE_MIN_STD = 0.1, 0.1, 1e-3
 FREE_NATS = 3.0
@@ -208,11 +218,11 @@ class Mlp(nn.Module):
 
 
 class Encoder(nn.Module):
-    """[N, 3, 64, 64] -> [N, 1024]."""
+    """[N, 3, 64, 64] -> [N, 32 d] (1024 at the paper's d = 32)."""
 
     def __init__(self):
         super().__init__()
-        chans, layers = [3, 32, 64, 128, 256], []
+        chans, layers = [3, DEPTH, 2 * DEPTH, 4 * DEPTH, 8 * DEPTH], []
         for cin, cout in zip(chans[:-1], chans[1:]):
             layers += [nn.Conv2d(cin, cout, 4, stride=2), nn.ReLU()]
         self.net = nn.Sequential(*layers)
@@ -226,20 +236,21 @@ class Decoder(nn.Module):
 
     def __init__(self, channels_last=False):
         super().__init__()
-        self.dense = nn.Linear(FEATURES, 1024)
+        d = DEPTH
+        self.dense = nn.Linear(FEATURES, EMBED)
         self.net = nn.Sequential(
-            nn.ConvTranspose2d(1024, 128, 5, stride=2),
+            nn.ConvTranspose2d(EMBED, 4 * d, 5, stride=2),
             nn.ReLU(),
-            nn.ConvTranspose2d(128, 64, 5, stride=2),
+            nn.ConvTranspose2d(4 * d, 2 * d, 5, stride=2),
             nn.ReLU(),
-            nn.ConvTranspose2d(64, 32, 6, stride=2),
+            nn.ConvTranspose2d(2 * d, d, 6, stride=2),
             nn.ReLU(),
-            nn.ConvTranspose2d(32, 3, 6, stride=2),
+            nn.ConvTranspose2d(d, 3, 6, stride=2),
         )
         self.channels_last = channels_last
 
     def forward(self, features):
-        x = self.dense(features).reshape(-1, 1024, 1, 1)
+        x = self.dense(features).reshape(-1, EMBED, 1, 1)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x)
@@ -655,7 +666,15 @@ def parse_args(argv):
     p.add_argument("--probe-iters", type=int, default=1, help="timed iterations per variant under --variant auto")
     p.add_argument("--compile-budget", type=int, default=300, help="seconds allowed for torch.compile's warm-up")
     p.add_argument("--flops", action="store_true", help="count the FLOPs of one iteration and exit")
+    p.add_argument("--cnn-depth", type=int, default=32, help="conv depth d (channels d, 2d, 4d, 8d)")
+    p.add_argument("--stoch", type=int, default=30, help="stochastic state width")
+    p.add_argument("--belief", type=int, default=200, help="belief width (and RSSM hidden units)")
+    p.add_argument("--units", type=int, default=300, help="units of every MLP layer")
+    p.add_argument("--layers", type=int, default=3, help="hidden layers of every MLP")
     a = p.parse_args(argv)
+    if min(a.cnn_depth, a.stoch, a.belief, a.units, a.layers) < 1:
+        p.error("--cnn-depth, --stoch, --belief, --units and --layers must be at least 1")
+    set_sizes(a.cnn_depth, a.stoch, a.belief, a.units, a.layers)
     if a.iters < 1 or a.threads < 1 or a.B < 1 or a.L < 1 or a.probe_iters < 1:
         p.error("--iters, --threads, --B, --L and --probe-iters must be at least 1")
     if a.variant is None:

@@ -71,3 +71,18 @@ let drive_path = `${run_dir()}/drive.ckpt`;
 drive.save(drive_path);
 assert_err(|| drive.load(path), "'dreamer_agent' checkpoint, expected 'drive_agent'");
 assert_err(|| dr.load(drive_path), "'drive_agent' checkpoint, expected 'dreamer_agent'");
+
+// The evaluation action: tanh(mean) by default; Dreamer v1's mode of 100
+// draws with eval_action "sample_mode", the same on every call (its draws are
+// seeded from the act counter, which evaluation does not advance).
+let x = starts;
+let v1 = dreamer_agent(wm, opts + #{ eval_action: "sample_mode" });
+assert_eq(dreamer_defaults().eval_action, "tanh_mean");
+let m1 = v1.act(x, #{ mode: "mean" });
+let m2 = v1.act(x, #{ mode: "mean" });
+assert_close(m1, m2, 0.0);
+let median = dr.act(x, #{ mode: "mean" });
+assert((m1 - median).abs().max().item() > 1e-4, "the mode of 100 draws is not tanh(mean)");
+assert(m1.abs().max().item() <= 1.0, "actions stay in [-1, 1]");
+assert_err(|| dreamer_agent(wm, opts + #{ eval_action: "median" }), "eval_action");
+

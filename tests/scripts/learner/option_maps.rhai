@@ -12,7 +12,8 @@ assert_eq(wd.belief, 200);
 assert_eq(wd.stoch, 30);
 assert_eq(wd.lr, 6e-4);
 assert_eq(wd.reconstruction, "normal_log_lik");
-assert_eq(wd.obs_std, 1.0);
+assert_eq(wd.obs_std, ());      // by observation: default_obs_std(pixels)
+assert_eq(wd.cnn_depth, 32);
 let ad = agent_defaults();
 assert_eq(ad.horizon, 15);
 assert_eq(ad.n, 1);
@@ -24,16 +25,27 @@ assert_eq(dreamer_defaults().lambda, 0.95);
 let d = train::defaults();
 for k in ad.keys() { assert_eq(d.agent[k], ad[k]); }
 for k in wd.keys() {
-    if k != "kappa" && k != "obs_std" { assert_eq(d.wm[k], wd[k]); }
+    if k != "kappa" { assert_eq(d.wm[k], wd[k]); }
 }
 assert_eq(d.wm.kappa, ());   // Table 2 by task, resolved in config()
-assert_eq(d.wm.obs_std, ()); // by observation, resolved in config()
+assert_eq(d.wm.obs_std, ()); // by observation, resolved in config() with the world model's rule
 assert_eq(train::config(#{ pixels: true }).wm.obs_std, 1.0);
 assert_eq(train::config(#{ pixels: false }).wm.obs_std, 0.1);
 assert_eq(train::config(#{ pixels: false, wm: #{ obs_std: 1 } }).wm.obs_std, 1.0);
 assert(!("lambda" in train::config(#{}).agent), "DRIVE's agent settings have no lambda");
 
 let base = #{obs: "vector", obs_dim: 3, action_dim: 1, stoch: 4, belief: 8, hidden: 8, units: 8, layers: 1};
+// A direct world_model() resolves an open obs_std by observation as train::config does.
+assert_eq(default_obs_std(true), 1.0);
+assert_eq(default_obs_std(false), 0.1);
+assert_eq(world_model(base).config.obs_std, 0.1);
+assert_eq(world_model(base + #{obs_std: ()}).config.obs_std, 0.1);
+assert_eq(world_model(base + #{obs_std: 0.3}).config.obs_std, 0.3);
+let px = #{obs: "pixels", action_dim: 1, stoch: 4, belief: 8, hidden: 8, units: 8, layers: 1, cnn_depth: 4};
+assert_eq(world_model(px).config.obs_std, 1.0);
+assert_eq(world_model(px).config.observation.depth, 4);
+assert_eq(world_model(base + #{reconstruction: "symlog_mse"}).config.reconstruction, "symlog_mse");
+assert_err(|| world_model(px + #{cnn_depth: 0}), "'cnn_depth' must be in 1..=256, got 0");
 // Ints are numbers; () keeps the default.
 let wm = world_model(base + #{kappa: 1, lr: 1, embed: ()});
 assert_eq(wm.kappa, 1.0);
