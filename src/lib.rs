@@ -14,6 +14,7 @@
 pub mod agent;
 pub mod behavior;
 pub mod bench;
+pub mod beneath;
 pub mod cli;
 pub mod device;
 pub mod env;
