@@ -214,12 +214,13 @@ impl Resolver {
                 continue;
             }
             let what = format!("import \"{path}\"");
-            if let Some(refusal) = crate::script::permissions::read_refusal(&what, &candidate) {
-                return Err(refusal);
-            }
-            if let Ok(text) = std::fs::read_to_string(&candidate) {
-                return Ok(Some((candidate.display().to_string(), text)));
-            }
+            // Read through the opened file, so the checked file is the one read.
+            let file = crate::script::permissions::grant_read(&what, &candidate)
+                .and_then(|g| g.open_read())
+                .map_err(|e| e.to_string())?;
+            return script_text(&candidate, file)
+                .map(|text| Some((candidate.display().to_string(), text)))
+                .map_err(|why| format!("{what}: cannot read {}: {why}", candidate.display()));
         }
         let name = file.trim_end_matches(".rhai");
         Ok(EMBEDDED_STDLIB
@@ -642,22 +643,61 @@ impl Runtime {
     }
 }
 
-/// Reads a script, with a clear error for a missing or unreadable file.
+/// The largest script or module file drive reads: far above any real
+/// script, and a stop for `/dev/zero` or a huge file.
+pub const MAX_SCRIPT_BYTES: u64 = 16 << 20;
+
+/// The text of an open script file: a regular file of at most
+/// [`MAX_SCRIPT_BYTES`] in UTF-8, else why not.
+fn script_text(path: &Path, file: std::fs::File) -> Result<String, String> {
+    let meta = file.metadata().map_err(|e| e.to_string())?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    if meta.len() > MAX_SCRIPT_BYTES {
+        return Err(format!(
+            "{} bytes, more than a script may have ({MAX_SCRIPT_BYTES})",
+            meta.len()
+        ));
+    }
+    let bytes =
+        crate::beneath::read_limited(file, MAX_SCRIPT_BYTES, path).map_err(|e| format!("{e:#}"))?;
+    String::from_utf8(bytes).map_err(|_| "not UTF-8 text".into())
+}
+
+fn io_error(name: &str, why: &str) -> ScriptError {
+    ScriptError {
+        kind: ErrorKind::Io,
+        message: format!("cannot read script {name}: {why}"),
+        location: None,
+        report: format!("error: cannot read script {name}: {why}"),
+    }
+}
+
+/// Reads a script, with a clear error for a missing, unreadable, special
+/// (`/dev/zero`) or oversized file.
 pub fn read_script(path: &Path) -> Result<String, ScriptError> {
     let name = path.display().to_string();
-    std::fs::read_to_string(path).map_err(|e| {
+    let file = std::fs::File::open(path).map_err(|e| {
         let why = if e.kind() == std::io::ErrorKind::NotFound {
             "no such file".to_string()
         } else {
             e.to_string()
         };
-        ScriptError {
-            kind: ErrorKind::Io,
-            message: format!("cannot read script {name}: {why}"),
-            location: None,
-            report: format!("error: cannot read script {name}: {why}"),
-        }
-    })
+        io_error(&name, &why)
+    })?;
+    script_text(path, file).map_err(|why| io_error(&name, &why))
+}
+
+/// Reads a script the running script asked for (the REPL's `:load`):
+/// refused unless its permissions allow reading it, and read through the
+/// file opened beneath the allowed folder.
+pub fn read_allowed_script(op: &str, path: &Path) -> Result<String, ScriptError> {
+    let name = path.display().to_string();
+    let file = crate::script::permissions::grant_read(op, path)
+        .and_then(|g| g.open_read())
+        .map_err(|e| io_error(&name, &e.to_string()))?;
+    script_text(path, file).map_err(|why| io_error(&name, &why))
 }
 
 /// Whether `text` contains `word` as a whole identifier.

@@ -91,11 +91,13 @@ fn load_script_and_imports_persist() {
     let helper = dir.join("helper.rhai");
     std::fs::write(&helper, "fn inc(x) { x + 1 }\nlet loaded = 5;\n").unwrap();
     let helper = helper.display().to_string();
+    // `:load` reads only what the session may: the scratch folder is allowed.
+    let allowed = dir.display().to_string();
     let s = repl(
         &format!(
-            ":load {helper}\ninc(loaded)\nimport \"util\" as u;\nu::mean([2.0, 4.0])\n:load /no/such/file.rhai\n1 + 1\n"
+            ":load {helper}\ninc(loaded)\nimport \"util\" as u;\nu::mean([2.0, 4.0])\n:load {allowed}/no-such-file.rhai\n1 + 1\n"
         ),
-        &[],
+        &["--allow-read", &allowed],
         &[],
     );
     assert_eq!(
@@ -106,7 +108,7 @@ fn load_script_and_imports_persist() {
     );
     assert!(
         s.stderr
-            .contains("cannot read script /no/such/file.rhai: no such file"),
+            .contains(&format!("cannot read script {allowed}/no-such-file.rhai: ")),
         "{}",
         s.stderr
     );

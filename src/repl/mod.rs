@@ -216,7 +216,7 @@ impl Session {
 
     /// Runs a script file in the session (`:load`, `--script`).
     pub fn load(&mut self, path: &Path) -> Result<(), ScriptError> {
-        let text = crate::runtime::read_script(path)?;
+        let text = crate::runtime::read_allowed_script(":load", path)?;
         self.eval_named(&path.display().to_string(), &text)
             .map(|_| ())
     }

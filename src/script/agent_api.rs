@@ -477,15 +477,17 @@ pub mod agent_module {
     /// Adams' states and the step counters to `path`, tagged with the agent's kind.
     #[rhai_fn(return_raw)]
     pub fn save(ag: &mut AgentHandle, path: &str) -> ApiResult<()> {
-        crate::script::permissions::check_write("ag.save", Path::new(path))?;
-        ag.borrow()?.save(Path::new(path)).map_err(anyhow_err)
+        let granted = crate::script::permissions::grant_write("ag.save", Path::new(path))?;
+        let ag = ag.borrow()?;
+        granted.with_write(|io| ag.save(io))
     }
     /// Restores what `save` wrote (same kind and sizes required: a DRIVE file into a Dreamer agent,
     /// or the reverse, is an error naming both).
     #[rhai_fn(return_raw)]
     pub fn load(ag: &mut AgentHandle, path: &str) -> ApiResult<()> {
-        crate::script::permissions::check_read("ag.load", Path::new(path))?;
-        ag.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
+        let granted = crate::script::permissions::grant_read("ag.load", Path::new(path))?;
+        let mut ag = ag.borrow_mut()?;
+        granted.with_read(|io| ag.load(io))
     }
     /// Every parameter as a map from name (DRIVE: `policy.*`, `posterior.*`, `value.*`; Dreamer:
     /// `actor.*`, `value.*`) to a detached copy.

@@ -129,8 +129,9 @@ pub mod bandit_module {
                     })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        crate::script::permissions::check_write("bandit_plot", std::path::Path::new(path))?;
-        match plot::plot(&curves, std::path::Path::new(path)).map_err(anyhow_err)? {
+        let granted =
+            crate::script::permissions::grant_write("bandit_plot", std::path::Path::new(path))?;
+        match granted.with_write(|io| plot::plot(&curves, io))? {
             Rendering::WithText => Ok("with_text".into()),
             Rendering::WithoutText => Ok("without_text".into()),
         }

@@ -611,21 +611,18 @@ pub mod env_module {
     /// Writes the pixel-observation view of the current state as a PNG file.
     #[rhai_fn(name = "save_frame", return_raw, pure)]
     pub fn env_save_frame(e: &mut ScriptEnv, path: &str) -> ApiResult<()> {
-        crate::script::permissions::check_write("save_frame", Path::new(path))?;
-        e.0.borrow_mut()
-            .env
-            .save_frame(Path::new(path))
-            .map_err(anyhow_err)
+        let granted = crate::script::permissions::grant_write("save_frame", Path::new(path))?;
+        let mut e = e.0.borrow_mut();
+        granted.with_write(|io| e.env.save_frame(io))
     }
 
     /// Writes a frame (uint8 `[H, W, 3]`, or `[3, H, W]` as pixel
     /// observations are) as a PNG file.
     #[rhai_fn(return_raw)]
     pub fn save_frame(frame: Tensor, path: &str) -> ApiResult<()> {
-        crate::script::permissions::check_write("save_frame", Path::new(path))?;
-        frame_of_tensor(&frame)?
-            .save_png(Path::new(path))
-            .map_err(anyhow_err)
+        let granted = crate::script::permissions::grant_write("save_frame", Path::new(path))?;
+        let frame = frame_of_tensor(&frame)?;
+        granted.with_write(|io| frame.save_png(io))
     }
 
     // ---- vector of environments ----

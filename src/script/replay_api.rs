@@ -215,7 +215,8 @@ pub mod replay_module {
         let rb = if disk.is_empty() {
             ReplayBuffer::new(capacity as usize, seed)
         } else {
-            crate::script::permissions::check_write("replay", Path::new(&disk))?;
+            // The store keeps its folder's path: made beneath the run folder first.
+            crate::script::permissions::grant_write("replay", Path::new(&disk))?.create_dir()?;
             ReplayBuffer::with_disk(capacity as usize, seed, Path::new(&disk))
         }
         .map_err(|e| err(format!("replay: {e:#}")))?;
@@ -321,20 +322,17 @@ pub mod replay_module {
     /// Saves the whole buffer (steps, RNG state, counters) into the new folder `dir`.
     #[rhai_fn(return_raw, pure)]
     pub fn save(rb: &mut Replay, dir: &str) -> ApiResult<()> {
-        crate::script::permissions::check_write("rb.save", Path::new(dir))?;
-        rb.0.borrow()
-            .save(Path::new(dir))
-            .map(|_| ())
-            .map_err(|e| err(format!("rb.save: {e:#}")))
+        let granted = crate::script::permissions::grant_write("rb.save", Path::new(dir))?;
+        let rb = rb.0.borrow();
+        granted.with_dir(|io| rb.save(io).map(|_| ()))
     }
 
     /// Loads a buffer saved with `rb.save(dir)` into memory; every file's checksum is verified.
     #[rhai_fn(return_raw)]
     pub fn replay_load(dir: &str) -> ApiResult<Replay> {
-        crate::script::permissions::check_read("replay_load", Path::new(dir))?;
-        ReplayBuffer::load(Path::new(dir), None, true)
+        crate::script::permissions::grant_read("replay_load", Path::new(dir))?
+            .with_read(|io| ReplayBuffer::load(io, None, true))
             .map(Replay::new)
-            .map_err(|e| err(format!("replay_load: {e:#}")))
     }
 
     /// `Replay(N steps in E episodes)`.

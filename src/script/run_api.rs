@@ -329,7 +329,8 @@ pub mod run_module {
                 crate::script::args::bare_message(&e)
             ))
         })?;
-        crate::script::permissions::check_write("open_run", Path::new(dir))?;
+        // The run keeps its folder's path: made beneath an allowed folder first.
+        crate::script::permissions::grant_write("open_run", Path::new(dir))?.create_dir()?;
         RunDir::open(dir, &settings, &versions())
             .map(|r| Run(Rc::new(RefCell::new(r))))
             .map_err(ctx_err("open_run"))
@@ -644,7 +645,7 @@ pub mod run_module {
     pub fn ck_replay_disk(c: &mut CheckpointHandle, disk: &str) -> ApiResult<Replay> {
         let dir = (!disk.is_empty()).then(|| PathBuf::from(disk));
         if let Some(d) = &dir {
-            crate::script::permissions::check_write("checkpoint.replay", d)?;
+            crate::script::permissions::grant_write("checkpoint.replay", d)?.create_dir()?;
         }
         c.0.replay(dir.as_deref())
             .map(Replay::new)
@@ -674,8 +675,8 @@ pub mod run_module {
     /// Every complete record of a `metrics.jsonl` file, as maps.
     #[rhai_fn(return_raw)]
     pub fn read_metrics(path: &str) -> ApiResult<Array> {
-        crate::script::permissions::check_read("read_metrics", Path::new(path))?;
-        let records = crate::run::read_metrics(Path::new(path)).map_err(ctx_err("read_metrics"))?;
+        let records = crate::script::permissions::grant_read("read_metrics", Path::new(path))?
+            .with_read(crate::run::read_metrics)?;
         Ok(records
             .into_iter()
             .map(|m| from_json(&Value::Object(m)))
@@ -690,28 +691,35 @@ pub mod run_module {
         y_key: &str,
         title: &str,
     ) -> ApiResult<()> {
-        crate::script::permissions::check_read("plot_learning_curve", Path::new(metrics))?;
-        crate::script::permissions::check_write("plot_learning_curve", Path::new(out))?;
-        plot::plot_learning_curve(Path::new(metrics), Path::new(out), x_key, y_key, title)
-            .map_err(ctx_err("plot_learning_curve"))
+        let input =
+            crate::script::permissions::grant_read("plot_learning_curve", Path::new(metrics))?;
+        let output =
+            crate::script::permissions::grant_write("plot_learning_curve", Path::new(out))?;
+        input.with_read(|metrics| {
+            output
+                .with_write(|out| plot::plot_learning_curve(metrics, out, x_key, y_key, title))
+                .map_err(|e| anyhow::anyhow!(crate::script::args::bare_message(&e)))
+        })
     }
     /// A PNG grid of one chart per key of `keys` (every numeric key when empty) against `x_key`.
     #[rhai_fn(return_raw)]
     pub fn plot_terms(metrics: &str, out: &str, x_key: &str, keys: Array) -> ApiResult<()> {
         let keys: Vec<String> = keys.into_iter().map(|k| k.to_string()).collect();
-        crate::script::permissions::check_read("plot_terms", Path::new(metrics))?;
-        crate::script::permissions::check_write("plot_terms", Path::new(out))?;
-        plot::plot_terms(Path::new(metrics), Path::new(out), x_key, &keys)
-            .map_err(ctx_err("plot_terms"))
+        let input = crate::script::permissions::grant_read("plot_terms", Path::new(metrics))?;
+        let output = crate::script::permissions::grant_write("plot_terms", Path::new(out))?;
+        input.with_read(|metrics| {
+            output
+                .with_write(|out| plot::plot_terms(metrics, out, x_key, &keys))
+                .map_err(|e| anyhow::anyhow!(crate::script::args::bare_message(&e)))
+        })
     }
     /// A PNG snapshot of a return distribution `#{mean, std}` (as `ag.return_dist` gives):
     /// each state's Normal density and their mixture.
     #[rhai_fn(return_raw)]
     pub fn plot_return_dist(out: &str, dist: Map, title: &str) -> ApiResult<()> {
         let (mu, sigma) = dist_arg(&dist, "plot_return_dist")?;
-        crate::script::permissions::check_write("plot_return_dist", Path::new(out))?;
-        plot::plot_return_dist(Path::new(out), &mu, &sigma, title)
-            .map_err(ctx_err("plot_return_dist"))
+        crate::script::permissions::grant_write("plot_return_dist", Path::new(out))?
+            .with_write(|out| plot::plot_return_dist(out, &mu, &sigma, title))
     }
     /// A PNG figure of line panels from plain numbers (the figure scripts use it):
     /// `#{title, columns, panels: [#{title, x_label, y_label, series: [#{name, x: [..], y: [..],
@@ -721,14 +729,14 @@ pub mod run_module {
     pub fn plot_figure(out: &str, figure: Map) -> ApiResult<()> {
         let fig: crate::run::figure::Figure = rhai::serde::from_dynamic(&Dynamic::from_map(figure))
             .map_err(|e| err(format!("plot_figure: {e}")))?;
-        crate::script::permissions::check_write("plot_figure", Path::new(out))?;
-        crate::run::figure::plot_figure(Path::new(out), &fig).map_err(ctx_err("plot_figure"))
+        crate::script::permissions::grant_write("plot_figure", Path::new(out))?
+            .with_write(|out| crate::run::figure::plot_figure(out, &fig))
     }
     /// Writes `text` to the file `path` atomically (e.g. a Markdown or CSV table of results).
     #[rhai_fn(return_raw)]
     pub fn write_text(path: &str, text: &str) -> ApiResult<()> {
-        crate::script::permissions::check_write("write_text", Path::new(path))?;
-        crate::run::write_text(Path::new(path), text).map_err(ctx_err("write_text"))
+        crate::script::permissions::grant_write("write_text", Path::new(path))?
+            .with_write(|path| crate::run::write_text(path, text))
     }
     /// A terminal histogram of a return distribution `#{mean, std}`: the density of the
     /// mixture of the states' Normals in `bins` rows.
@@ -757,25 +765,26 @@ pub mod run_module {
         let (a, t, h, w) = frames_arg(&env_frames, "write_video")?;
         let (b, t2, h2, w2) = frames_arg(&recon_frames, "write_video")?;
         let scale = if h <= 128 { 4 } else { 1 };
-        crate::script::permissions::check_write("write_video", Path::new(out))?;
-        video::write_comparison_gif(
-            Path::new(out),
-            video::Frames {
-                data: &a,
-                count: t,
-                height: h,
-                width: w,
-            },
-            video::Frames {
-                data: &b,
-                count: t2,
-                height: h2,
-                width: w2,
-            },
-            fps.clamp(1, 100) as u32,
-            scale,
-        )
-        .map_err(ctx_err("write_video"))
+        let granted = crate::script::permissions::grant_write("write_video", Path::new(out))?;
+        granted.with_write(|out| {
+            video::write_comparison_gif(
+                out,
+                video::Frames {
+                    data: &a,
+                    count: t,
+                    height: h,
+                    width: w,
+                },
+                video::Frames {
+                    data: &b,
+                    count: t2,
+                    height: h2,
+                    width: w2,
+                },
+                fps.clamp(1, 100) as u32,
+                scale,
+            )
+        })
     }
     /// Whether the default device runs bf16 matmuls natively (a CUDA GPU, or a CPU with
     /// AVX512-BF16 / AMX-BF16), so that `precision: "bf16"` takes effect rather than

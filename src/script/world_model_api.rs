@@ -382,14 +382,16 @@ pub mod world_model_module {
     /// Writes the parameters, Adam's state and the step counters to `path`.
     #[rhai_fn(return_raw)]
     pub fn save(wm: &mut WorldModelHandle, path: &str) -> ApiResult<()> {
-        crate::script::permissions::check_write("wm.save", Path::new(path))?;
-        wm.borrow()?.save(Path::new(path)).map_err(anyhow_err)
+        let granted = crate::script::permissions::grant_write("wm.save", Path::new(path))?;
+        let wm = wm.borrow()?;
+        granted.with_write(|io| wm.save(io))
     }
     /// Restores what `save` wrote (same sizes required; on error the model is unchanged).
     #[rhai_fn(return_raw)]
     pub fn load(wm: &mut WorldModelHandle, path: &str) -> ApiResult<()> {
-        crate::script::permissions::check_read("wm.load", Path::new(path))?;
-        wm.borrow_mut()?.load(Path::new(path)).map_err(anyhow_err)
+        let granted = crate::script::permissions::grant_read("wm.load", Path::new(path))?;
+        let mut wm = wm.borrow_mut()?;
+        granted.with_read(|io| wm.load(io))
     }
     /// Updates taken so far.
     #[rhai_fn(get = "updates", pure, return_raw)]
