@@ -65,7 +65,11 @@ struct ReplayMeta {
 
 /// Writes `bytes` to `path`, fsyncs it and returns its size and CRC-32.
 pub fn write_synced(path: &Path, rel: &str, bytes: &[u8]) -> Result<SavedFile> {
-    let mut file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    // Never through a link left in a run folder (it could point anywhere).
+    let mut file = crate::beneath::open_nofollow(
+        path,
+        File::options().write(true).create(true).truncate(true),
+    )?;
     file.write_all(bytes)
         .with_context(|| format!("writing {}", path.display()))?;
     file.sync_all()

@@ -342,17 +342,28 @@ impl Checkpoint {
             dir.display(),
             manifest.format
         );
+        // A forged manifest must not name files outside its folder: they
+        // would be read, and their sizes and CRCs told, before any check.
+        for f in &manifest.files {
+            check_name(&f.path)
+                .with_context(|| format!("checkpoint {}: {MANIFEST}", dir.display()))?;
+        }
         Ok(manifest)
     }
 
     fn check_sizes(dir: &Path, manifest: &Manifest) -> Result<()> {
         for f in &manifest.files {
             let path = dir.join(&f.path);
-            let bytes = fs::metadata(&path)
-                .with_context(|| {
-                    format!("checkpoint {}: part {} is missing", dir.display(), f.path)
-                })?
-                .len();
+            let meta = fs::symlink_metadata(&path).with_context(|| {
+                format!("checkpoint {}: part {} is missing", dir.display(), f.path)
+            })?;
+            ensure!(
+                meta.is_file(),
+                "checkpoint {}: part {} is not a plain file (a link or a folder)",
+                dir.display(),
+                f.path
+            );
+            let bytes = meta.len();
             ensure!(
                 bytes == f.bytes,
                 "checkpoint {}: part {} has {bytes} bytes, the manifest records {}",
@@ -498,7 +509,14 @@ impl Checkpoint {
     /// Part `name`'s bytes.
     pub fn bytes(&self, name: &str) -> Result<Vec<u8>> {
         let path = self.file(name)?;
-        fs::read(&path).with_context(|| format!("reading {}", path.display()))
+        // Opened beneath the checkpoint's folder: no link leads out of it.
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(
+            &mut crate::beneath::open_file(&self.path, Path::new(name))?,
+            &mut bytes,
+        )
+        .with_context(|| format!("reading {}", path.display()))?;
+        Ok(bytes)
     }
 
     /// Part `name` parsed as JSON.

@@ -105,11 +105,9 @@ impl MetricsWriter {
     /// Opens `path` for appending (created if missing).
     pub fn open(path: impl Into<PathBuf>) -> Result<Self> {
         let path = path.into();
-        let file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .with_context(|| format!("opening {}", path.display()))?;
+        // Not through a link: opening truncates on resume, wherever it points.
+        let file =
+            crate::beneath::open_nofollow(&path, OpenOptions::new().create(true).append(true))?;
         let bytes = file.metadata()?.len();
         Ok(Self { path, file, bytes })
     }
@@ -194,6 +192,65 @@ pub fn read_metrics(path: &Path) -> Result<Vec<Map<String, Value>>> {
     Ok(records)
 }
 
+/// What drive itself puts in a run folder before `config.json` (and what a
+/// sweep puts there first): a folder holding only these may be opened.
+const OWN_ENTRIES: &[&str] = &[
+    "checkpoints",
+    "plots",
+    "videos",
+    "replay",
+    RUN_LOCK,
+    RUN_MARKER,
+    ".config.json.tmp",
+    "sweep-run.json",
+    "drive.log",
+];
+
+/// The mark drive leaves in a run folder it claimed ([`claim_folder`]).
+pub const RUN_MARKER: &str = ".drive-run";
+
+/// Refuses an existing folder that is not a run folder: one without
+/// `config.json` or drive's mark that holds anything drive did not put
+/// there (links aside: drive refuses them where it would use them).
+/// Opening it would empty its `metrics.jsonl` and write among someone
+/// else's files.
+fn refuse_foreign_folder(root: &Path) -> Result<()> {
+    let Ok(entries) = fs::read_dir(root) else {
+        return Ok(());
+    };
+    if root.join("config.json").exists() || root.join(RUN_MARKER).is_file() {
+        return Ok(());
+    }
+    for entry in entries {
+        let entry = entry?;
+        if entry.file_type()?.is_symlink() {
+            continue;
+        }
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        ensure!(
+            OWN_ENTRIES.contains(&name.as_ref()),
+            "{} is not a run folder (it has no config.json, and holds {name:?}); refusing to write into it: pick an empty or new --run-dir",
+            root.display()
+        );
+    }
+    Ok(())
+}
+
+/// Makes `root` a run folder drive owns, before a script writes in it:
+/// created with drive's mark when new, else refused when it is someone
+/// else's folder ([`refuse_foreign_folder`]) and marked.
+pub fn claim_folder(root: &Path) -> Result<()> {
+    refuse_foreign_folder(root)?;
+    fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+    let marker = root.join(RUN_MARKER);
+    crate::beneath::refuse_link(&marker)?;
+    if !marker.exists() {
+        write_atomic(&marker, b"a drive run folder\n")?;
+    }
+    Ok(())
+}
+
 /// An open run folder.
 #[derive(Debug)]
 pub struct RunDir {
@@ -215,13 +272,17 @@ impl RunDir {
             settings.is_object(),
             "run settings must be a map, got {settings}"
         );
+        refuse_foreign_folder(&root)?;
         for sub in ["checkpoints", "plots", "videos"] {
+            // A linked folder would put checkpoints (or plots) outside the run.
+            crate::beneath::refuse_link(&root.join(sub))?;
             fs::create_dir_all(root.join(sub))
                 .with_context(|| format!("creating {}", root.join(sub).display()))?;
         }
         // Before anything is read or written: a second writer would duplicate every record.
         let lock = lock::FolderLock::take(&root, RUN_LOCK, "run folder")?;
         let config_path = root.join("config.json");
+        crate::beneath::refuse_link(&config_path)?;
         let resumed = config_path.exists();
         if resumed {
             let old: Value = serde_json::from_slice(&fs::read(&config_path)?)

@@ -224,9 +224,9 @@ impl RunContext {
             return Err(PROBE_STOP.into());
         }
         let dir = self.run_dir_path();
-        std::fs::create_dir_all(&dir).map_err(|e| -> Box<EvalAltResult> {
-            format!("run_dir: cannot create {}: {e}", dir.display()).into()
-        })?;
+        // Refused when it is someone else's folder, marked as drive's else.
+        crate::run::claim_folder(&dir)
+            .map_err(|e| -> Box<EvalAltResult> { format!("run_dir: {e:#}").into() })?;
         Ok(dir.display().to_string())
     }
 }
