@@ -22,7 +22,7 @@
 
 use crate::runtime::{Limits, Runtime, RuntimeOptions};
 use crate::script::context::Settings;
-use crate::script::permissions::Permissions;
+use crate::script::permissions::{self, Permissions};
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -226,8 +226,10 @@ pub struct ScriptOpts {
     /// name is also the constant `key`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// The run's seed (libtorch and `random()`).
-    #[arg(long, default_value_t = 0)]
+    /// The run's seed (libtorch and `random()`), at most 2^63 - 1 (seeds are
+    /// signed 64-bit ints in libtorch and the scripts).
+    #[arg(long, default_value_t = 0,
+          value_parser = clap::value_parser!(u64).range(..=crate::sweep::spec::MAX_SEED))]
     pub seed: u64,
     /// Where new tensors go: cpu, cuda, cuda:N or auto (CUDA when available).
     #[arg(long, default_value = "auto")]
@@ -272,6 +274,9 @@ impl ScriptOpts {
     pub fn prepare(&self) -> anyhow::Result<()> {
         Settings::parse(&self.set)?;
         check_call_depth(self.max_call_depth)?;
+        if self.threads > 0 {
+            check_threads("--threads", self.threads)?;
+        }
         let device = crate::device::parse_device(&self.device).context("--device")?;
         crate::device::set_default_device(device);
         crate::device::set_seed(self.seed);
@@ -313,35 +318,38 @@ impl ScriptOpts {
     /// run folder (the policy adds it), its own folder (the current one for
     /// a REPL without a script), the module folder, every `--set` value that
     /// names an existing path, and the `--allow-*` paths.
+    /// A run started by a script's `sweep()` gets at most the permissions
+    /// that script had, which it passes in [`permissions::PARENT_ENV`].
     pub fn permissions(&self, script: Option<&Path>, settings: &Settings) -> Permissions {
-        if self.allow_all {
-            return Permissions::all();
-        }
-        let own = script
-            .and_then(|s| s.parent())
-            .filter(|p| !p.as_os_str().is_empty())
-            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-        let mut read = vec![own];
-        read.extend(
-            self.stdlib
-                .clone()
-                .or_else(|| std::env::var_os("DRIVE_STDLIB").map(PathBuf::from)),
-        );
-        read.extend(
-            settings
-                .keys()
-                .filter_map(|k| settings.get(k))
-                .filter(|v| v.is_string())
-                .map(|v| PathBuf::from(v.to_string()))
-                .filter(|p| p.exists()),
-        );
-        read.extend(self.allow_read.iter().cloned());
-        Permissions {
-            all: false,
-            read,
-            write: self.allow_write.clone(),
+        let own = if self.allow_all {
+            Permissions::all()
+        } else {
+            permissions::for_script(
+                script,
+                self.stdlib.clone(),
+                settings,
+                &self.allow_read,
+                &self.allow_write,
+            )
+        };
+        match permissions::parent_bound() {
+            Some(parent) => own.bounded_by(&parent),
+            None => own,
         }
     }
+}
+
+/// The most libtorch threads drive asks for, as `set_torch_threads`
+/// allows: more would exhaust the machine's threads (and overflow an i32).
+pub const MAX_THREADS: usize = 1024;
+
+/// Refuses a thread count outside 1..=[`MAX_THREADS`], naming the flag.
+fn check_threads(flag: &str, n: usize) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (1..=MAX_THREADS).contains(&n),
+        "{flag} {n}: expected 1..={MAX_THREADS} threads"
+    );
+    Ok(())
 }
 
 /// Refuses a call depth the script thread's stack cannot hold: deeper
@@ -530,14 +538,27 @@ fn sweep(action: Option<SweepAction>, args: SweepArgs) -> anyhow::Result<i32> {
         None => {}
     }
     let script = args.script.context("drive sweep: no script given")?;
+    anyhow::ensure!(
+        args.jobs >= 1,
+        "-j {}: a sweep runs at least one run at a time (-j 1 or more)",
+        args.jobs
+    );
+    check_threads("--threads", args.threads.unwrap_or(1))?;
+    check_threads("--cpus", args.cpus)?;
+    let grid = args
+        .grid
+        .iter()
+        .map(|g| crate::sweep::GridAxis::parse(g))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let mut sweep = crate::sweep::plan(&crate::sweep::Request {
         script,
         name: args.name,
         root: args.root,
         set: args.set,
-        grid: args.grid,
+        grid,
         seeds: args.seeds,
         device: args.device,
+        bound: None,
     })?;
     if args.slurm {
         let opts = slurm::SlurmOptions {

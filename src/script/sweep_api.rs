@@ -66,7 +66,10 @@ fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
                 .iter()
                 .map(|v| setting_text(v, &format!("grid value of `{k}`")))
                 .collect::<ApiResult<Vec<_>>>()?;
-            grid.push(format!("{k}={}", texts.join(",")));
+            // Values one by one: joined with commas, "x,y" would be two runs.
+            let axis = sweeps::spec::GridAxis::new(&k, texts)
+                .map_err(|e| err(format!("sweep: grid key `{k}`: {e:#}")))?;
+            grid.push(axis);
         }
     }
     let mut set = Vec::new();
@@ -119,6 +122,8 @@ fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
         grid,
         seeds,
         device: crate::device::device_name(crate::device::default_device()),
+        // The children may do at most what this script may.
+        bound: crate::script::permissions::in_force(),
     };
     Ok((req, local))
 }
@@ -139,10 +144,12 @@ pub mod sweep_module {
     pub fn sweep(script: &str, opts: Map) -> ApiResult<Array> {
         let (req, local) = request(script, &opts)?;
         crate::script::permissions::check_read("sweep", &req.script)?;
-        crate::script::permissions::check_write(
+        // Made beneath the allowed folder now; the sweep keeps its path.
+        crate::script::permissions::grant_write(
             "sweep",
             &req.root.join(req.name.as_deref().unwrap_or("")),
-        )?;
+        )?
+        .create_dir()?;
         let mut plan = sweeps::plan(&req).map_err(|e| err(format!("sweep: {e:#}")))?;
         let code = local::run(&mut plan, local);
         // The script goes on after the sweep: signals are its own again.

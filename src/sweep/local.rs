@@ -265,11 +265,10 @@ fn start(sweep: &Sweep, exe: &std::path::Path, i: usize, threads: usize) -> Resu
     let run = &sweep.manifest.runs[i];
     let root = sweep.run_dir(run);
     let log_path = root.join("drive.log");
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .with_context(|| format!("opening {}", log_path.display()))?;
+    let mut log = crate::beneath::open_nofollow(
+        &log_path,
+        std::fs::OpenOptions::new().create(true).append(true),
+    )?;
     writeln!(
         log,
         "=== drive sweep {} (attempt {}): {}",
@@ -286,6 +285,13 @@ fn start(sweep: &Sweep, exe: &std::path::Path, i: usize, threads: usize) -> Resu
         // Its own process group: a terminal's Ctrl-C reaches the sweep only,
         // which passes it on exactly once.
         .process_group(0);
+    if let Some(bound) = &sweep.bound {
+        // A run of a script's sweep() may do at most what that script may.
+        command.env(
+            crate::script::permissions::PARENT_ENV,
+            serde_json::to_string(bound)?,
+        );
+    }
     command
         .spawn()
         .with_context(|| format!("starting {}", exe.display()))

@@ -153,7 +153,41 @@ impl Manifest {
             path.display(),
             m.format
         );
+        m.check_runs()
+            .with_context(|| format!("{} (edited by hand?)", path.display()))?;
         Ok(Some(m))
+    }
+
+    /// Checks that `runs` are the runs the definition expands to (folder,
+    /// seed, settings, in order): a forged `runs[].dir` (`../..`, absolute)
+    /// or `settings` would put a run outside the sweep or widen its reads.
+    fn check_runs(&self) -> Result<()> {
+        let specs = self.definition.runs()?;
+        ensure!(
+            specs.len() == self.runs.len(),
+            "it lists {} runs, its definition makes {}",
+            self.runs.len(),
+            specs.len()
+        );
+        for (i, (run, spec)) in self.runs.iter().zip(&specs).enumerate() {
+            crate::beneath::check_plain("runs[].dir", &run.dir)?;
+            let point: Vec<String> = spec.point.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            ensure!(
+                run.index == i
+                    && run.dir == spec.dir
+                    && run.seed == spec.seed
+                    && run.point == point
+                    && run.settings == spec.settings(&self.definition),
+                "run {i} (folder {:?}, seed {}, settings {:?}) is not the run its definition makes (folder {:?}, seed {}, settings {:?})",
+                run.dir,
+                run.seed,
+                run.settings,
+                spec.dir,
+                spec.seed,
+                spec.settings(&self.definition)
+            );
+        }
+        Ok(())
     }
 
     /// Reads the manifest of a sweep folder, an error when there is none.
@@ -283,7 +317,9 @@ pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Re
 /// Creates the run folder of `run` with its marker (kept when present).
 pub fn prepare_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Result<PathBuf> {
     let root = sweep_dir.join(&run.dir);
-    fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
+    // Beneath the sweep folder: a link there must not lead the run out.
+    crate::beneath::check_plain("run folder", &run.dir)?;
+    crate::beneath::create_dir_all(sweep_dir, Path::new(&run.dir))?;
     let path = root.join(RUN_MARKER);
     if !path.exists() {
         let marker = RunMarker::of(m, run);

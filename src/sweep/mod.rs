@@ -20,9 +20,11 @@ pub mod probe;
 pub mod slurm;
 pub mod spec;
 
+use crate::script::permissions::Permissions;
 use anyhow::{bail, ensure, Context as _, Result};
 use manifest::{check_run_folder, folder_state, prepare_run_folder, Manifest, ManifestRun};
-use spec::{parse_seeds, Definition, GridAxis};
+pub use spec::GridAxis;
+use spec::{parse_seeds, Definition};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -38,11 +40,14 @@ pub struct Request {
     /// The folder sweeps go in (default `runs`).
     pub root: PathBuf,
     pub set: Vec<String>,
-    /// `key=v1,v2,...` items.
-    pub grid: Vec<String>,
+    /// The grid's axes (`--grid key=v1,v2,...` parsed by [`GridAxis::parse`]).
+    pub grid: Vec<GridAxis>,
     /// `A..B` or `a,b,c`.
     pub seeds: String,
     pub device: String,
+    /// The most the runs may read and write (`sweep()` passes its own
+    /// permissions); `None`: each run gets `drive run`'s defaults.
+    pub bound: Option<Permissions>,
 }
 
 /// A checked sweep: its folder (absolute) and manifest, not yet written
@@ -52,6 +57,9 @@ pub struct Sweep {
     pub dir: PathBuf,
     pub manifest: Manifest,
     pub fresh: bool,
+    /// What the runs may do at most (see [`Request::bound`]); handed to
+    /// each local run process.
+    pub bound: Option<Permissions>,
 }
 
 /// Checks a request and finds (or plans) its sweep folder, writing nothing:
@@ -84,11 +92,7 @@ pub fn plan(req: &Request) -> Result<Sweep> {
             && name != "..",
         "--name `{name}`: a sweep name must be letters, digits, `_`, `.`, `-` or `+`"
     );
-    let grid = req
-        .grid
-        .iter()
-        .map(|g| GridAxis::parse(g))
-        .collect::<Result<Vec<_>>>()?;
+    let grid = req.grid.clone();
     let def = Definition {
         script: script.display().to_string(),
         set: req.set.clone(),
@@ -139,12 +143,19 @@ pub fn plan(req: &Request) -> Result<Sweep> {
         .filter(|r| r.seed == first_seed)
         .take(MAX_PROBES)
     {
-        probe::check_settings(&script, &run.settings, run.seed, &run.dir)?;
+        probe::check_settings(
+            &script,
+            &run.settings,
+            run.seed,
+            &run.dir,
+            probe::permissions(&script, &run.settings, req.bound.as_ref())?,
+        )?;
     }
     Ok(Sweep {
         dir,
         manifest,
         fresh,
+        bound: req.bound.clone(),
     })
 }
 

@@ -6,6 +6,7 @@
 
 use crate::runtime::{Limits, Output, Runtime, RuntimeOptions};
 use crate::script::context::Settings;
+use crate::script::permissions::Permissions;
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 
@@ -13,9 +14,30 @@ use std::path::{Path, PathBuf};
 /// few thousand).
 const PROBE_OPERATIONS: u64 = 20_000_000;
 
+/// What a run of `script` with `settings` may touch: `drive run`'s
+/// defaults, cut down to `bound` when the sweep was started by a script.
+pub fn permissions(
+    script: &Path,
+    settings: &[String],
+    bound: Option<&Permissions>,
+) -> Result<Permissions> {
+    let settings = Settings::parse(settings)?;
+    let own = crate::script::permissions::for_script(Some(script), None, &settings, &[], &[]);
+    Ok(match bound {
+        Some(b) => own.bounded_by(b),
+        None => own,
+    })
+}
+
 /// Runs `script` with `settings` and `seed` up to its `run_dir()`; errors
 /// name the run (`what`) and the unknown keys, or quote the script's error.
-pub fn check_settings(script: &Path, settings: &[String], seed: u64, what: &str) -> Result<()> {
+pub fn check_settings(
+    script: &Path,
+    settings: &[String],
+    seed: u64,
+    what: &str,
+    permissions: Permissions,
+) -> Result<()> {
     let file: PathBuf = script.to_path_buf();
     let items = settings.to_vec();
     let outcome = crate::runtime::with_large_stack(move || -> Result<Vec<String>, String> {
@@ -31,8 +53,9 @@ pub fn check_settings(script: &Path, settings: &[String], seed: u64, what: &str)
             script_stem: Some("probe".into()),
             output: Output::Capture(Default::default()),
             stdlib_dir: None,
-            // It stops at run_dir(), before any file is written.
-            permissions: None,
+            // The run's own sandbox: what the script does before run_dir()
+            // runs here, in this process.
+            permissions: Some(permissions),
         });
         rt.context().start_probe();
         let ast = rt.compile_file(&file).map_err(|e| e.to_string())?;

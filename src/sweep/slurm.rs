@@ -70,8 +70,53 @@ pub fn array_ranges(indices: &[usize]) -> String {
     parts.join(",")
 }
 
-/// The sbatch script of a job array over run indices `tasks` of `sweep`.
-pub fn script(sweep: &Sweep, opts: &SlurmOptions, tasks: &[usize], exe: &Path) -> String {
+/// Refuses a value with a control character (a newline above all): in an
+/// `#SBATCH` line or a comment it would end the line, and the shell would
+/// run the rest as a command. `what` names the option in the error.
+fn plain<'a>(what: &str, value: &'a str) -> Result<&'a str> {
+    if let Some(c) = value.chars().find(|c| c.is_control()) {
+        bail!(
+            "{what} {value:?} holds the control character {c:?}, which the sbatch script cannot carry (it would end a line of it)"
+        );
+    }
+    Ok(value)
+}
+
+/// Checks every value the sbatch script of `sweep` would carry (see [`plain`]).
+fn check_values(sweep: &Sweep, opts: &SlurmOptions, tasks: &[usize], exe: &Path) -> Result<()> {
+    let m = &sweep.manifest;
+    plain(
+        "the sweep folder (--root, --name)",
+        &sweep.dir.display().to_string(),
+    )?;
+    plain("the drive binary's path", &exe.display().to_string())?;
+    plain("--name", &m.name)?;
+    for (what, v) in [
+        ("--partition", &opts.partition),
+        ("--time", &opts.time),
+        ("--mem", &opts.mem),
+    ] {
+        if let Some(v) = v {
+            plain(what, v)?;
+        }
+    }
+    for e in &opts.extra {
+        plain("--sbatch", e)?;
+    }
+    for &i in tasks {
+        let run = &m.runs[i];
+        plain("a run folder", &run.dir)?;
+        for a in run_args(&sweep.dir, m, run, opts.cpus.max(1)) {
+            plain("a run's argument (--set, --grid, the script's path)", &a)?;
+        }
+    }
+    Ok(())
+}
+
+/// The sbatch script of a job array over run indices `tasks` of `sweep`;
+/// an error when a value holds a control character (see [`plain`]).
+pub fn script(sweep: &Sweep, opts: &SlurmOptions, tasks: &[usize], exe: &Path) -> Result<String> {
+    check_values(sweep, opts, tasks, exe)?;
     let m = &sweep.manifest;
     let dir = sweep.dir.display().to_string();
     let mut array = array_ranges(tasks);
@@ -145,7 +190,7 @@ pub fn script(sweep: &Sweep, opts: &SlurmOptions, tasks: &[usize], exe: &Path) -
         shell_quote(&dir),
         if opts.requeue { " --requeue" } else { "" }
     );
-    s
+    Ok(s)
 }
 
 /// Runs a Slurm tool, its stdout on success, else an error with its stderr.
@@ -234,7 +279,7 @@ pub fn submit(sweep: &mut Sweep, opts: &SlurmOptions, dry_run: bool) -> Result<i
         );
         return Ok(0);
     }
-    let text = script(sweep, opts, &tasks, &exe);
+    let text = script(sweep, opts, &tasks, &exe)?;
     if dry_run {
         print!("{text}");
         return Ok(0);

@@ -13,28 +13,46 @@ pub struct GridAxis {
     pub values: Vec<String>,
 }
 
+/// The most runs one sweep may have: far above any real sweep, and a stop
+/// before a typo like `--seeds 0..100000000` allocates gigabytes.
+pub const MAX_RUNS: usize = 100_000;
+
+/// The largest seed: libtorch and the scripts take seeds as signed 64-bit
+/// ints, so a larger one would silently wrap onto another run's seed.
+pub const MAX_SEED: u64 = i64::MAX as u64;
+
 impl GridAxis {
     /// Parses `key=v1,v2,...` (values trimmed; an empty list is an error).
     pub fn parse(item: &str) -> Result<Self> {
         let (key, values) = item
             .split_once('=')
             .with_context(|| format!("--grid `{item}`: expected key=value1,value2,..."))?;
-        let key = key.trim();
-        check_key(key).with_context(|| format!("--grid `{item}`"))?;
         let values: Vec<String> = values
             .split(',')
             .map(|v| v.trim().to_string())
             .filter(|v| !v.is_empty())
             .collect();
+        Self::new(key.trim(), values).map_err(|e| anyhow::anyhow!("--grid `{item}`: {e:#}"))
+    }
+
+    /// The axis `key` with `values` as given (`sweep()` passes them one by
+    /// one, so a value may hold a comma); the same checks as [`GridAxis::parse`].
+    pub fn new(key: &str, values: Vec<String>) -> Result<Self> {
+        check_key(key)?;
         ensure!(
             !values.is_empty(),
-            "--grid `{item}`: the grid of `{key}` is empty (give at least one value)"
+            "the grid of `{key}` is empty (give at least one value)"
+        );
+        ensure!(
+            values.len() <= MAX_RUNS,
+            "the grid of `{key}` has {} values, more than a sweep may run ({MAX_RUNS})",
+            values.len()
         );
         let mut seen = BTreeSet::new();
         for v in &values {
             ensure!(
                 seen.insert(v.as_str()),
-                "--grid `{item}`: the value `{v}` of `{key}` is given twice"
+                "the value `{v}` of `{key}` is given twice"
             );
         }
         Ok(GridAxis {
@@ -71,6 +89,11 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
                 .with_context(|| format!("--seeds `{text}`: `{s}` is not a seed (0, 1, 2, ...)"))
         };
         let (a, b) = (parse(a)?, parse(b)?);
+        ensure!(
+            b.saturating_sub(a) <= MAX_RUNS as u64,
+            "--seeds `{text}` names {} seeds, more than a sweep may run ({MAX_RUNS})",
+            b - a
+        );
         (a..b).collect()
     } else {
         text.split(',')
@@ -86,6 +109,14 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {
         !seeds.is_empty(),
         "--seeds `{text}` is empty (a range A..B runs A to B-1, e.g. 0..5)"
     );
+    ensure!(
+        seeds.len() <= MAX_RUNS,
+        "--seeds `{text}` names {} seeds, more than a sweep may run ({MAX_RUNS})",
+        seeds.len()
+    );
+    if let Some(big) = seeds.iter().find(|s| **s > MAX_SEED) {
+        bail!("--seeds `{text}`: seed {big} is larger than the largest seed ({MAX_SEED})");
+    }
     let unique: BTreeSet<u64> = seeds.iter().copied().collect();
     ensure!(
         unique.len() == seeds.len(),
@@ -186,6 +217,15 @@ impl Definition {
     /// must be distinct after making values safe for a file name.
     pub fn runs(&self) -> Result<Vec<RunSpec>> {
         self.validate()?;
+        let count = self
+            .grid
+            .iter()
+            .try_fold(self.seeds.len(), |n, axis| n.checked_mul(axis.values.len()))
+            .filter(|n| *n <= MAX_RUNS);
+        ensure!(
+            count.is_some(),
+            "the sweep would have more than {MAX_RUNS} runs (grid points times seeds); split it"
+        );
         let mut runs = Vec::new();
         let mut names = BTreeSet::new();
         for point in self.points() {
@@ -289,6 +329,15 @@ mod tests {
         }
         let err = parse_seeds("5..2").unwrap_err().to_string();
         assert!(err.contains("empty"), "{err}");
+        // Bounded before anything is allocated, and below 2^63.
+        let err = parse_seeds("0..18446744073709551615")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("more than a sweep may run"), "{err}");
+        let err = parse_seeds("9223372036854775808").unwrap_err().to_string();
+        assert!(err.contains("largest seed"), "{err}");
+        let comma = GridAxis::new("name", vec!["x,y".into(), "z".into()]).unwrap();
+        assert_eq!(comma.values.len(), 2);
     }
 
     #[test]
