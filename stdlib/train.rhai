@@ -705,13 +705,16 @@ fn plots() {
     let recs = this.run.metrics();
     let has_eval = false;
     let has_train = false;
+    let has_return = false;
     for r in recs {
         if r.kind == "eval" { has_eval = true; }
         if r.kind == "train" { has_train = true; }
+        if "train_return" in r && "env_steps" in r { has_return = true; }
     }
+    // A run stopped (or of `steps: 0`) before its first episode has no curve yet.
     if has_eval {
         plot_learning_curve(m, this.run.plot_path("learning_curve.png"), "env_steps", "eval_return", `${this.cfg.task}: eval return`);
-    } else {
+    } else if has_return {
         plot_learning_curve(m, this.run.plot_path("learning_curve.png"), "env_steps", "train_return", `${this.cfg.task}: train return (no eval yet)`);
     }
     if has_train {

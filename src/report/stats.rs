@@ -15,7 +15,15 @@ use anyhow::{ensure, Result};
 
 /// The arithmetic mean (NaN for no values).
 pub fn mean(xs: &[f64]) -> f64 {
-    xs.iter().sum::<f64>() / xs.len() as f64
+    let n = xs.len() as f64;
+    let sum = xs.iter().sum::<f64>();
+    if sum.is_finite() || xs.iter().any(|x| !x.is_finite()) {
+        return sum / n;
+    }
+    // Finite values whose sum overflows (returns near f64::MAX): the mean
+    // of the values scaled into [-1, 1], scaled back.
+    let scale = xs.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    xs.iter().map(|x| x / scale).sum::<f64>() / n * scale
 }
 
 fn sorted(xs: &[f64]) -> Vec<f64> {
@@ -37,7 +45,13 @@ fn percentile_sorted(s: &[f64], q: f64) -> f64 {
     let pos = (q / 100.0).clamp(0.0, 1.0) * (s.len() - 1) as f64;
     let lo = pos.floor() as usize;
     let hi = pos.ceil() as usize;
-    s[lo] + (s[hi] - s[lo]) * (pos - lo as f64)
+    let t = pos - lo as f64;
+    let value = s[lo] + (s[hi] - s[lo]) * t;
+    if value.is_finite() || !s[lo].is_finite() || !s[hi].is_finite() {
+        return value;
+    }
+    // `s[hi] - s[lo]` overflowed between two finite values: weigh each end.
+    s[lo] * (1.0 - t) + s[hi] * t
 }
 
 /// The median (the mean of the two middle values for an even count).
@@ -221,6 +235,10 @@ mod tests {
 
     #[test]
     fn iqm_trims_as_scipy_trim_mean() {
+        // Finite values whose sum overflows still have a finite mean.
+        assert_eq!(mean(&[1.7e308, 1.7e308]), 1.7e308);
+        assert_eq!(mean(&[1.7e308, -1.7e308]), 0.0);
+        assert_eq!(percentile(&[-1.7e308, 1.7e308], 50.0), 0.0);
         // n = 11: floor(2.75) = 2 off each end.
         assert!(close(iqm(&X), 27.0 / 7.0));
         let ten: Vec<f64> = (1..=10).map(f64::from).collect();
