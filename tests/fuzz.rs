@@ -9,7 +9,13 @@
 //!   the checksum recomputed, so every later check is reached;
 //! - checkpoint folders: manifests and replay saves (`replay.json`) with
 //!   hostile values, their CRCs fixed up, opened and loaded;
-//! - the `--set` parser, on random text.
+//! - the `--set` parser, on random text;
+//! - the permission check: random paths of `..`, links made inside the run
+//!   folder, absolute paths and long names, read and written: no file
+//!   outside the run folder may be read or touched;
+//! - the sweep's inputs: grid values and sbatch options of hostile text
+//!   (no line of the sbatch script may run a command), and forged
+//!   `sweep.json` files (no run folder may leave the sweep).
 //!
 //! A failure prints the case's seed; `DRIVE_FUZZ_SEED=N` replays it.
 
@@ -398,4 +404,283 @@ fn the_set_parser_never_panics() {
         let _ = <drive::cli::Cli as clap::Parser>::try_parse_from(cli);
     });
     assert!(ok > 0, "no case parsed");
+}
+
+// ---- the permission check ----------------------------------------------------
+
+/// What the permission fuzz lays out: a run folder with links made inside
+/// it (to outside, to `/`, relative ones up and out, one that stays in),
+/// and an outside folder whose files nothing may touch.
+struct Sandbox {
+    run: PathBuf,
+    outside: PathBuf,
+}
+
+const SENTINEL: &str = "outside-secret";
+
+fn sandbox(dir: &Path) -> Sandbox {
+    let run = dir.join("run");
+    let outside = dir.join("outside");
+    std::fs::create_dir_all(run.join("sub/deeper")).unwrap();
+    std::fs::create_dir_all(outside.join("deep")).unwrap();
+    std::fs::write(outside.join("secret"), SENTINEL).unwrap();
+    std::fs::write(outside.join("deep/secret"), SENTINEL).unwrap();
+    std::fs::write(run.join("mine"), "mine").unwrap();
+    let links: [(&str, PathBuf); 6] = [
+        ("to-outside", outside.clone()),
+        ("to-deep", outside.join("deep")),
+        ("to-root", PathBuf::from("/")),
+        ("up", PathBuf::from("..")),
+        ("sub/up2", PathBuf::from("../..")),
+        ("to-sub", PathBuf::from("sub")),
+    ];
+    for (name, target) in links {
+        std::os::unix::fs::symlink(target, run.join(name)).unwrap();
+    }
+    Sandbox { run, outside }
+}
+
+/// Every file below `dir` with its contents.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if e.file_type().unwrap().is_dir() {
+                stack.push(p.clone());
+            } else {
+                out.push((p.clone(), std::fs::read(&p).unwrap_or_default()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// A random path: absolute ones (outside, `/`, the run folder), then
+/// pieces of `..`, `.`, the links, plain and very long names.
+fn hostile_path(rng: &mut StdRng, sb: &Sandbox) -> PathBuf {
+    const PIECES: &[&str] = &[
+        "..",
+        ".",
+        "to-outside",
+        "to-deep",
+        "to-root",
+        "up",
+        "sub",
+        "up2",
+        "to-sub",
+        "deeper",
+        "secret",
+        "mine",
+        "new",
+        "tmp",
+        "etc",
+        "deep",
+        "",
+    ];
+    let mut p = match rng.random_range(0..6) {
+        0 => sb.outside.clone(),
+        1 => PathBuf::from("/"),
+        _ => sb.run.clone(),
+    };
+    for _ in 0..rng.random_range(0..7) {
+        if rng.random_range(0..12) == 0 {
+            let len = rng.random_range(200..300);
+            p.push("n".repeat(len));
+        } else {
+            p.push(PIECES[rng.random_range(0..PIECES.len())]);
+        }
+    }
+    p
+}
+
+/// Random paths of `..`, links made inside the run folder, absolute paths
+/// and long names, read and written under the default permissions: no
+/// file outside the run folder is written, and none is read.
+#[test]
+fn the_permission_check_never_leads_outside() {
+    use drive::script::context::{RunContext, Settings};
+    use drive::script::permissions::{self, Permissions};
+    let dir = scratch("permissions").canonicalize().unwrap();
+    let sb = sandbox(&dir);
+    let ctx = std::rc::Rc::new(RunContext::new(
+        Settings::default(),
+        0,
+        Some(sb.run.clone()),
+        "fuzz",
+    ));
+    permissions::install(Some(Permissions::default()), ctx.clone());
+    let before = snapshot(&sb.outside);
+    let cases = fuzz("permissions", |rng| {
+        let path = hostile_path(rng, &sb);
+        if let Ok(g) = permissions::grant_read("fuzz", &path) {
+            if let Ok(bytes) = g.read_limited(1 << 20) {
+                assert_ne!(
+                    bytes,
+                    SENTINEL.as_bytes(),
+                    "read {} outside",
+                    path.display()
+                );
+            }
+            let _ = g.with_read(|io| {
+                let text = std::fs::read(io)?;
+                assert_ne!(text, SENTINEL.as_bytes(), "read {} outside", path.display());
+                Ok(())
+            });
+        }
+        if let Ok(g) = permissions::grant_write("fuzz", &path) {
+            let _ = g.with_write(|io| Ok(std::fs::write(io, b"written")?));
+            let _ = g.with_dir(|io| Ok(std::fs::write(io.join("in-dir"), b"written")?));
+        }
+        assert_eq!(
+            snapshot(&sb.outside),
+            before,
+            "{} touched outside",
+            path.display()
+        );
+    });
+    permissions::install(None, ctx);
+    assert!(cases > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+// ---- the sweep's inputs --------------------------------------------------------
+
+/// Random text for sweep values: control characters, commas, quotes, shell
+/// syntax, `..`, slashes, non-ASCII.
+fn hostile_text(rng: &mut StdRng) -> String {
+    const PIECES: &[&str] = &[
+        "\n", "\r", "\t", "\0", "\u{1b}", ",", "'", "\"", "$(id)", "`id`", ";", "..", "/", "=",
+        " ", "x", "1", "é", "\\", "#", "%", "*", "-",
+    ];
+    (0..rng.random_range(0..6))
+        .map(|_| PIECES[rng.random_range(0..PIECES.len())])
+        .collect()
+}
+
+fn tiny_sweep(
+    dir: &Path,
+    grid: Vec<drive::sweep::GridAxis>,
+    seeds: Vec<u64>,
+) -> Option<drive::sweep::Sweep> {
+    use drive::sweep::manifest::Manifest;
+    use drive::sweep::spec::Definition;
+    let def = Definition {
+        script: "/x/s.rhai".into(),
+        set: vec!["steps=1".into()],
+        grid,
+        seeds,
+    };
+    let runs = def.runs().ok()?;
+    Some(drive::sweep::Sweep {
+        dir: dir.to_path_buf(),
+        manifest: Manifest::new("fuzz", def, &runs, "cpu"),
+        fresh: true,
+        bound: None,
+    })
+}
+
+/// Grid values and sbatch options of random text: the runs' folders stay
+/// plain names inside the sweep, and the sbatch script is refused when a
+/// value holds a control character, else every line of it is a comment,
+/// an `#SBATCH` option or the one `exec`.
+#[test]
+fn sweep_grids_and_sbatch_options_never_escape() {
+    use drive::sweep::slurm::{self, SlurmOptions};
+    use drive::sweep::GridAxis;
+    let dir = scratch("sweep-inputs");
+    let cases = fuzz("sweep inputs", |rng| {
+        let values: Vec<String> = (0..rng.random_range(1..4))
+            .map(|_| hostile_text(rng))
+            .collect();
+        let Ok(axis) = GridAxis::new("k", values) else {
+            return;
+        };
+        let Some(sweep) = tiny_sweep(&dir, vec![axis], vec![0, 1]) else {
+            return;
+        };
+        for run in &sweep.manifest.runs {
+            drive::beneath::check_plain("run folder", &run.dir).unwrap();
+        }
+        let maybe = |rng: &mut StdRng| (rng.random_range(0..2) == 0).then(|| hostile_text(rng));
+        let opts = SlurmOptions {
+            partition: maybe(rng),
+            time: maybe(rng),
+            mem: maybe(rng),
+            extra: (0..rng.random_range(0..2))
+                .map(|_| hostile_text(rng))
+                .collect(),
+            cpus: 1,
+            ..SlurmOptions::default()
+        };
+        let values: Vec<String> = [&opts.partition, &opts.time, &opts.mem]
+            .into_iter()
+            .flatten()
+            .chain(&opts.extra)
+            .cloned()
+            .chain(sweep.manifest.runs.iter().flat_map(|r| r.settings.clone()))
+            .collect();
+        let control = values.iter().any(|v| v.chars().any(char::is_control));
+        let tasks: Vec<usize> = (0..sweep.manifest.runs.len()).collect();
+        match slurm::script(&sweep, &opts, &tasks, Path::new("/bin/drive")) {
+            Err(e) => assert!(control, "refused without a control character: {e:#}"),
+            Ok(text) => {
+                assert!(!control, "a control character got through:\n{text}");
+                for line in text.lines() {
+                    assert!(
+                        line.starts_with('#') || line.starts_with("exec "),
+                        "a line the shell would run: {line:?}"
+                    );
+                }
+            }
+        }
+    });
+    assert!(cases > 0);
+}
+
+/// `sweep.json` with hostile values (run folders of `..`, absolute paths,
+/// other settings, wrong types): it loads only as the runs its definition
+/// makes, never panics.
+#[test]
+fn forged_sweep_manifests_never_panic_or_escape() {
+    use drive::sweep::manifest::Manifest;
+    let dir = scratch("sweep-json");
+    let axis = drive::sweep::GridAxis::new("k", vec!["a".into(), "b".into()]).unwrap();
+    let mut sweep = tiny_sweep(&dir, vec![axis], vec![0, 1]).unwrap();
+    sweep.manifest.save(&dir).unwrap();
+    let good: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap();
+    let hostile = |rng: &mut StdRng| -> Value {
+        match rng.random_range(0..8) {
+            0 => Value::from("../../escaped"),
+            1 => Value::from("/tmp/escaped"),
+            2 => Value::from(hostile_text(rng)),
+            3 => Value::from(rng.random::<u64>()),
+            4 => Value::from(-1),
+            5 => Value::Null,
+            6 => serde_json::json!(["../x", 1]),
+            _ => Value::from("k=a/seed-1"),
+        }
+    };
+    let cases = fuzz("sweep.json", |rng| {
+        let mut m = good.clone();
+        for _ in 0..rng.random_range(1..4) {
+            let i = rng.random_range(0..4);
+            let key = ["dir", "seed", "settings", "point", "index"][rng.random_range(0..5)];
+            m["runs"][i][key] = hostile(rng);
+        }
+        if rng.random_range(0..4) == 0 {
+            m["definition"]["seeds"] = serde_json::json!([rng.random::<u64>(), 0]);
+        }
+        std::fs::write(dir.join("sweep.json"), m.to_string()).unwrap();
+        if let Ok(Some(loaded)) = Manifest::load(&dir) {
+            for run in &loaded.runs {
+                drive::beneath::check_plain("run folder", &run.dir).unwrap();
+            }
+            assert_eq!(loaded.runs.len(), 4);
+        }
+    });
+    assert!(cases > 0);
 }

@@ -15,10 +15,18 @@ pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The `drive` binary under test: this build's, or `DRIVE_TEST_BIN` (an
+/// older commit's build, to see a test fail there).
+pub fn drive_bin() -> PathBuf {
+    std::env::var_os("DRIVE_TEST_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_drive")))
+}
+
 /// The `drive` binary as a command run in `dir`, without the caller's
 /// `RUST_LOG` and `DRIVE_STDLIB` (they change what a test sees).
 pub fn drive_command(dir: &Path) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_drive"));
+    let mut cmd = Command::new(drive_bin());
     cmd.current_dir(dir)
         .env_remove("RUST_LOG")
         .env_remove("DRIVE_STDLIB");
