@@ -127,9 +127,10 @@ pub fn settings_from_map<T: Serialize + DeserializeOwned>(
         let value = match value.as_int() {
             Ok(i) if default.is::<FLOAT>() => Dynamic::from_float(i as FLOAT),
             // A default left open (`()`, an Option) that is a number.
-            Ok(i) if default.is_unit()
-                && !accepts(value)
-                && accepts(&Dynamic::from_float(i as FLOAT)) =>
+            Ok(i)
+                if default.is_unit()
+                    && !accepts(value)
+                    && accepts(&Dynamic::from_float(i as FLOAT)) =>
             {
                 Dynamic::from_float(i as FLOAT)
             }

@@ -814,9 +814,11 @@ pub mod run_module {
         // four stacked 64x64 windows is drawn at 2x).
         let longest = frames[0].height.max(frames[0].width).max(1);
         let scale = (512 / longest).clamp(1, 4) as u32;
-        crate::script::permissions::check_write("write_video_panels", Path::new(out))?;
-        video::write_panels_gif(Path::new(out), &frames, fps.clamp(1, 100) as u32, scale)
-            .map_err(ctx_err("write_video_panels"))
+        let granted =
+            crate::script::permissions::grant_write("write_video_panels", Path::new(out))?;
+        granted.with_write(|out| {
+            video::write_panels_gif(out, &frames, fps.clamp(1, 100) as u32, scale)
+        })
     }
     /// Whether the default device runs bf16 matmuls natively (a CUDA GPU, or a CPU with
     /// AVX512-BF16 / AMX-BF16), so that `precision: "bf16"` takes effect rather than
