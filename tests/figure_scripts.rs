@@ -311,7 +311,7 @@ fn gif_frames(path: &std::path::Path) -> Vec<image::Frame> {
 fn a_pixel_run_writes_its_open_loop_video_and_imagination_check_shows_frames() {
     let dir = scratch("imagination-pixels");
     let trained = dir.join("trained");
-    run_with(
+    let _ = run_with(
         &repo().join("scripts/pixels.rhai"),
         &tiny_with(&["pixels=true", "wm.cnn_depth=4", "video_frames=4"]),
         &trained,
@@ -333,10 +333,10 @@ fn a_pixel_run_writes_its_open_loop_video_and_imagination_check_shows_frames() {
         let gif = trained.join(format!("videos/openl_{steps}.gif"));
         let frames = gif_frames(&gif);
         assert_eq!(frames.len(), 3);
-        // Three panels of 64 pixels with two gaps of 2, 4 windows high, at 4x.
+        // Three panels of 64 pixels with two gaps of 2, 4 windows high, at 2x.
         assert_eq!(
             frames[0].buffer().dimensions(),
-            ((3 * 64 + 2 * 2) * 4, 4 * 64 * 4)
+            ((3 * 64 + 2 * 2) * 2, 4 * 64 * 2)
         );
     }
     let script = repo().join("scripts/imagination_check.rhai");
@@ -356,6 +356,36 @@ fn a_pixel_run_writes_its_open_loop_video_and_imagination_check_shows_frames() {
     );
     let table = std::fs::read_to_string(out.join("imagination_check.md")).unwrap();
     assert!(table.contains("imagined mean image"), "{table}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `scripts/random_policy.rhai`: one row per task with PlaNet's action
+/// repeat, the returns' mean inside its CI, and a clear error for a bad count.
+#[test]
+fn random_policy_tabulates_each_task_at_its_action_repeat() {
+    let dir = scratch("random-policy");
+    let script = repo().join("scripts/random_policy.rhai");
+    let (result, _) = train::run_script(
+        &script,
+        &["tasks=cartpole-balance,reacher-easy", "seeds=2", "episodes=1"],
+        &dir,
+    )
+    .unwrap();
+    let result = result.cast::<rhai::Map>();
+    for task in ["cartpole-balance", "reacher-easy"] {
+        let ci = result[task].clone().cast::<rhai::Map>();
+        let (mean, lo, hi) = (
+            ci["mean"].as_float().unwrap(),
+            ci["lo"].as_float().unwrap(),
+            ci["hi"].as_float().unwrap(),
+        );
+        assert!(lo <= mean && mean <= hi && mean >= 0.0, "{task}: {mean} [{lo}, {hi}]");
+    }
+    let table = std::fs::read_to_string(dir.join("random_policy.md")).unwrap();
+    assert!(table.contains("| cartpole-balance | 8 |"), "{table}");
+    assert!(table.contains("| reacher-easy | 4 |"), "{table}");
+    let err = train::run_script(&script, &["seeds=0"], &dir.join("bad")).unwrap_err();
+    assert!(err.contains("seeds and episodes must be at least 1"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -141,7 +141,7 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
     config["settings"]["behavior"] = Value::Null;
     config["settings"]["expl_noise"] = serde_json::json!(0.0);
     let agent = config["settings"]["agent"].as_object_mut().unwrap();
-    for dreamer_only in ["lambda", "init_std", "mean_scale", "min_std"] {
+    for dreamer_only in ["lambda", "init_std", "mean_scale", "min_std", "eval_action"] {
         agent.remove(dreamer_only);
     }
     std::fs::write(&config_path, serde_json::to_vec(&config).unwrap()).unwrap();
