@@ -70,7 +70,7 @@ if cfg.pixels {
     // (shifted by -0.5 so that 0 shows black).
     let size = cfg.size;
     let real = stack(real_obs.extract(t_start + 1, k_steps), 0).reshape([k_steps, 3, size, size]);
-    let imagined = decoded.mean_dim(1).reshape([k_steps, 3, size, size]).clamp(-0.5, 0.5);
+    let imagined = decoded.mean(1).reshape([k_steps, 3, size, size]).clamp(-0.5, 0.5);
     let gif = `${out}/imagination_check.gif`;
     write_video_panels(gif, [real, imagined, (imagined - real).abs() - 0.5], 10);
     files.push(gif);

@@ -367,7 +367,11 @@ fn random_policy_tabulates_each_task_at_its_action_repeat() {
     let script = repo().join("scripts/random_policy.rhai");
     let (result, _) = train::run_script(
         &script,
-        &["tasks=cartpole-balance,reacher-easy", "seeds=2", "episodes=1"],
+        &[
+            "tasks=cartpole-balance,reacher-easy",
+            "seeds=2",
+            "episodes=1",
+        ],
         &dir,
     )
     .unwrap();
@@ -379,13 +383,19 @@ fn random_policy_tabulates_each_task_at_its_action_repeat() {
             ci["lo"].as_float().unwrap(),
             ci["hi"].as_float().unwrap(),
         );
-        assert!(lo <= mean && mean <= hi && mean >= 0.0, "{task}: {mean} [{lo}, {hi}]");
+        assert!(
+            lo <= mean && mean <= hi && mean >= 0.0,
+            "{task}: {mean} [{lo}, {hi}]"
+        );
     }
     let table = std::fs::read_to_string(dir.join("random_policy.md")).unwrap();
     assert!(table.contains("| cartpole-balance | 8 |"), "{table}");
     assert!(table.contains("| reacher-easy | 4 |"), "{table}");
     let err = train::run_script(&script, &["seeds=0"], &dir.join("bad")).unwrap_err();
-    assert!(err.contains("seeds and episodes must be at least 1"), "{err}");
+    assert!(
+        err.contains("seeds and episodes must be at least 1"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
