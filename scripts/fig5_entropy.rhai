@@ -1,18 +1,27 @@
-// Fig. 5 of the paper: (a) the policy entropy of DRIVE against the Dreamer
-// control over training, and the returns they reach; (b) the imagination
+// Fig. 5 of the paper: (a) the policy entropy of DRIVE against DreamerV2's
+// actor over training, and the returns they reach; (b) the imagination
 // horizon H.
 //
 //   drive run scripts/fig5_entropy.rhai                     # CPU preset (state-based, small)
+//   drive run scripts/fig5_entropy.rhai --set control=v1    # against the Dreamer v1 control
 //   drive run scripts/fig5_entropy.rhai --set preset=paper  # walker-walk from pixels, 5 seeds, 1M steps
 //
 // DRIVE adds no exploration noise: its exploration comes from the
 // distributional objective (the criterion rewards spread, J_KL2 keeps the
-// policy near the posterior). Dreamer collects with noise 0.3 and learns on
-// lambda-returns. The entropy is the one both agents log per update,
-// `policy_entropy` (the policy's, summed over action dimensions, at the
-// imagined states). Every run is one process of a sweep, so a rerun resumes;
-// `--set task=T` picks the task and any other `--set` goes to every run. Writes fig5_entropy.png and
-// fig5_entropy.md into the run folder.
+// policy near the posterior). The control is the one the paper compares
+// with, DreamerV2's continuous actor (`--set control=v2`, the default): a
+// Normal truncated to [-1, 1] with the entropy bonus 1e-4 (`agent.actor_dist:
+// "trunc_normal"`, `agent.actor_entropy: 1e-4`), learning on lambda-returns
+// through the same world model and collecting with noise 0.3. `--set
+// control=v1` gives the Dreamer v1 control (tanh-Normal, no bonus) instead.
+// The entropy is the one both agents log per update, `policy_entropy`, in
+// action space, summed over the action's dimensions, at the imagined states:
+// exact for DRIVE's Beta and the truncated Normal, the one-sample estimate
+// -log p(a) for the tanh-Normal. The table gives it at initialisation (the
+// run's first update, `first_update` in metrics.jsonl), at the first
+// training phase and at the end. Every run is one process of a sweep, so a
+// rerun resumes; `--set task=T` picks the task and any other `--set` goes to
+// every run. Writes fig5_entropy.png and fig5_entropy.md into the run folder.
 import "figures" as figures;
 
 let preset = setting("preset", "cpu");
@@ -23,46 +32,51 @@ let p = switch preset {
                   set: #{} },
     _ => { throw `unknown preset '${preset}' (cpu or paper)`; }
 };
+let control = setting("control", "v2");
+let control_set = switch control {
+    "v2" => #{ "agent.actor_dist": "trunc_normal", "agent.actor_entropy": 1e-4 },
+    "v1" => #{},
+    _ => { throw `unknown control '${control}' (v2: DreamerV2's actor, v1: Dreamer v1's)`; }
+};
+let control_name = if control == "v2" { "DreamerV2 actor (control)" } else { "Dreamer v1 (control)" };
 let jobs = setting("jobs", 2);
 // `--set task=...` runs the figure on that task (the grid's, not passed on as a setting).
 if has_setting("task") { p.task = setting("task", ""); }
 let passed = p.set;
 for k in settings().keys() {
-    if !["preset", "jobs", "task", "behavior"].contains(k) { passed[k] = settings()[k]; }
+    if !["preset", "jobs", "task", "behavior", "control"].contains(k) { passed[k] = settings()[k]; }
 }
 let script = `${script_dir()}/${p.script}`;
 let out = run_dir();
 
-// (a) DRIVE and the Dreamer control on the same world model and schedule.
-let methods = sweep(script, #{ dir: `${out}/a`, grid: #{ task: [p.task], behavior: ["drive", "dreamer"] },
-                               seeds: p.seeds, set: passed, jobs: jobs });
+// (a) DRIVE and the control on the same world model and schedule: two
+// sweeps, as only the control takes its actor's keys.
+let drive_runs = sweep(script, #{ dir: `${out}/a/drive`, grid: #{ task: [p.task], behavior: ["drive"] },
+                                  seeds: p.seeds, set: passed, jobs: jobs });
+let control_runs = sweep(script, #{ dir: `${out}/a/dreamer-${control}`,
+                                    grid: #{ task: [p.task], behavior: ["dreamer"] },
+                                    seeds: p.seeds, set: passed + control_set, jobs: jobs });
 let entropy = [];
 let returns = [];
-// The entropy at the first training phase (the mean over its updates, the
-// nearest record to initialisation) beside the last, so that a reader sees
-// where each method starts: a tanh-Normal at Dreamer's initial std piles its
-// mass at +-1 and already scores far below a uniform action (0 nats per
-// dimension on [-1, 1] is ln 2; see README "Fig. 5").
-let rows = "| method | final eval return | policy entropy, first training phase | final policy entropy |\n|---|---|---|---|\n";
-for m in ["drive", "dreamer"] {
-    let dirs = figures::select(methods, #{ behavior: m });
-    let name = if m == "drive" { "DRIVE" } else { "Dreamer (control)" };
+let rows = "| method | final eval return | policy entropy at initialisation | first training phase | final |\n|---|---|---|---|---|\n";
+for m in [#{ name: "DRIVE", runs: drive_runs }, #{ name: control_name, runs: control_runs }] {
+    let dirs = figures::select(m.runs, #{});
     let e = figures::curve(dirs, "train", "policy_entropy");
-    entropy.push(#{ name: name, x: e.x, y: e.y, lo: e.lo, hi: e.hi });
+    entropy.push(#{ name: m.name, x: e.x, y: e.y, lo: e.lo, hi: e.hi });
     let r = figures::curve(dirs, "eval", "eval_return");
-    returns.push(#{ name: name, x: r.x, y: r.y, lo: r.lo, hi: r.hi });
-    let first = if e.y.is_empty() { () } else { e.y[0] };
-    let last = if e.y.is_empty() { () } else { e.y[e.y.len() - 1] };
-    rows += `| ${name} | ${figures::ci_text(figures::final_summary(dirs))} | ${figures::num(first, 3)} | ${figures::num(last, 3)} |` + "\n";
+    returns.push(#{ name: m.name, x: r.x, y: r.y, lo: r.lo, hi: r.hi });
+    let init = figures::record_summary(dirs, "first_update", "policy_entropy", "first");
+    let first = figures::record_summary(dirs, "train", "policy_entropy", "first");
+    let last = figures::record_summary(dirs, "train", "policy_entropy", "last");
+    rows += `| ${m.name} | ${figures::ci_text(figures::final_summary(dirs))} | ${figures::ci_text_digits(init, 3)} | ${figures::ci_text_digits(first, 3)} | ${figures::ci_text_digits(last, 3)} |` + "\n";
 }
-
 // (b) The horizon H of DRIVE's imagination.
 let horizons = [];
 let rows_b = "| H | final eval return |\n|---|---|\n";
 for h in p.horizons {
     // H = 15 is the default: (a)'s DRIVE runs are those runs already.
     let dirs = if h == 15 && !("agent.horizon" in passed) {
-        figures::select(methods, #{ behavior: "drive" })
+        figures::select(drive_runs, #{})
     } else {
         let set = passed;
         set["agent.horizon"] = h;
@@ -87,6 +101,8 @@ plot_figure(png, #{
 });
 let md = `${out}/fig5_entropy.md`;
 write_text(md, `# Fig. 5 on ${p.task} (preset ${preset}; mean [95% CI] over seeds ${p.seeds})`
-    + "\n\n## (a) DRIVE against the Dreamer control\n\n" + rows + "\n## (b) the horizon H\n\n" + rows_b);
+    + `\n\n## (a) DRIVE against the ${control_name}\n\n` + rows
+    + "\nPolicy entropy in action space, nats, summed over the action's dimensions (a uniform action on [-1, 1]: ln 2 = 0.693 per dimension).\n"
+    + "\n## (b) the horizon H\n\n" + rows_b);
 print(`fig5: ${png}, ${md}`);
 #{ png: png, table: md }

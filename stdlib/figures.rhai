@@ -63,6 +63,30 @@ fn final_summary(dirs) {
     #{ values: values, mean: ci.mean, lo: ci.lo, hi: ci.hi }
 }
 
+/// `key` of the first (`which` "first") or last ("last") record of `kind`
+/// in each run folder of `dirs` that has it, with a bootstrap 95% CI over
+/// the runs: `#{values, mean, lo, hi}` as `final_summary`.
+fn record_summary(dirs, kind, key, which) {
+    let values = [];
+    for d in dirs {
+        let rs = [];
+        for r in records(d, kind) {
+            if key in r && r[key] != () { rs.push(r[key]); }
+        }
+        if rs.is_empty() { continue; }
+        values.push(if which == "first" { rs[0] } else { rs[rs.len() - 1] });
+    }
+    if values.is_empty() { return #{ values: values, mean: (), lo: (), hi: () }; }
+    let ci = bootstrap_ci(values, #{ seed: 0 });
+    #{ values: values, mean: ci.mean, lo: ci.lo, hi: ci.hi }
+}
+
+/// `mean [lo, hi]` of a summary with `digits` decimals.
+fn ci_text_digits(s, digits) {
+    if s.mean == () { return "-"; }
+    `${num(s.mean, digits)} [${num(s.lo, digits)}, ${num(s.hi, digits)}]`
+}
+
 /// The paper's aggregate over tasks (App. C.2: "the mean of 95% CIs across
 /// tasks"): a `final_summary` per task of `runs` (from `sweep`, the task under
 /// the settings key `task`), then the mean over tasks of their means, lower
@@ -111,8 +135,7 @@ fn num(x, digits) {
 
 /// `mean ± half-width [lo, hi]` of a `final_summary`.
 fn ci_text(s) {
-    if s.mean == () { return "-"; }
-    `${num(s.mean, 1)} [${num(s.lo, 1)}, ${num(s.hi, 1)}]`
+    ci_text_digits(s, 1)
 }
 
 /// The run folders of `runs` (from `sweep`) whose settings include every

@@ -541,6 +541,16 @@ fn train_phase() {
             this.ag.behavior_step(this.wm, u.starts)
         };
         this.run.check_finite(b, "behavior");
+        if this.c.updates == 0 {
+            // The run's first behavior update, whose terms (the policy entropy
+            // among them) are of the networks as initialised: the figures'
+            // "at initialisation".
+            let first = b;
+            first.kind = "first_update";
+            first.env_steps = this.c.env_steps;
+            first.updates = 0;
+            this.run.log(first);
+        }
         this.add_to_phase("wm_", u.terms);
         this.add_to_phase("", b);
         this.c.phase.done += 1;

@@ -7,7 +7,7 @@
 //! they run one at a time (a shared lock) in this process of their own.
 
 use drive::agent::{ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig};
-use drive::behavior::dreamer::{discount_weights, lambda_return};
+use drive::behavior::dreamer::{discount_weights, lambda_return, ActorDistKind};
 use drive::behavior::dynamics::toy::ToyDynamics;
 use drive::behavior::{Latent, LatentDynamics};
 use std::sync::Mutex;
@@ -307,10 +307,25 @@ fn bad_settings_are_errors_naming_the_key() {
         ),
         (
             DreamerConfig {
-                init_std: 0.0,
+                init_std: Some(0.0),
                 ..small_config()
             },
             "init_std",
+        ),
+        (
+            DreamerConfig {
+                actor_entropy: -1e-4,
+                ..small_config()
+            },
+            "actor_entropy",
+        ),
+        (
+            DreamerConfig {
+                actor_dist: ActorDistKind::TruncNormal,
+                min_std: Some(0.0),
+                ..small_config()
+            },
+            "min_std",
         ),
     ] {
         let err = DreamerAgent::new(cfg).unwrap_err().to_string();
@@ -354,4 +369,69 @@ fn a_failed_load_leaves_the_dreamer_agent_untouched() {
         bits(saved.named_parameters())
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// DreamerV2's actor (`actor_dist: "trunc_normal"`, `actor_entropy`): on
+/// the counter dynamics no return depends on the action, so the actor's
+/// only gradient is the entropy bonus's. Without it the actor gets none and
+/// its entropy stays where it started; with it the entropy rises towards
+/// the uniform action's (ln 2 per dimension), and so it does for the
+/// tanh-Normal.
+#[test]
+fn the_entropy_bonus_is_the_actors_only_gradient_when_returns_ignore_actions() {
+    let _lock = lock();
+    let starts = Latent {
+        belief: Tensor::zeros([16, 1], (Kind::Float, Device::Cpu)),
+        stoch: Tensor::ones([16, 1], (Kind::Float, Device::Cpu)),
+    };
+    let run = |dist: ActorDistKind, bonus: f64, init_std: Option<f64>| {
+        let cfg = DreamerConfig {
+            feature_size: 2,
+            action_size: 1,
+            units: 8,
+            layers: 1,
+            horizon: 4,
+            actor_lr: 3e-2,
+            actor_dist: dist,
+            actor_entropy: bonus,
+            init_std,
+            ..DreamerConfig::default()
+        };
+        let mut agent = DreamerAgent::new_seeded(cfg, 4).unwrap();
+        let first = agent.behavior_step(&Counter, &starts).unwrap();
+        let mut last = first;
+        for _ in 0..60 {
+            last = agent.behavior_step(&Counter, &starts).unwrap();
+        }
+        (first, last)
+    };
+    // A narrow start (truncated Normal: scale 2 sigmoid(-2) + 0.1 = 0.34;
+    // tanh-Normal: v1's std 5, its mass at the bounds), so there is room to rise.
+    for (dist, init_std) in [
+        (ActorDistKind::TruncNormal, Some(-4.0)),
+        (ActorDistKind::TanhNormal, None),
+    ] {
+        let (first, last) = run(dist, 0.0, init_std);
+        assert_eq!(first.actor_grad_norm, 0.0, "{dist:?}: {first:?}");
+        assert_eq!(last.actor_grad_norm, 0.0, "{dist:?}: {last:?}");
+        let (first_b, last_b) = run(dist, 1.0, init_std);
+        assert!(first_b.actor_grad_norm > 0.0, "{dist:?}: {first_b:?}");
+        assert!(
+            last_b.policy_entropy > first_b.policy_entropy + 0.05,
+            "{dist:?}: entropy {} -> {}",
+            first_b.policy_entropy,
+            last_b.policy_entropy
+        );
+        assert!(
+            last_b.policy_entropy <= std::f64::consts::LN_2 + 0.02,
+            "{dist:?}: above the uniform's entropy: {last_b:?}"
+        );
+    }
+    // At their default starts the truncated Normal (scale 1.1 on [-1, 1])
+    // is near the uniform's ln 2; the tanh-Normal at v1's initial std 5
+    // piles its mass at the bounds, far below it.
+    let (trunc, _) = run(ActorDistKind::TruncNormal, 0.0, None);
+    let (tanh, _) = run(ActorDistKind::TanhNormal, 0.0, None);
+    assert!(trunc.policy_entropy > 0.5, "{trunc:?}");
+    assert!(tanh.policy_entropy < -1.0, "{tanh:?}");
 }

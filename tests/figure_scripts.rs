@@ -198,34 +198,68 @@ fn fig4_sweeps_the_ablations_and_reuses_the_full_runs_for_n_1() {
 }
 
 #[test]
-fn fig5_compares_drive_with_the_dreamer_control_and_the_horizon() {
+fn fig5_compares_drive_with_dreamerv2s_actor_and_the_horizon() {
     let dir = scratch("fig5");
     let run = dir.join("run");
     // The default horizon, so that (b)'s H = 15 reuses (a)'s DRIVE runs.
     run_figure("fig5_entropy.rhai", &run, &["agent.horizon"]);
-    // (a) DRIVE and Dreamer x 2 seeds, (b) H = 5 and 30 x 2 seeds (H = 15 is (a)'s DRIVE).
+    // (a) DRIVE and the control x 2 seeds, (b) H = 5 and 30 x 2 seeds (H = 15 is (a)'s DRIVE).
     let runs = finished_runs(&run);
     assert_eq!(runs.len(), 8, "{runs:?}");
+    // The control is DreamerV2's actor, and every run logs its first update.
+    let controls: Vec<_> = runs
+        .iter()
+        .filter(|r| r.to_string_lossy().contains("dreamer-v2"))
+        .collect();
+    assert_eq!(controls.len(), 2, "{runs:?}");
+    for r in &runs {
+        let config: Value =
+            serde_json::from_slice(&std::fs::read(r.join("config.json")).unwrap()).unwrap();
+        let agent = &config["settings"]["agent"];
+        if controls.contains(&r) {
+            assert_eq!(agent["actor_dist"], "trunc_normal", "{config}");
+            assert_eq!(agent["actor_entropy"], 1e-4, "{config}");
+        }
+        let first: Vec<_> = metrics(r)
+            .into_iter()
+            .filter(|m| m["kind"] == "first_update")
+            .collect();
+        assert_eq!(first.len(), 1, "{r:?}");
+        assert_eq!(first[0]["updates"], 0);
+        assert!(first[0]["policy_entropy"].as_f64().unwrap().is_finite());
+    }
     let table = std::fs::read_to_string(run.join("fig5_entropy.md")).unwrap();
     for row in [
         "| DRIVE |",
-        "| Dreamer (control) |",
+        "| DreamerV2 actor (control) |",
         "| 5 |",
         "| 15 |",
         "| 30 |",
     ] {
         assert!(table.contains(row), "{row} missing from\n{table}");
     }
-    // Both methods log the policy entropy every phase, and it is a number in the table.
-    let dreamer_row = table.lines().find(|l| l.starts_with("| Dreamer")).unwrap();
-    let entropy: f64 = dreamer_row
-        .trim_end_matches(" |")
-        .rsplit("| ")
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
-    assert!(entropy.is_finite());
+    // The entropy cells are `mean [lo, hi]`: at initialisation, first phase, final.
+    let cells = |prefix: &str| -> Vec<f64> {
+        let row = table.lines().find(|l| l.starts_with(prefix)).unwrap();
+        row.split(" | ")
+            .skip(2)
+            .map(|c| {
+                c.trim_end_matches(" |")
+                    .split(' ')
+                    .next()
+                    .unwrap()
+                    .parse()
+                    .unwrap()
+            })
+            .collect()
+    };
+    let control = cells("| DreamerV2");
+    assert_eq!(control.len(), 3, "{table}");
+    assert!(control.iter().all(|e| e.is_finite()), "{table}");
+    // The truncated Normal starts near the uniform action's ln 2 (one action
+    // dimension on cartpole), where v1's tanh-Normal scores about -3.6.
+    assert!(control[0] > 0.0, "{table}");
+    assert_eq!(cells("| DRIVE |").len(), 3, "{table}");
     assert!(
         std::fs::metadata(run.join("fig5_entropy.png"))
             .unwrap()

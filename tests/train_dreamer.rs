@@ -133,7 +133,16 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
     let config: Value =
         serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["settings"]["agent"]["lambda"], 0.5, "{config}");
-    assert_eq!(config["settings"]["agent"]["init_std"], 5.0, "{config}");
+    // Left open, resolved by the actor's distribution (5 for v1's tanh-Normal).
+    assert_eq!(
+        config["settings"]["agent"]["init_std"],
+        Value::Null,
+        "{config}"
+    );
+    assert_eq!(
+        config["settings"]["agent"]["actor_dist"], "tanh_normal",
+        "{config}"
+    );
     // With config.json made to read DRIVE's, the checkpoint's meta still
     // refuses to restore a Dreamer agent's run as DRIVE.
     let config_path = run.join("config.json");
@@ -141,7 +150,15 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
     config["settings"]["behavior"] = Value::Null;
     config["settings"]["expl_noise"] = serde_json::json!(0.0);
     let agent = config["settings"]["agent"].as_object_mut().unwrap();
-    for dreamer_only in ["lambda", "init_std", "mean_scale", "min_std", "eval_action"] {
+    for dreamer_only in [
+        "lambda",
+        "init_std",
+        "mean_scale",
+        "min_std",
+        "eval_action",
+        "actor_dist",
+        "actor_entropy",
+    ] {
         agent.remove(dreamer_only);
     }
     std::fs::write(&config_path, serde_json::to_vec(&config).unwrap()).unwrap();

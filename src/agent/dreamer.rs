@@ -18,11 +18,18 @@
 //! - sizes: the DRIVE agent's `layers` x `units` (3 x 300); v1's actor has
 //!   4 x 400 and its value 3 x 400 ELU layers (`--set agent.layers=4
 //!   --set agent.units=400` gives both 4 x 400).
+//!
+//! With `actor_dist: "trunc_normal"` and `actor_entropy: 1e-4` the actor is
+//! DreamerV2's continuous one (a Normal truncated to [-1, 1], an entropy
+//! bonus), the comparison of the paper's Fig. 5; the rest stays v1's
+//! (λ-return backpropagated through the dynamics, as DreamerV2 does on DMC).
 
 use super::actor_critic::{check_features, check_positive_finite, ActorCritic, Optimisers};
 use super::config::{cpu, AgentConfig};
 use super::ActMode;
-use crate::behavior::dreamer::{self as terms, mean_value, TanhNormal};
+use crate::behavior::dreamer::{
+    self as terms, mean_value, ActorDist, ActorDistKind, TanhNormal, TruncNormal,
+};
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
 use crate::nn::{LayerNormAt, Mlp, MlpConfig, Precision, StepCounters};
 use anyhow::{bail, Result};
@@ -65,11 +72,22 @@ pub struct DreamerConfig {
     pub value_clip: f64,
     /// Adam epsilon (1e-7).
     pub adam_eps: f64,
-    /// The actor's std at a raw output of 0, before the tanh (5, `action_init_std`).
-    pub init_std: f64,
-    /// Added to the actor's std (1e-4).
-    pub min_std: f64,
-    /// Bound of the actor's pre-tanh mean, `mean_scale * tanh(mu / mean_scale)` (5).
+    /// The actor's action distribution: `"tanh_normal"`, Dreamer v1's
+    /// (the default), or `"trunc_normal"`, DreamerV2's Normal truncated to
+    /// [-1, 1] (location `tanh(raw)`, scale `2 sigmoid((raw + init_std) / 2)
+    /// + min_std`).
+    pub actor_dist: ActorDistKind,
+    /// DreamerV2's entropy bonus `actor_ent`: the actor maximises
+    /// `V_λ + actor_entropy * H(pi)` (0, Dreamer v1's; DreamerV2 uses 1e-4 on DMC).
+    pub actor_entropy: f64,
+    /// The actor's std offset. `()`: the distribution's own, 5 for the
+    /// tanh-Normal (v1's `action_init_std`, the std at a raw output of 0,
+    /// before the tanh) and 0 for the truncated Normal (DreamerV2's `init_std`).
+    pub init_std: Option<f64>,
+    /// Added to the actor's std. `()`: 1e-4 for the tanh-Normal (v1), 0.1
+    /// for the truncated Normal (DreamerV2's `min_std`).
+    pub min_std: Option<f64>,
+    /// Bound of the tanh-Normal's pre-tanh mean, `mean_scale * tanh(mu / mean_scale)` (5).
     pub mean_scale: f64,
     /// The action of `act` in mode "mean" (evaluation): `"tanh_mean"`, the
     /// squashed Normal's median `tanh(mean)` (drive's default, the same
@@ -116,8 +134,10 @@ impl Default for DreamerConfig {
             actor_clip: 100.0,
             value_clip: 100.0,
             adam_eps: 1e-7,
-            init_std: 5.0,
-            min_std: 1e-4,
+            actor_dist: ActorDistKind::default(),
+            actor_entropy: 0.0,
+            init_std: None,
+            min_std: None,
             mean_scale: 5.0,
             eval_action: EvalAction::default(),
             device: Device::Cpu,
@@ -127,6 +147,22 @@ impl Default for DreamerConfig {
 }
 
 impl DreamerConfig {
+    /// The actor's std offset, resolved by the distribution when left open.
+    pub fn init_std(&self) -> f64 {
+        self.init_std.unwrap_or(match self.actor_dist {
+            ActorDistKind::TanhNormal => 5.0,
+            ActorDistKind::TruncNormal => 0.0,
+        })
+    }
+
+    /// The actor's std floor, resolved by the distribution when left open.
+    pub fn min_std(&self) -> f64 {
+        self.min_std.unwrap_or(match self.actor_dist {
+            ActorDistKind::TanhNormal => 1e-4,
+            ActorDistKind::TruncNormal => 0.1,
+        })
+    }
+
     /// Rejects settings that cannot work, naming the key.
     pub fn validate(&self) -> Result<()> {
         for (key, v) in [
@@ -170,11 +206,29 @@ impl DreamerConfig {
                 ("actor_clip", self.actor_clip),
                 ("value_clip", self.value_clip),
                 ("adam_eps", self.adam_eps),
-                ("init_std", self.init_std),
-                ("min_std", self.min_std),
+                ("min_std", self.min_std()),
                 ("mean_scale", self.mean_scale),
             ],
-        )
+        )?;
+        // The tanh-Normal's init_std is a std (softplus inverse), the
+        // truncated Normal's an offset inside a sigmoid.
+        let init_std = self.init_std();
+        match self.actor_dist {
+            ActorDistKind::TanhNormal => {
+                check_positive_finite("dreamer agent config", &[("init_std", init_std)])?
+            }
+            ActorDistKind::TruncNormal if !init_std.is_finite() => {
+                bail!("dreamer agent config: init_std must be finite, got {init_std}")
+            }
+            ActorDistKind::TruncNormal => {}
+        }
+        if !(self.actor_entropy >= 0.0 && self.actor_entropy.is_finite()) {
+            bail!(
+                "dreamer agent config: actor_entropy must be finite and at least 0, got {}",
+                self.actor_entropy
+            );
+        }
+        Ok(())
     }
 }
 
@@ -185,9 +239,10 @@ pub struct DreamerStats {
     pub policy_loss: f64,
     /// The value loss, `mean(w (v - sg(V_λ))^2 / 2)` (eq. 8).
     pub value_loss: f64,
-    /// A one-sample estimate of the actor's entropy (summed over action
-    /// dimensions) at the imagined states where it acts: `-log p(a)` of the
-    /// actions taken, in the same units as DRIVE's `policy_entropy`.
+    /// The actor's entropy in action space (summed over action dimensions)
+    /// at the imagined states where it acts, in the same units as DRIVE's
+    /// `policy_entropy`: the one-sample estimate `-log p(a)` of the actions
+    /// taken for the tanh-Normal, the exact entropy for the truncated Normal.
     pub policy_entropy: f64,
     /// Mean λ-return V_λ over the H - 1 target states.
     pub lambda_return: f64,
@@ -289,15 +344,21 @@ impl DreamerAgent {
         })
     }
 
-    /// The actor's tanh-Normal on features `[.., feature_size]`.
-    pub fn actor_dist(&self, features: &Tensor) -> TanhNormal {
+    /// The actor's action distribution on features `[.., feature_size]`.
+    pub fn actor_dist(&self, features: &Tensor) -> ActorDist {
         let c = &self.cfg;
-        TanhNormal::from_raw(
-            &self.actor.forward(features),
-            c.mean_scale,
-            c.init_std,
-            c.min_std,
-        )
+        let raw = self.actor.forward(features);
+        match c.actor_dist {
+            ActorDistKind::TanhNormal => ActorDist::TanhNormal(TanhNormal::from_raw(
+                &raw,
+                c.mean_scale,
+                c.init_std(),
+                c.min_std(),
+            )),
+            ActorDistKind::TruncNormal => {
+                ActorDist::TruncNormal(TruncNormal::from_raw(&raw, c.init_std(), c.min_std()))
+            }
+        }
     }
 
     /// The value v(x) on features `[.., feature_size]`, last dimension squeezed.
@@ -327,7 +388,7 @@ impl DreamerAgent {
         Ok(tch::no_grad(|| {
             let dist = self.actor_dist(&features);
             match (mode, self.cfg.eval_action) {
-                (ActMode::Sample, _) => dist.rsample().1,
+                (ActMode::Sample, _) => dist.rsample_with_entropy().0,
                 (ActMode::Mean, EvalAction::TanhMean) => dist.mean_action(),
                 (ActMode::Mean, EvalAction::SampleMode) => dist.sample_mode(MODE_SAMPLES),
             }
@@ -388,14 +449,18 @@ impl DreamerAgent {
         let mut state = starts;
         let mut features = Vec::with_capacity(horizon as usize);
         let mut rewards = Vec::with_capacity(horizon as usize);
-        // Pre-squash draws and their distributions, detached, for the entropy report.
-        let (mut pres, mut means, mut stds) = (Vec::new(), Vec::new(), Vec::new());
+        // The entropy of each action's distribution, summed over its
+        // dimensions: with its graph for the bonus, detached for the report.
+        let with_bonus = cfg.actor_entropy > 0.0;
+        let mut entropies = Vec::with_capacity(horizon as usize);
         for _ in 0..horizon {
             let dist = self.actor_dist(&state.features().detach());
-            let (pre, action) = dist.rsample();
-            pres.push(pre.detach());
-            means.push(dist.mean.detach());
-            stds.push(dist.std.detach());
+            let (action, entropy) = dist.rsample_with_entropy();
+            entropies.push(if with_bonus {
+                entropy
+            } else {
+                entropy.detach()
+            });
             state = world.img_step(&state, &action);
             let next = state.features();
             rewards.push(world.reward(&next).0); // r(s_{k+1}), the head's mean
@@ -416,7 +481,13 @@ impl DreamerAgent {
             cfg.lambda,
         ); // eq. 6
         let weights = terms::discount_weights(targets, cfg.gamma, &returns);
-        let policy_loss = terms::actor_loss(&returns, &weights); // eq. 7
+        let entropy = Tensor::stack(&entropies, 0); // [H, B]: of a_t..a_{t+H-1}
+        let mut policy_loss = terms::actor_loss(&returns, &weights); // eq. 7
+        if with_bonus {
+            // DreamerV2: the entropy of the actions into the target states.
+            policy_loss +=
+                terms::entropy_bonus(&entropy.narrow(0, 0, targets), &weights, cfg.actor_entropy);
+        }
         let actor_grad_norm = self.params.actor_opt.backward_step(&policy_loss);
         drop(frozen_value);
         drop(frozen_world);
@@ -425,12 +496,7 @@ impl DreamerAgent {
         let value_loss = terms::value_loss(&predicted, &returns, &weights); // eq. 8
         let value_grad_norm = self.params.value_opt.backward_step(&value_loss);
 
-        let policy_entropy = tch::no_grad(|| {
-            let dist = TanhNormal::new(Tensor::stack(&means, 0), Tensor::stack(&stds, 0));
-            -dist
-                .log_prob_pre(&Tensor::stack(&pres, 0))
-                .sum_dim_intlist(-1, false, None)
-        });
+        let policy_entropy = entropy.detach();
         let stats = DreamerStats {
             policy_loss: mean_value(&policy_loss),
             value_loss: mean_value(&value_loss),

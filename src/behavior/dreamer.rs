@@ -1,7 +1,9 @@
 //! Behavior learning of Dreamer v1 (Hafner et al. 2020, "Dream to Control",
 //! section 3 and Algorithm 1), the control experiment beside DRIVE on the
 //! same world model: the tanh-Normal action distribution, the λ-return
-//! V_λ (eq. 6) and the discount-weighted actor and value losses (eqs. 7-8).
+//! V_λ (eq. 6) and the discount-weighted actor and value losses (eqs. 7-8);
+//! and, for the Fig. 5 comparison, DreamerV2's continuous actor (Hafner et
+//! al. 2021): the truncated-Normal action distribution and the entropy bonus.
 //!
 //! Shapes: `B` start states, `T` imagined states that get a target (Dreamer
 //! v1 uses `T = H - 1` of its `H` imagined states, bootstrapping from the
@@ -89,6 +91,170 @@ impl TanhNormal {
     }
 }
 
+/// DreamerV2's continuous action distribution (its `trunc_normal` actor,
+/// Hafner et al. 2021): a Normal with location `tanh(raw)` truncated to
+/// [-1, 1]. Its density, entropy and mode are those of the truncated
+/// Normal in action space, so no mass piles up at the bounds as under a tanh.
+#[derive(Debug)]
+pub struct TruncNormal {
+    /// The location, inside (-1, 1).
+    pub loc: Tensor,
+    /// The scale of the untruncated Normal.
+    pub scale: Tensor,
+}
+
+impl Clone for TruncNormal {
+    fn clone(&self) -> Self {
+        TruncNormal {
+            loc: self.loc.shallow_clone(),
+            scale: self.scale.shallow_clone(),
+        }
+    }
+}
+
+/// Keeps the inverse-CDF draw off the bounds, where `erfinv` is infinite
+/// (DreamerV2 clips its draws 1e-6 inside the bounds too).
+const TRUNC_EPS: f64 = 1e-6;
+
+/// The standard Normal's CDF, `(1 + erf(x / sqrt 2)) / 2`.
+fn std_normal_cdf(x: &Tensor) -> Tensor {
+    ((x * std::f64::consts::FRAC_1_SQRT_2).erf() + 1.0) * 0.5
+}
+
+/// The standard Normal's density.
+fn std_normal_pdf(x: &Tensor) -> Tensor {
+    (x.square() * -0.5 - HALF_LN_2PI).exp()
+}
+
+impl TruncNormal {
+    /// A truncated Normal on [-1, 1] with the given location and scale.
+    pub fn new(loc: Tensor, scale: Tensor) -> Self {
+        TruncNormal { loc, scale }
+    }
+
+    /// DreamerV2's parameterisation of the actor's raw output (location half
+    /// first, then the scale half): location `tanh(raw)`, scale
+    /// `2 sigmoid((raw + init_std) / 2) + min_std` (DreamerV2: `init_std` 0,
+    /// `min_std` 0.1, so the scale starts at 1.1 and stays in (0.1, 2.1)).
+    pub fn from_raw(raw: &Tensor, init_std: f64, min_std: f64) -> Self {
+        let halves = raw.chunk(2, -1);
+        let loc = halves[0].tanh();
+        let scale = ((&halves[1] + init_std) / 2.0).sigmoid() * 2.0 + min_std;
+        TruncNormal::new(loc, scale)
+    }
+
+    /// The standardised bounds `alpha = (-1 - loc) / scale`, `beta = (1 - loc) / scale`
+    /// and the mass `Z = Phi(beta) - Phi(alpha)` the truncation keeps.
+    fn standard_bounds(&self) -> (Tensor, Tensor, Tensor) {
+        let alpha = (-&self.loc - 1.0) / &self.scale;
+        let beta = (-&self.loc + 1.0) / &self.scale;
+        let mass = std_normal_cdf(&beta) - std_normal_cdf(&alpha);
+        (alpha, beta, mass)
+    }
+
+    /// A reparameterised draw in [-1, 1] by the inverse CDF,
+    /// `loc + scale Phi^-1(Phi(alpha) + u Z)`, u ~ U(0, 1): the gradient
+    /// flows into the location and the scale.
+    pub fn rsample(&self) -> Tensor {
+        let (alpha, _, mass) = self.standard_bounds();
+        let u = self.loc.rand_like();
+        let p = (std_normal_cdf(&alpha) + u * mass).clamp(TRUNC_EPS, 1.0 - TRUNC_EPS);
+        let z = (p * 2.0 - 1.0).erfinv() * std::f64::consts::SQRT_2;
+        (&self.loc + &self.scale * z).clamp(-1.0 + TRUNC_EPS, 1.0 - TRUNC_EPS)
+    }
+
+    /// The mode, the location (inside the bounds): DreamerV2's evaluation action.
+    pub fn mode(&self) -> Tensor {
+        self.loc.shallow_clone()
+    }
+
+    /// Log density of an action in [-1, 1], elementwise:
+    /// `log N(a; loc, scale) - ln Z`.
+    pub fn log_prob(&self, action: &Tensor) -> Tensor {
+        let (_, _, mass) = self.standard_bounds();
+        let z = (action - &self.loc) / &self.scale;
+        z.square() * -0.5 - self.scale.log() - HALF_LN_2PI - mass.log()
+    }
+
+    /// Differential entropy in action space, elementwise:
+    /// `ln(sqrt(2 pi e) scale Z) + (alpha phi(alpha) - beta phi(beta)) / (2 Z)`.
+    pub fn entropy(&self) -> Tensor {
+        let (alpha, beta, mass) = self.standard_bounds();
+        let tails = &alpha * std_normal_pdf(&alpha) - &beta * std_normal_pdf(&beta);
+        (&self.scale * &mass).log() + HALF_LN_2PI + 0.5 + tails / (&mass * 2.0)
+    }
+}
+
+/// Which action distribution the control's actor has (`agent.actor_dist`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorDistKind {
+    /// Dreamer v1's tanh-squashed Normal.
+    #[default]
+    TanhNormal,
+    /// DreamerV2's Normal truncated to [-1, 1].
+    TruncNormal,
+}
+
+/// The control's action distribution on a batch of features: one of the two families.
+#[derive(Debug, Clone)]
+pub enum ActorDist {
+    /// Dreamer v1's.
+    TanhNormal(TanhNormal),
+    /// DreamerV2's.
+    TruncNormal(TruncNormal),
+}
+
+impl ActorDist {
+    /// A reparameterised action in [-1, 1] and the entropy of the
+    /// distribution it came from, summed over the action dimensions (both
+    /// with their graphs): analytic for the truncated Normal, the
+    /// one-sample estimate `-log p(a)` of the drawn action for the
+    /// tanh-Normal (whose entropy has no closed form; DreamerV2 estimates
+    /// it from samples too). Both are in action space, in nats.
+    pub fn rsample_with_entropy(&self) -> (Tensor, Tensor) {
+        match self {
+            ActorDist::TanhNormal(d) => {
+                let (pre, action) = d.rsample();
+                let entropy = -d.log_prob_pre(&pre).sum_dim_intlist(-1, false, None);
+                (action, entropy)
+            }
+            ActorDist::TruncNormal(d) => {
+                let action = d.rsample();
+                (action, d.entropy().sum_dim_intlist(-1, false, None))
+            }
+        }
+    }
+
+    /// The deterministic action: `tanh(mean)` (the tanh-Normal's median) or
+    /// the truncated Normal's mode, its location.
+    pub fn mean_action(&self) -> Tensor {
+        match self {
+            ActorDist::TanhNormal(d) => d.mean_action(),
+            ActorDist::TruncNormal(d) => d.mode(),
+        }
+    }
+
+    /// Of `n` draws per row, the one of highest density (Dreamer v1's
+    /// `SampleDist.mode()`).
+    pub fn sample_mode(&self, n: i64) -> Tensor {
+        match self {
+            ActorDist::TanhNormal(d) => d.sample_mode(n),
+            ActorDist::TruncNormal(d) => {
+                let expand =
+                    |t: &Tensor| t.unsqueeze(0).expand([&[n], &t.size()[..]].concat(), false);
+                let draws = TruncNormal::new(expand(&d.loc), expand(&d.scale));
+                let action = draws.rsample();
+                let log_prob = draws
+                    .log_prob(&action)
+                    .sum_dim_intlist(-1, true, Kind::Float);
+                let best = log_prob.argmax(0, true).expand_as(&action.narrow(0, 0, 1));
+                action.gather(0, &best, false).squeeze_dim(0)
+            }
+        }
+    }
+}
+
 /// The λ-return V_λ of Dreamer v1 (eq. 6),
 /// `V_λ(s_τ) = (1 - λ) Σ_{n=1}^{H-1} λ^{n-1} V_N^n(s_τ) + λ^{H-1} V_N^H(s_τ)`,
 /// an exponentially weighted average of the n-step returns
@@ -142,6 +308,14 @@ fn per_step(weights: &Tensor, like: &Tensor) -> Tensor {
 /// actions.
 pub fn actor_loss(returns: &Tensor, weights: &Tensor) -> Tensor {
     -(returns * per_step(weights, returns)).mean(returns.kind())
+}
+
+/// DreamerV2's entropy bonus on the actor (`actor_ent`, 1e-4 on DMC):
+/// `-scale mean(w_i H_i)`, added to [`actor_loss`]. `entropy[i]` is the
+/// entropy of the action taken into target state i, summed over action
+/// dimensions; the discount weights are the actor loss's.
+pub fn entropy_bonus(entropy: &Tensor, weights: &Tensor, scale: f64) -> Tensor {
+    -(entropy * per_step(weights, entropy)).mean(entropy.kind()) * scale
 }
 
 /// The value loss of Dreamer v1 (eq. 8, regress `v(s_τ)` on the
@@ -349,5 +523,69 @@ mod tests {
         // Far in the tails the stable Jacobian stays finite.
         let tails = dist.log_prob_pre(&t(&[-40.0, 40.0]));
         assert!(tails.isfinite().all().int64_value(&[]) == 1, "{tails:?}");
+    }
+
+    /// The truncated Normal is a density on [-1, 1], its entropy is
+    /// `-E[log p]`, its draws stay inside the bounds with the analytic mean
+    /// `loc + scale (phi(alpha) - phi(beta)) / Z`, and they carry gradients
+    /// into the location and the scale.
+    #[test]
+    fn trunc_normal_density_entropy_and_draws_agree() {
+        let opts = (Kind::Double, Device::Cpu);
+        for (loc, scale) in [(0.0, 1.1), (0.8, 0.3), (-0.95, 0.1), (0.3, 2.1)] {
+            let dist = TruncNormal::new(t(&[loc]), t(&[scale]));
+            let n = 400_001;
+            let a = Tensor::linspace(-1.0, 1.0, n, opts);
+            let log_p = dist.log_prob(&a);
+            let p = log_p.exp();
+            let da = 2.0 / (n - 1) as f64;
+            let mass = p.sum(Kind::Double).double_value(&[]) * da;
+            assert!((mass - 1.0).abs() < 1e-3, "({loc}, {scale}): mass {mass}");
+            let entropy = -(&p * &log_p).sum(Kind::Double).double_value(&[]) * da;
+            let exact = dist.entropy().double_value(&[0]);
+            assert!(
+                (entropy - exact).abs() < 1e-3,
+                "({loc}, {scale}): {entropy} vs {exact}"
+            );
+
+            tch::manual_seed(7);
+            let leaf_loc = t(&[loc])
+                .expand([200_000], false)
+                .copy()
+                .set_requires_grad(true);
+            let leaf_scale = t(&[scale])
+                .expand([200_000], false)
+                .copy()
+                .set_requires_grad(true);
+            let draws =
+                TruncNormal::new(leaf_loc.shallow_clone(), leaf_scale.shallow_clone()).rsample();
+            assert!(max_abs(&draws) < 1.0, "({loc}, {scale}): a draw on a bound");
+            let (alpha, beta) = ((-1.0 - loc) / scale, (1.0 - loc) / scale);
+            let pdf = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+            let cdf = |x: f64| std_normal_cdf(&t(&[x])).double_value(&[0]);
+            let expect = loc + scale * (pdf(alpha) - pdf(beta)) / (cdf(beta) - cdf(alpha));
+            let mean = draws.mean(Kind::Double).double_value(&[]);
+            assert!(
+                (mean - expect).abs() < 0.01,
+                "({loc}, {scale}): mean {mean} vs {expect}"
+            );
+            draws.sum(Kind::Double).backward();
+            assert!(leaf_loc.grad().abs().sum(Kind::Double).double_value(&[]) > 0.0);
+            assert!(leaf_scale.grad().abs().sum(Kind::Double).double_value(&[]) > 0.0);
+        }
+        // DreamerV2's parameterisation: a raw output of 0 is location 0, scale 1.1.
+        let start = TruncNormal::from_raw(&Tensor::zeros([2, 4], opts), 0.0, 0.1);
+        assert!(max_abs(&start.loc) < 1e-15);
+        assert!(max_abs(&(&start.scale - 1.1)) < 1e-12);
+        assert!(max_abs(&ActorDist::TruncNormal(start).mean_action()) < 1e-15);
+    }
+
+    #[test]
+    fn entropy_bonus_is_the_weighted_mean_entropy_times_the_scale() {
+        let entropy = t(&[1.0, 2.0, 3.0, 4.0]).reshape([2, 2]);
+        let weights = discount_weights(2, 0.5, &entropy);
+        // -0.1 * (1 + 2 + 0.5 * (3 + 4)) / 4
+        let bonus = entropy_bonus(&entropy, &weights, 0.1).double_value(&[]);
+        assert!((bonus + 0.1 * 6.5 / 4.0).abs() < 1e-12, "{bonus}");
     }
 }

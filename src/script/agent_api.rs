@@ -302,7 +302,10 @@ pub mod agent_module {
     /// A Dreamer v1 agent (Hafner et al. 2020), the control beside DRIVE on the same world model
     /// `wm`: a tanh-Normal actor (mean `mean_scale tanh(mu / mean_scale)`, std
     /// `softplus(raw + c) + min_std` starting at `init_std`, squashed by tanh) and a value,
-    /// `layers` x `units` ELU MLPs, trained in imagination on the λ-return. Keys: those of
+    /// `layers` x `units` ELU MLPs, trained in imagination on the λ-return. With
+    /// `actor_dist: "trunc_normal"` and `actor_entropy: 1e-4` the actor is DreamerV2's (a Normal
+    /// truncated to [-1, 1], scale `2 sigmoid((raw + init_std) / 2) + min_std`, and an entropy
+    /// bonus); `init_std` and `min_std` left at () take the distribution's own. Keys: those of
     /// `dreamer_defaults()` (Dreamer v1's values, the project's network sizes; `horizon` >= 2),
     /// `seed` (default: the run's seed) and `precision` (as `agent`'s). DRIVE's keys
     /// (`utility`, `n`, ...) are an error.
