@@ -11,7 +11,8 @@
 //! folder, then in the override folder (`--stdlib DIR` or `DRIVE_STDLIB`),
 //! then in the standard library embedded in the binary (`stdlib/`).
 
-use crate::script::context::{RunContext, Settings};
+use crate::script::context::RunContext;
+use crate::settings::Settings;
 use rhai::module_resolvers::ModuleResolver;
 use rhai::Shared;
 use rhai::{Dynamic, Engine, EvalAltResult, Module, ParseError, Position, Scope, AST};
@@ -394,7 +395,7 @@ impl Runtime {
     pub fn settings_scope(&self) -> Scope<'static> {
         let mut scope = Scope::new();
         for (key, value) in self.context.settings().iter() {
-            if crate::script::context::is_identifier(key) {
+            if crate::settings::is_identifier(key) {
                 scope.push_constant_dynamic(key.to_string(), value.clone());
             }
         }
@@ -405,7 +406,7 @@ impl Runtime {
     /// typo guard; the optimiser folds constants away, so the AST cannot tell).
     fn mark_constants_read(&self, text: &str) {
         for key in self.context.settings().keys() {
-            if crate::script::context::is_identifier(key) && mentions(text, key) {
+            if crate::settings::is_identifier(key) && mentions(text, key) {
                 self.context.mark_read(key);
             }
         }

@@ -62,15 +62,18 @@ fn timing_keys() {
     ["wall_s", "spi", "env_sps", "update_s", "rss_mib", "peak_mib", "eval_s"]
 }
 
-/// The defaults: the paper's configuration (Table 2) and schedule.
+/// The defaults: the paper's configuration (Table 2) and schedule. The
+/// environment's and the replay's are theirs (`env_defaults()`,
+/// `replay_defaults()`), written once in Rust.
 fn defaults() {
+    let e = env_defaults();
     #{
         task: "walker-walk",      // any `tasks()` name
-        pixels: true,             // 64x64 camera images, else the state vector
-        size: 64,
-        camera: -1,               // the task's default camera
-        render: "exact",          // dm_control's pixels; "fast": no shadows or multisampling, ~10x faster on a CPU renderer (`drive bench render`)
-        action_repeat: 2,
+        pixels: e.pixels,         // 64x64 camera images (true), else the state vector
+        size: e.size,             // 64
+        camera: e.camera,         // -1: the task's default camera
+        render: e.render,         // "exact": dm_control's pixels; "fast": no shadows or multisampling, ~10x faster on a CPU renderer (`drive bench render`)
+        action_repeat: e.action_repeat, // 2 (Table 2)
         seed: seed(),             // `--seed`
         steps: 1000000,           // env steps to train for
         episode_steps: 1000,      // env steps per episode (DMC's time limit)
@@ -80,7 +83,7 @@ fn defaults() {
         train_steps: 100,         // ... of this many updates
         batch: 50,                // B sequences ...
         length: 50,               // ... of L steps per update
-        capacity: 1000000,        // replay steps (FIFO)
+        capacity: replay_defaults().capacity, // replay steps (FIFO, 1e6)
         replay_disk: false,       // keep replay pixels in files under the run folder
         eval_every: 10000,        // env steps between evaluations ...
         eval_episodes: 10,        // ... of this many episodes with the policy mean

@@ -394,7 +394,7 @@ fn the_set_parser_never_panics() {
                     .collect()
             })
             .collect();
-        if drive::script::context::Settings::parse(&items).is_ok() {
+        if drive::settings::Settings::parse(&items).is_ok() {
             ok += 1;
         }
         let cli = ["drive", "run", "s.rhai"]
@@ -501,8 +501,9 @@ fn hostile_path(rng: &mut StdRng, sb: &Sandbox) -> PathBuf {
 /// file outside the run folder is written, and none is read.
 #[test]
 fn the_permission_check_never_leads_outside() {
-    use drive::script::context::{RunContext, Settings};
+    use drive::script::context::RunContext;
     use drive::script::permissions::{self, Permissions};
+    use drive::settings::Settings;
     let dir = scratch("permissions").canonicalize().unwrap();
     let sb = sandbox(&dir);
     let ctx = std::rc::Rc::new(RunContext::new(

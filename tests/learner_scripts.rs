@@ -16,7 +16,7 @@ fn run_script(rel: &str, settings: &[&str], run_dir: &std::path::Path) -> rhai::
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let rt = Runtime::new(RuntimeOptions {
         run_dir: Some(run_dir.to_path_buf()),
-        settings: drive::script::context::Settings::parse(settings).unwrap(),
+        settings: drive::settings::Settings::parse(settings).unwrap(),
         script_stem: Some("bandit".into()),
         ..Default::default()
     });

@@ -118,9 +118,10 @@ fn observe_imagine_filter_decode_shapes_pixels_and_vectors() {
     ] {
         let mut wm = WorldModel::new_seeded(cfg, Device::Cpu, 5).unwrap();
         let obs = wm.observe(&batch.obs, &batch.action).unwrap();
-        assert_eq!(obs.beliefs.size(), vec![3, 2, 8]);
-        assert_eq!(obs.stochs.size(), vec![3, 2, 4]);
-        assert_eq!(obs.prior.mean.size(), vec![3, 2, 4]);
+        // Batch-major [B, L, ..] (2 windows of 3 steps), as the batch.
+        assert_eq!(obs.beliefs.size(), vec![2, 3, 8]);
+        assert_eq!(obs.stochs.size(), vec![2, 3, 4]);
+        assert_eq!(obs.prior.mean.size(), vec![2, 3, 4]);
         assert!(
             obs.posterior.std.min().double_value(&[]) >= 0.1 - 1e-6,
             "min std 0.1"
@@ -484,7 +485,7 @@ fn world_model_and_behavior_steps_are_bitwise_reproducible() {
         let _noise = Tensor::randn([seed as i64 + 3], (Kind::Float, Device::Cpu));
         let mut wm = WorldModel::new_seeded(
             WorldModelConfig {
-                reward_noise: 0.3,
+                kappa: 0.3,
                 ..proprio_config()
             },
             Device::Cpu,
@@ -542,7 +543,7 @@ fn kappa_widens_the_reward_head_and_the_variance_of_q_under_the_defaults() {
     let batch = proprio_batch(16, 8);
     let train = |kappa: f64| {
         let cfg = WorldModelConfig {
-            reward_noise: kappa,
+            kappa,
             optimizer: drive::nn::AdamConfig {
                 lr: 3e-3,
                 ..proprio_config().optimizer

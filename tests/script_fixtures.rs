@@ -18,7 +18,7 @@
 //! - `// set: key=value key=value`: as `drive run --set`.
 
 use drive::runtime::{Limits, Output, Runtime, RuntimeOptions};
-use drive::script::context::Settings;
+use drive::settings::Settings;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -21,8 +21,8 @@
 //! a crash).
 
 use crate::runtime::{Limits, Runtime, RuntimeOptions};
-use crate::script::context::Settings;
 use crate::script::permissions::{self, Permissions};
+use crate::settings::Settings;
 use anyhow::Context as _;
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};

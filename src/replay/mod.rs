@@ -32,10 +32,8 @@ use store::{DiskStore, EpisodePixels};
 
 /// The paper's replay capacity (Table 2), in steps.
 pub const DEFAULT_CAPACITY: usize = 1_000_000;
-/// The paper's batch size B (Table 2).
-pub const DEFAULT_BATCH: usize = 50;
-/// The paper's sequence length L (Table 2).
-pub const DEFAULT_LENGTH: usize = 50;
+// The paper's B = L = 50 (Table 2) are the training loop's defaults,
+// written once in `train::defaults()` (stdlib/train.rhai).
 
 /// What every step of this buffer holds; fixed by the first step added.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -123,6 +121,20 @@ pub struct Batch {
     pub discount: tch::Tensor,
     /// `[B, L]` f32: 1 where the step is its episode's reset.
     pub first: tch::Tensor,
+}
+
+impl Clone for Batch {
+    /// The same tensors (shallow clones), not a copy of the data.
+    fn clone(&self) -> Self {
+        Batch {
+            obs: self.obs.shallow_clone(),
+            proprio: self.proprio.as_ref().map(|t| t.shallow_clone()),
+            action: self.action.shallow_clone(),
+            reward: self.reward.shallow_clone(),
+            discount: self.discount.shallow_clone(),
+            first: self.first.shallow_clone(),
+        }
+    }
 }
 
 impl Batch {

@@ -232,8 +232,8 @@ pub mod agent_module {
     /// `value_clip`, `adam_eps`, `value_min_std`, `sample_rewards` (Algorithm 1: imagined rewards
     /// are drawn from the reward head's Normal; false: its mean), `value_loss` "closed_form"
     /// (eq. 13) or "sample". Besides them: `utility` (a Utility, a built-in name, or a function
-    /// returning log u; default "exp"), `kappa` (the reward-noise std; it lives in the world
-    /// model's reward targets, so this sets `wm.kappa`), `seed` (default: the run's seed),
+    /// returning log u; default "exp"), `kappa` (deprecated, with a warning: the world
+    /// model's reward-noise std, so this sets `wm.kappa`), `seed` (default: the run's seed),
     /// `precision` ("fp32" or "bf16", as `world_model`'s, for the behavior update).
     #[rhai_fn(return_raw)]
     pub fn agent(wm: WorldModelHandle, cfg: Map) -> ApiResult<AgentHandle> {
@@ -269,8 +269,12 @@ pub mod agent_module {
             None => UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
         };
         if o.has("kappa") {
+            // The world model's setting, still reached from here for old scripts.
+            tracing::warn!(
+                "agent: `kappa` is the world model's setting (world_model(#{{kappa: ..}}) or `wm.kappa = ..`); giving it to agent() is deprecated"
+            );
             wm.borrow_mut()?
-                .set_reward_noise(o.float("kappa", 0.0)?)
+                .set_kappa(o.float("kappa", 0.0)?)
                 .map_err(anyhow_err)?;
         }
         let seed = o.int("seed", crate::device::seed() as i64)? as u64;

@@ -7,7 +7,7 @@
 //! bandit_plot([d, g], `${run_dir()}/bandit.png`);
 //! ```
 
-use super::args::{anyhow_err, err, ApiResult, Options};
+use super::args::{anyhow_err, err, settings_from_map, ApiResult};
 use super::handles::UtilityHandle;
 use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
 use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
@@ -15,6 +15,7 @@ use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};
 use crate::behavior::utility::Utility;
 use rhai::plugin::*;
 use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext};
+use serde::{Deserialize, Serialize};
 use std::rc::Rc;
 
 /// The curves of one bandit experiment (Fig. 3): per-step averages over seeds.
@@ -22,24 +23,86 @@ use std::rc::Rc;
 #[rhai_type(name = "BanditResult")]
 pub struct BanditResult(#[rhai_type(skip)] pub Rc<ExperimentResult>);
 
-const KEYS: [&str; 16] = [
-    "critic",
-    "critic_all_arms",
-    "regularizer",
-    "method",
-    "seeds",
-    "first_seed",
-    "steps",
-    "epsilon",
-    "utility",
-    "actor_lr",
-    "critic_lr",
-    "updates_per_step",
-    "value_init_mean",
-    "value_init_std",
-    "min_std",
-    "quadrature_nodes",
-];
+/// The options of `bandit_experiment`, read through the settings' serde
+/// reader; every default is the native configs' ([`ExperimentConfig`],
+/// [`DriveBanditConfig`]), written once there. `utility` is read apart (a
+/// Utility handle).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExperimentSettings {
+    method: String,
+    seeds: i64,
+    first_seed: i64,
+    steps: i64,
+    epsilon: f64,
+    actor_lr: f64,
+    critic: String,
+    critic_lr: f64,
+    updates_per_step: i64,
+    value_init_mean: f64,
+    value_init_std: f64,
+    min_std: f64,
+    quadrature_nodes: i64,
+    critic_all_arms: bool,
+    regularizer: bool,
+}
+
+impl Default for ExperimentSettings {
+    fn default() -> Self {
+        let (d, dd) = (ExperimentConfig::default(), DriveBanditConfig::default());
+        ExperimentSettings {
+            method: d.method.name().to_string(),
+            seeds: d.seeds as i64,
+            first_seed: d.first_seed as i64,
+            steps: d.steps as i64,
+            epsilon: d.epsilon,
+            actor_lr: dd.actor_lr,
+            critic: dd.critic.name().to_string(),
+            critic_lr: dd.critic_lr,
+            updates_per_step: dd.updates_per_step as i64,
+            value_init_mean: dd.value_init_mean,
+            value_init_std: dd.value_init_std,
+            min_std: dd.min_std,
+            quadrature_nodes: dd.quadrature_nodes,
+            critic_all_arms: dd.critic_all_arms,
+            regularizer: dd.regularizer,
+        }
+    }
+}
+
+impl ExperimentSettings {
+    /// The native config, each count checked to be at least 1.
+    fn config(&self) -> ApiResult<ExperimentConfig> {
+        let count = |key: &str, v: i64| -> ApiResult<usize> {
+            if v < 1 {
+                return Err(err(format!(
+                    "bandit_experiment: `{key}` must be at least 1, got {v}"
+                )));
+            }
+            Ok(v as usize)
+        };
+        Ok(ExperimentConfig {
+            method: Method::parse(&self.method).map_err(anyhow_err)?,
+            seeds: count("seeds", self.seeds)?,
+            first_seed: self.first_seed.max(0) as u64,
+            steps: count("steps", self.steps)?,
+            epsilon: self.epsilon,
+            drive: DriveBanditConfig {
+                actor_lr: self.actor_lr,
+                critic: CriticUpdate::parse(&self.critic).map_err(anyhow_err)?,
+                critic_lr: self.critic_lr,
+                updates_per_step: count("updates_per_step", self.updates_per_step)?,
+                value_init_mean: self.value_init_mean,
+                value_init_std: self.value_init_std,
+                min_std: self.min_std,
+                quadrature_nodes: self.quadrature_nodes,
+                critic_all_arms: self.critic_all_arms,
+                regularizer: self.regularizer,
+                ..DriveBanditConfig::default()
+            },
+        })
+    }
+}
 
 fn floats(xs: &[f64]) -> Array {
     xs.iter().map(|&x| Dynamic::from_float(x)).collect()
@@ -68,40 +131,14 @@ pub mod bandit_module {
     /// pulled arm equally instead of weighting by q_phi as the bound does).
     #[rhai_fn(return_raw)]
     pub fn bandit_experiment(context: NativeCallContext, cfg: Map) -> ApiResult<BanditResult> {
-        let o = Options::new(&cfg, "bandit_experiment", &KEYS)?;
-        let d = ExperimentConfig::default();
-        let dd = DriveBanditConfig::default();
-        let count = |key: &str, default: usize| -> ApiResult<usize> {
-            let v = o.int(key, default as i64)?;
-            if v < 1 {
-                return Err(err(format!(
-                    "bandit_experiment: `{key}` must be at least 1, got {v}"
-                )));
-            }
-            Ok(v as usize)
-        };
-        let config = ExperimentConfig {
-            method: Method::parse(&o.string("method", "drive")?).map_err(anyhow_err)?,
-            seeds: count("seeds", d.seeds)?,
-            first_seed: o.int("first_seed", d.first_seed as i64)?.max(0) as u64,
-            steps: count("steps", d.steps)?,
-            epsilon: o.float("epsilon", d.epsilon)?,
-            drive: DriveBanditConfig {
-                actor_lr: o.float("actor_lr", dd.actor_lr)?,
-                critic: CriticUpdate::parse(&o.string("critic", dd.critic.name())?)
-                    .map_err(anyhow_err)?,
-                critic_lr: o.float("critic_lr", dd.critic_lr)?,
-                updates_per_step: count("updates_per_step", dd.updates_per_step)?,
-                value_init_mean: o.float("value_init_mean", dd.value_init_mean)?,
-                value_init_std: o.float("value_init_std", dd.value_init_std)?,
-                min_std: o.float("min_std", dd.min_std)?,
-                quadrature_nodes: o.int("quadrature_nodes", dd.quadrature_nodes)?,
-                adam_eps: dd.adam_eps,
-                critic_all_arms: o.bool("critic_all_arms", dd.critic_all_arms)?,
-                regularizer: o.bool("regularizer", dd.regularizer)?,
-            },
-        };
-        let utility = match o.get("utility") {
+        let settings: ExperimentSettings = settings_from_map(
+            &cfg,
+            "bandit_experiment",
+            &ExperimentSettings::default(),
+            &["utility"],
+        )?;
+        let config = settings.config()?;
+        let utility = match cfg.get("utility") {
             None => UtilityHandle::Builtin(Utility::Exp),
             Some(v) => v.clone().try_cast::<UtilityHandle>().ok_or_else(|| {
                 err("bandit_experiment: `utility` must be a Utility (see `utility(...)`)")

@@ -12,98 +12,14 @@
 //! ```
 
 use crate::script::args::ApiResult;
-use anyhow::{bail, Context as _};
+use crate::settings::Settings;
 use rand::{Rng, SeedableRng};
 use rand_distr::Distribution;
 use rhai::{Dynamic, Engine, EvalAltResult, FuncRegistration, Map, FLOAT, INT};
 use std::cell::RefCell;
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::rc::Rc;
-
-/// The `--set key=value` pairs, typed: `true`/`false` are bools, `12` an
-/// int, `1e-3` a float, anything else (or a quoted value) a string.
-#[derive(Debug, Clone, Default)]
-pub struct Settings {
-    values: BTreeMap<String, Dynamic>,
-}
-
-impl Settings {
-    /// Parses `key=value` items as given on the command line.
-    pub fn parse<S: AsRef<str>>(items: &[S]) -> anyhow::Result<Self> {
-        let mut values = BTreeMap::new();
-        for item in items {
-            let item = item.as_ref();
-            let (key, value) = item
-                .split_once('=')
-                .with_context(|| format!("--set `{item}`: expected key=value"))?;
-            let key = key.trim();
-            if key.is_empty()
-                || !key
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '.' | '-'))
-            {
-                bail!("--set `{item}`: the key `{key}` must be letters, digits, `_`, `.` or `-`");
-            }
-            if values.insert(key.to_string(), parse_value(value)).is_some() {
-                bail!("--set: the key `{key}` is given twice");
-            }
-        }
-        Ok(Settings { values })
-    }
-
-    /// The value given for `key`, if any.
-    pub fn get(&self, key: &str) -> Option<&Dynamic> {
-        self.values.get(key)
-    }
-
-    /// All keys given.
-    pub fn keys(&self) -> impl Iterator<Item = &str> {
-        self.values.keys().map(String::as_str)
-    }
-
-    /// Every `(key, typed value)` pair given.
-    pub fn iter(&self) -> impl Iterator<Item = (&str, &Dynamic)> {
-        self.values.iter().map(|(k, v)| (k.as_str(), v))
-    }
-
-    /// Whether no `--set` was given.
-    pub fn is_empty(&self) -> bool {
-        self.values.is_empty()
-    }
-}
-
-/// Whether `key` can be a script variable name (then `--set key=v` also
-/// defines the constant `key`).
-pub fn is_identifier(key: &str) -> bool {
-    let mut chars = key.chars();
-    chars
-        .next()
-        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
-        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
-}
-
-/// Types a command-line value: bool, int, float, else string (quotes strip).
-pub fn parse_value(text: &str) -> Dynamic {
-    let text = text.trim();
-    for quote in ['"', '\''] {
-        if text.len() >= 2 && text.starts_with(quote) && text.ends_with(quote) {
-            return Dynamic::from(text[1..text.len() - 1].to_string());
-        }
-    }
-    match text {
-        "true" => return Dynamic::from_bool(true),
-        "false" => return Dynamic::from_bool(false),
-        _ => {}
-    }
-    if let Ok(i) = text.parse::<INT>() {
-        return Dynamic::from_int(i);
-    }
-    if let Ok(f) = text.parse::<FLOAT>() {
-        return Dynamic::from_float(f);
-    }
-    Dynamic::from(text.to_string())
-}
 
 /// Shared state behind the run-context functions of one engine.
 pub struct RunContext {
@@ -212,7 +128,7 @@ impl RunContext {
             .get_or_insert_with(|| {
                 PathBuf::from("runs")
                     .join(&self.script_stem)
-                    .join(utc_stamp())
+                    .join(crate::clock::utc_stamp())
             })
             .clone()
     }
@@ -229,31 +145,6 @@ impl RunContext {
             .map_err(|e| -> Box<EvalAltResult> { format!("run_dir: {e:#}").into() })?;
         Ok(dir.display().to_string())
     }
-}
-
-/// `YYYYmmdd-HHMMSS` in UTC, for default run directory names.
-pub fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        (rem / 60) % 60,
-        rem % 60
-    )
 }
 
 /// `args` as one POSIX shell command: the program by its file name, each
@@ -320,11 +211,10 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
         .register_into_engine(engine, move || -> Map {
             let mut read = c.read.borrow_mut();
             c.settings
-                .values
                 .iter()
                 .map(|(k, v)| {
-                    read.insert(k.clone());
-                    (k.as_str().into(), v.clone())
+                    read.insert(k.to_string());
+                    (k.into(), v.clone())
                 })
                 .collect()
         });
@@ -414,26 +304,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn values_are_typed() {
-        assert_eq!(parse_value("3").as_int(), Ok(3));
-        assert_eq!(parse_value("-2.5e-3").as_float(), Ok(-2.5e-3));
-        assert_eq!(parse_value("true").as_bool(), Ok(true));
-        assert_eq!(
-            parse_value("walker-walk").into_string().unwrap(),
-            "walker-walk"
-        );
-        assert_eq!(parse_value("'12'").into_string().unwrap(), "12");
-    }
-
-    #[test]
-    fn bad_items_are_errors() {
-        assert!(Settings::parse(&["noequals"]).is_err());
-        assert!(Settings::parse(&["a b=1"]).is_err());
-        assert!(Settings::parse(&["a=1", "a=2"]).is_err());
-        assert!(Settings::parse(&["env.task=cheetah-run"]).is_ok());
-    }
-
-    #[test]
     fn settings_follow_the_default_type() {
         let ctx = RunContext::new(
             Settings::parse(&["lr=1", "steps=x", "name=5"]).unwrap(),
@@ -481,12 +351,5 @@ mod tests {
             command_line_text(&args),
             "drive run scripts/walker.rhai --set 'note=a b' --set 'q=it'\\''s'"
         );
-    }
-
-    #[test]
-    fn stamp_has_the_expected_shape() {
-        let s = utc_stamp();
-        assert_eq!(s.len(), 15);
-        assert!(s.starts_with("20"));
     }
 }

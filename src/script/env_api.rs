@@ -20,32 +20,58 @@ use rhai::plugin::*;
 use rhai::{Array, CustomType, Dynamic, Map, INT};
 use tch::Kind;
 
-use super::args::{anyhow_err, err, ApiResult, Options};
+use super::args::{anyhow_err, err, settings_from_map, settings_map, ApiResult};
 use super::tensor::{torch_error, Tensor};
 use crate::env::bandit::Bandit;
 use crate::env::dmc::{self, DmcEnv, DmcOptions, ObsMode, RenderQuality};
 use crate::env::vector::VecEnv;
 use crate::env::{Env as _, Frame, Observation, TimeStep};
+use serde::{Deserialize, Serialize};
 
 // ---- options ----------------------------------------------------------------
 
-const ENV_KEYS: &[&str] = &[
-    "pixels",
-    "size",
-    "action_repeat",
-    "seed",
-    "camera",
-    "render",
-];
-const ENVS_KEYS: &[&str] = &[
-    "pixels",
-    "size",
-    "action_repeat",
-    "seed",
-    "camera",
-    "render",
-    "threads",
-];
+/// The options of `env(task, opts)` (`envs(task, n, opts)` adds `threads`),
+/// read through the settings' serde reader; each default is the native
+/// [`DmcOptions`]'s, written once there. `env_defaults()` shows them, and
+/// `train::defaults()` takes its environment keys from it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvSettings {
+    /// Camera images (true) or the state vector.
+    pub pixels: bool,
+    /// Pixel width and height.
+    pub size: i64,
+    /// Control steps per agent step.
+    pub action_repeat: i64,
+    /// The task's seed; () is the run's.
+    pub seed: Option<i64>,
+    /// A camera id, or -1 for the task's default camera.
+    pub camera: i64,
+    /// "exact" (dm_control's pixels), "fast", "no_shadows" or "no_multisample".
+    pub render: String,
+}
+
+impl Default for EnvSettings {
+    fn default() -> Self {
+        let d = DmcOptions::default();
+        EnvSettings {
+            pixels: d.obs == ObsMode::Pixels,
+            size: d.size as i64,
+            action_repeat: d.action_repeat as i64,
+            seed: None,
+            camera: d.camera.unwrap_or(-1),
+            render: d.render.name().to_string(),
+        }
+    }
+}
+
+/// The options of `bandit(opts)`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BanditEnvSettings {
+    /// The seed of its reward draws; () is the run's.
+    seed: Option<i64>,
+}
 
 /// Script options of `env` / `envs`, checked.
 struct Opts {
@@ -58,60 +84,66 @@ struct Opts {
 /// model, data and renderer).
 const MAX_ENVS: i64 = 4096;
 
-fn parse_opts(opts: &Map, what: &str, allowed: &[&str]) -> ApiResult<Opts> {
-    let o = Options::new(opts, what, allowed)?;
-    let pixels = o.bool("pixels", true)?;
-    let size = o.int("size", 64)?;
-    if size < 1 {
+/// Reads `opts` of `what` (`env`, or `envs` when `with_threads`) and checks each value.
+fn parse_opts(opts: &Map, what: &str, with_threads: bool) -> ApiResult<Opts> {
+    let other: &[&str] = if with_threads { &["threads"] } else { &[] };
+    let o: EnvSettings = settings_from_map(opts, what, &EnvSettings::default(), other)?;
+    if o.size < 1 {
         return Err(err(format!(
-            "{what}: option `size` must be at least 1, got {size}"
+            "{what}: option `size` must be at least 1, got {}",
+            o.size
         )));
     }
-    crate::script::sizes::check_shape(what, &[3, size, size])?;
-    let repeat = o.opt_int("action_repeat")?.unwrap_or(2);
-    if repeat < 1 {
+    crate::script::sizes::check_shape(what, &[3, o.size, o.size])?;
+    if o.action_repeat < 1 {
         return Err(err(format!(
-            "{what}: option `action_repeat` must be at least 1, got {repeat}"
+            "{what}: option `action_repeat` must be at least 1, got {}",
+            o.action_repeat
         )));
     }
-    let seed = match o.opt_int("seed")? {
+    let seed = match o.seed {
         None => crate::device::seed(),
         Some(s) if s >= 0 => s as u64,
         Some(s) => return Err(err(format!("{what}: option `seed` must be >= 0, got {s}"))),
     };
-    let camera = match o.opt_int("camera")? {
-        None | Some(-1) => None,
-        Some(c) if c >= 0 => Some(c),
-        Some(c) => {
+    let camera = match o.camera {
+        -1 => None,
+        c if c >= 0 => Some(c),
+        c => {
             return Err(err(format!(
                 "{what}: option `camera` must be a camera id >= 0, or -1 for the task's default, got {c}"
             )))
         }
     };
-    let threads = match o.opt_int("threads")? {
+    let threads = match opts.get("threads").map(|t| t.as_int()) {
         None => 0,
-        Some(t) if t >= 0 => t as usize,
-        Some(t) => {
+        Some(Ok(t)) if t >= 0 => t as usize,
+        Some(Ok(t)) => {
             return Err(err(format!(
                 "{what}: option `threads` must be >= 0, got {t}"
+            )))
+        }
+        Some(Err(t)) => {
+            return Err(err(format!(
+                "{what}: option `threads` must be an int, got {t}"
             )))
         }
     };
     Ok(Opts {
         dmc: DmcOptions {
-            obs: if pixels {
+            obs: if o.pixels {
                 ObsMode::Pixels
             } else {
                 ObsMode::Dict
             },
-            size: size as usize,
+            size: o.size as usize,
             camera,
-            action_repeat: repeat as usize,
+            action_repeat: o.action_repeat as usize,
             seed,
-            render: RenderQuality::parse(&o.string("render", "exact")?)
+            render: RenderQuality::parse(&o.render)
                 .map_err(|e| err(format!("{what}: option `render`: {e}")))?,
         },
-        pixels,
+        pixels: o.pixels,
         threads,
     })
 }
@@ -484,6 +516,13 @@ pub mod env_module {
         env(name, Map::new())
     }
 
+    /// The options `env(task, opts)` takes, at their defaults (`seed` () is the run's seed;
+    /// `envs` adds `threads`).
+    #[rhai_fn(return_raw)]
+    pub fn env_defaults() -> ApiResult<Map> {
+        settings_map(&EnvSettings::default())
+    }
+
     /// A suite task, e.g. `env("walker-walk", #{pixels: true, size: 64,
     /// action_repeat: 2, seed: 1, camera: -1})`. `pixels: false` gives the
     /// observation dict flattened in dm_control's order as float32 `[D]`;
@@ -494,7 +533,7 @@ pub mod env_module {
     /// `drive bench render`). An unknown name lists the valid ones.
     #[rhai_fn(return_raw)]
     pub fn env(name: &str, opts: Map) -> ApiResult<ScriptEnv> {
-        let o = parse_opts(&opts, "env", ENV_KEYS)?;
+        let o = parse_opts(&opts, "env", false)?;
         let e = dmc::make(name, o.dmc).map_err(anyhow_err)?;
         Ok(ScriptEnv(Rc::new(RefCell::new(EnvState {
             env: e,
@@ -652,7 +691,7 @@ pub mod env_module {
                 "envs: n must be at most {MAX_ENVS} (each holds its own simulator), got {n}"
             )));
         }
-        let o = parse_opts(&opts, "envs", ENVS_KEYS)?;
+        let o = parse_opts(&opts, "envs", true)?;
         let size = o.dmc.size as i64;
         crate::script::sizes::check_shape("envs", &[n, 3, size, size])?;
         let v = VecEnv::dmc(name, n as usize, o.dmc.clone(), o.threads).map_err(anyhow_err)?;
@@ -751,7 +790,9 @@ pub mod env_module {
     /// Normal rewards on [1, 10]; `#{seed}` seeds its reward draws.
     #[rhai_fn(return_raw)]
     pub fn bandit(opts: Map) -> ApiResult<ScriptBandit> {
-        let seed = match Options::new(&opts, "bandit", &["seed"])?.opt_int("seed")? {
+        let o: BanditEnvSettings =
+            settings_from_map(&opts, "bandit", &BanditEnvSettings::default(), &[])?;
+        let seed = match o.seed {
             None => crate::device::seed(),
             Some(s) if s >= 0 => s as u64,
             Some(s) => return Err(err(format!("bandit: option `seed` must be >= 0, got {s}"))),

@@ -174,6 +174,15 @@ pub fn builtin(name: &str, opts: &Map) -> ApiResult<Utility> {
 
 // ---- replay ----------------------------------------------------------------------
 
+/// A replay batch, `B` windows of `L` steps, batch-major: the replay's own
+/// [`crate::replay::Batch`], which `rb.sample` returns and `wm.train_step`,
+/// `wm.evaluate`, `wm.observe` and `wm.open_loop` take as it is (no copy).
+/// Its tensors read as `batch.obs`, `.action`, `.reward`, `.discount`,
+/// `.first` and `.proprio`; `batch(#{..})` builds one from tensors.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Batch")]
+pub struct BatchHandle(#[rhai_type(skip)] pub crate::replay::Batch);
+
 /// A FIFO replay buffer of whole episodes (pixels stored once as uint8), made by `replay(opts)`.
 #[derive(Clone, CustomType)]
 #[rhai_type(name = "Replay")]

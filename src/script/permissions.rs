@@ -29,7 +29,8 @@ use std::cell::RefCell;
 use std::path::{Component, Path, PathBuf};
 use std::rc::Rc;
 
-use crate::script::context::{RunContext, Settings};
+use crate::script::context::RunContext;
+use crate::settings::Settings;
 
 /// What the command line allows.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -510,7 +511,7 @@ pub fn check_name(op: &str, name: &str) -> ApiResult<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::script::context::Settings;
+    use crate::settings::Settings;
 
     #[test]
     fn resolve_removes_dots_and_links() {

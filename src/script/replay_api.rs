@@ -5,7 +5,7 @@
 //! let ts = e.reset();
 //! rb.add(ts, ());                  // the reset step (its action is stored as zeros)
 //! let ts = e.step(a); rb.add(ts, a);   // `a` led to this step
-//! let batch = rb.sample(50, 50);   // #{obs [B,L,..], action [B,L,A], reward, discount, first}
+//! let batch = rb.sample(50, 50);   // a Batch: batch.obs [B,L,..], .action [B,L,A], .reward, .discount, .first
 //! ```
 //!
 //! Pixels are stored once as uint8 and stay uint8 in sampled batches (moved
@@ -20,10 +20,12 @@ use rhai::plugin::*;
 use rhai::{Array, Dynamic, Map, INT};
 use tch::Kind;
 
+use crate::replay::Batch;
 use crate::replay::{Pixels, ReplayBuffer, Step, DEFAULT_CAPACITY};
-use crate::script::args::{err, ApiResult, Options};
-use crate::script::handles::Replay;
+use crate::script::args::{err, settings_from_map, settings_map, ApiResult};
+use crate::script::handles::{BatchHandle, Replay};
 use crate::script::tensor::{from_dynamic, torch_error, Tensor};
+use serde::{Deserialize, Serialize};
 
 fn number(v: &Dynamic, what: &str) -> ApiResult<f64> {
     if let Ok(f) = v.as_float() {
@@ -151,6 +153,30 @@ fn add_step(rb: &Replay, step: &Map, action: &Dynamic) -> ApiResult<()> {
         .map_err(|e| err(format!("rb.add: {e:#}")))
 }
 
+/// The options of `replay(opts)`, read through the settings' serde reader;
+/// `replay_defaults()` shows them and `train::defaults()` takes its
+/// `capacity` from there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReplaySettings {
+    /// Steps kept (FIFO: whole oldest episodes are evicted beyond it).
+    capacity: i64,
+    /// The sampling RNG's seed; () is the run's.
+    seed: Option<i64>,
+    /// A folder to keep pixels in, one file per episode; "" keeps them in memory.
+    disk: String,
+}
+
+impl Default for ReplaySettings {
+    fn default() -> Self {
+        ReplaySettings {
+            capacity: DEFAULT_CAPACITY as i64,
+            seed: None,
+            disk: String::new(),
+        }
+    }
+}
+
 /// Checks that a `B x L` batch fits the size limit of one tensor.
 fn check_batch(rb: &Replay, op: &str, b: INT, l: INT) -> ApiResult<()> {
     let count = rb.0.borrow().batch_elements(b as usize, l as usize).ok();
@@ -162,7 +188,7 @@ fn check_batch(rb: &Replay, op: &str, b: INT, l: INT) -> ApiResult<()> {
 /// batch-major, pixels uint8 (the world model maps them to `x/255 - 0.5`).
 /// With `seed`, the windows come from a generator of their own and the
 /// buffer's RNG does not move.
-fn sample_batch(rb: &Replay, b: INT, l: INT, seed: Option<INT>) -> ApiResult<Map> {
+fn sample_batch(rb: &Replay, b: INT, l: INT, seed: Option<INT>) -> ApiResult<BatchHandle> {
     if b <= 0 || l <= 0 {
         return Err(err(format!(
             "rb.sample: B and L must be positive, got B={b}, L={l}"
@@ -177,18 +203,81 @@ fn sample_batch(rb: &Replay, b: INT, l: INT, seed: Option<INT>) -> ApiResult<Map
     .map_err(|e| err(format!("rb.sample: {e:#}")))?;
     drop(replay);
     let device = crate::device::default_device();
-    let on_device = |t: &tch::Tensor| -> ApiResult<Dynamic> {
-        t.f_to_device(device)
-            .map(|t| Dynamic::from(Tensor(t)))
-            .map_err(torch_error("rb.sample"))
+    let on_device = |t: &tch::Tensor| -> ApiResult<tch::Tensor> {
+        t.f_to_device(device).map_err(torch_error("rb.sample"))
     };
-    let mut map = Map::new();
-    map.insert("obs".into(), on_device(&batch.obs)?);
-    map.insert("action".into(), on_device(&batch.action)?);
-    map.insert("reward".into(), on_device(&batch.reward)?);
-    map.insert("discount".into(), on_device(&batch.discount)?);
-    map.insert("first".into(), on_device(&batch.first)?);
-    Ok(map)
+    Ok(BatchHandle(Batch {
+        obs: on_device(&batch.obs)?,
+        proprio: batch.proprio.as_ref().map(on_device).transpose()?,
+        action: on_device(&batch.action)?,
+        reward: on_device(&batch.reward)?,
+        discount: on_device(&batch.discount)?,
+        first: on_device(&batch.first)?,
+    }))
+}
+
+/// A tensor entry of a `batch(#{..})` map.
+fn batch_entry(map: &Map, key: &str) -> ApiResult<Option<tch::Tensor>> {
+    map.get(key).map(from_dynamic).transpose()
+}
+
+/// The keys `batch(#{..})` reads.
+const BATCH_KEYS: [&str; 6] = ["obs", "action", "reward", "discount", "first", "proprio"];
+
+/// The [`Batch`] of a script's tensors: `obs`, `action` and `reward` as
+/// the replay gives them, `discount` (default 1) and `first` (default: each
+/// window starts at its episode's reset) if given, `proprio` optional.
+fn batch_from_map(map: &Map) -> ApiResult<Batch> {
+    crate::script::args::check_keys(map, "batch", &BATCH_KEYS)?;
+    let need = |key: &str| -> ApiResult<tch::Tensor> {
+        batch_entry(map, key)?.ok_or_else(|| {
+            err(format!(
+                "batch: the map needs `{key}` (replay's sample gives it)"
+            ))
+        })
+    };
+    let (obs, action, reward) = (need("obs")?, need("action")?, need("reward")?);
+    if obs.dim() < 3 || action.dim() != 3 || reward.dim() != 2 {
+        return Err(err(format!(
+            "batch: expected obs [B, L, ..], action [B, L, A], reward [B, L]; got {:?}, {:?}, {:?}",
+            obs.size(),
+            action.size(),
+            reward.size()
+        )));
+    }
+    let bl = obs.size()[..2].to_vec();
+    if action.size()[..2] != *bl || reward.size()[..2] != *bl {
+        return Err(err(format!(
+            "batch: obs, action and reward must share [B, L]; got {:?}, {:?}, {:?}",
+            obs.size(),
+            action.size(),
+            reward.size()
+        )));
+    }
+    let as_float = |t: tch::Tensor| {
+        if t.is_floating_point() {
+            t
+        } else {
+            t.to_kind(Kind::Float)
+        }
+    };
+    let mut batch = Batch::new(obs, action, as_float(reward));
+    for (key, slot) in [
+        ("discount", &mut batch.discount),
+        ("first", &mut batch.first),
+    ] {
+        if let Some(t) = batch_entry(map, key)? {
+            if t.size() != bl {
+                return Err(err(format!(
+                    "batch: `{key}` must be [B, L] = {bl:?}, got {:?}",
+                    t.size()
+                )));
+            }
+            *slot = as_float(t);
+        }
+    }
+    batch.proprio = batch_entry(map, "proprio")?;
+    Ok(batch)
 }
 
 #[export_module]
@@ -201,22 +290,16 @@ pub mod replay_module {
     /// them in memory).
     #[rhai_fn(return_raw)]
     pub fn replay(opts: Map) -> ApiResult<Replay> {
-        let o = Options::new(&opts, "replay", &["capacity", "seed", "disk"])?;
-        let capacity = o.int("capacity", DEFAULT_CAPACITY as i64)?;
+        let o: ReplaySettings =
+            settings_from_map(&opts, "replay", &ReplaySettings::default(), &[])?;
+        let capacity = o.capacity;
         if capacity <= 0 {
             return Err(err(format!(
                 "replay: capacity must be positive, got {capacity}"
             )));
         }
-        let seed = o.int("seed", crate::device::seed() as i64)? as u64;
-        let disk = match opts.get("disk") {
-            None => String::new(),
-            Some(d) => d.clone().into_string().map_err(|t| {
-                err(format!(
-                    "replay: option `disk` must be a string (a folder or \"\"), got {t}"
-                ))
-            })?,
-        };
+        let seed = o.seed.unwrap_or(crate::device::seed() as i64) as u64;
+        let disk = o.disk;
         let rb = if disk.is_empty() {
             ReplayBuffer::new(capacity as usize, seed)
         } else {
@@ -226,6 +309,11 @@ pub mod replay_module {
         }
         .map_err(|e| err(format!("replay: {e:#}")))?;
         Ok(Replay::new(rb))
+    }
+    /// The options `replay(opts)` takes, at their defaults (`seed` () is the run's seed).
+    #[rhai_fn(return_raw)]
+    pub fn replay_defaults() -> ApiResult<Map> {
+        settings_map(&ReplaySettings::default())
     }
     /// An in-memory replay buffer with default options.
     #[rhai_fn(name = "replay", return_raw)]
@@ -242,11 +330,12 @@ pub mod replay_module {
     }
 
     /// Samples `b` windows of `l` consecutive steps, each inside one episode, uniformly
-    /// over all such windows: `#{obs [B,L,..] (pixels uint8, which the world model maps to
-    /// x/255-0.5 itself, or float state vectors), action [B,L,A], reward [B,L], discount [B,L],
-    /// first [B,L]}`; `first` is 1 at an episode's reset step.
+    /// over all such windows: a Batch with `obs` [B,L,..] (pixels uint8, which the world model
+    /// maps to x/255-0.5 itself, or float state vectors), `action` [B,L,A], `reward` [B,L],
+    /// `discount` [B,L], `first` [B,L] (1 at an episode's reset step) and `proprio` (the state
+    /// vectors beside stored pixels, or ()).
     #[rhai_fn(return_raw, pure)]
-    pub fn sample(rb: &mut Replay, b: INT, l: INT) -> ApiResult<Map> {
+    pub fn sample(rb: &mut Replay, b: INT, l: INT) -> ApiResult<BatchHandle> {
         sample_batch(rb, b, l, None)
     }
 
@@ -254,7 +343,7 @@ pub mod replay_module {
     /// buffer's sampling RNG stays where it was, so a diagnostic (the open-loop video of
     /// each eval) does not change the batches training draws.
     #[rhai_fn(name = "sample", return_raw, pure)]
-    pub fn sample_seeded(rb: &mut Replay, b: INT, l: INT, seed: INT) -> ApiResult<Map> {
+    pub fn sample_seeded(rb: &mut Replay, b: INT, l: INT, seed: INT) -> ApiResult<BatchHandle> {
         sample_batch(rb, b, l, Some(seed))
     }
 
@@ -283,6 +372,59 @@ pub mod replay_module {
                 Dynamic::from_map(m)
             })
             .collect())
+    }
+
+    /// A Batch from tensors: `obs` [B,L,..], `action` [B,L,A] and `reward` [B,L] (needed),
+    /// `discount` [B,L] (default 1), `first` [B,L] (default: 1 at each window's first step) and
+    /// `proprio` [B,L,D] (optional). The tensors are taken as they are, not copied.
+    #[rhai_fn(return_raw)]
+    pub fn batch(map: Map) -> ApiResult<BatchHandle> {
+        batch_from_map(&map).map(BatchHandle)
+    }
+    /// The observations [B,L,..]: uint8 pixels or float state vectors.
+    #[rhai_fn(get = "obs", pure)]
+    pub fn batch_obs(b: &mut BatchHandle) -> Tensor {
+        Tensor(b.0.obs.shallow_clone())
+    }
+    /// The action that led to each observation, [B,L,A].
+    #[rhai_fn(get = "action", pure)]
+    pub fn batch_action(b: &mut BatchHandle) -> Tensor {
+        Tensor(b.0.action.shallow_clone())
+    }
+    /// The reward received on arriving at each step, [B,L].
+    #[rhai_fn(get = "reward", pure)]
+    pub fn batch_reward(b: &mut BatchHandle) -> Tensor {
+        Tensor(b.0.reward.shallow_clone())
+    }
+    /// The discount received on arriving at each step, [B,L].
+    #[rhai_fn(get = "discount", pure)]
+    pub fn batch_discount(b: &mut BatchHandle) -> Tensor {
+        Tensor(b.0.discount.shallow_clone())
+    }
+    /// 1 where a step is its episode's reset, [B,L].
+    #[rhai_fn(get = "first", pure)]
+    pub fn batch_first(b: &mut BatchHandle) -> Tensor {
+        Tensor(b.0.first.shallow_clone())
+    }
+    /// The state vectors stored beside pixels, [B,L,D], or () when there are none.
+    #[rhai_fn(get = "proprio", pure)]
+    pub fn batch_proprio(b: &mut BatchHandle) -> Dynamic {
+        match &b.0.proprio {
+            Some(t) => Dynamic::from(Tensor(t.shallow_clone())),
+            None => Dynamic::UNIT,
+        }
+    }
+    /// `[B, L]`: the number of windows and their length.
+    #[rhai_fn(get = "shape", pure)]
+    pub fn batch_shape(b: &mut BatchHandle) -> Array {
+        let (size, length) = b.0.batch_and_length();
+        vec![Dynamic::from_int(size), Dynamic::from_int(length)]
+    }
+    /// `Batch(B=.., L=.., obs=[..])`.
+    #[rhai_fn(name = "to_string", pure)]
+    pub fn batch_to_string(b: &mut BatchHandle) -> String {
+        let (size, length) = b.0.batch_and_length();
+        format!("Batch(B={size}, L={length}, obs={:?})", b.0.obs.size())
     }
 
     /// Steps stored now.
@@ -364,5 +506,6 @@ pub mod replay_module {
 /// Registers `replay(...)` and the `Replay` type.
 pub fn register(engine: &mut rhai::Engine) {
     engine.build_type::<Replay>();
+    engine.build_type::<BatchHandle>();
     engine.register_global_module(rhai::exported_module!(replay_module).into());
 }

@@ -8,21 +8,20 @@
 //! x = wm.filter(x, prev_action, step.obs);                    // acting
 //! ```
 //!
-//! Batches are replay's maps `#{obs [B,L,..], action [B,L,A], reward [B,L], ..}`
-//! (batch-major, the one layout from replay to the model; `action[t]` is the
+//! Batches are replay's own `Batch` (from `rb.sample`, or `batch(#{obs, action, reward})`):
+//! `obs [B,L,..], action [B,L,A], reward [B,L], ..` (batch-major, the one layout
+//! from replay to the model, passed through without a copy; `action[t]` is the
 //! action that led to `obs[t]`); pixels are uint8 as replay gives them, or
 //! floats already mapped to `x / 255 - 0.5`.
 
 use super::args::{
     anyhow_err, err, precision_option, settings_from_map, settings_map, ApiResult, Options,
 };
-use super::handles::{LatentHandle, WorldModelHandle};
+use super::handles::{BatchHandle, LatentHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
 use crate::nn::MlpConfig;
-use crate::world_model::{
-    Batch, ObservationConfig, WorldModel, WorldModelConfig, WorldModelSettings,
-};
+use crate::world_model::{ObservationConfig, WorldModel, WorldModelConfig, WorldModelSettings};
 use rhai::plugin::*;
 use rhai::{Dynamic, Map};
 use std::cell::RefCell;
@@ -30,7 +29,7 @@ use std::path::Path;
 use std::rc::Rc;
 
 /// The keys of `world_model` that describe the environment rather than the
-/// model (the rest are [`WorldModelSettings`]'s), and kappa's alias.
+/// model (the rest are [`WorldModelSettings`]'s), and kappa's deprecated spelling.
 const SHAPE_KEYS: [&str; 7] = [
     "obs",
     "obs_dim",
@@ -48,9 +47,10 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
     if let Some(noise) = map.remove("reward_noise") {
         if map.contains_key("kappa") {
             return Err(err(
-                "world_model: give `kappa` or its alias `reward_noise`, not both",
+                "world_model: give `kappa` or its deprecated spelling `reward_noise`, not both",
             ));
         }
+        tracing::warn!("world_model: `reward_noise` is a deprecated spelling of `kappa`");
         map.insert("kappa".into(), noise);
     }
     let settings: WorldModelSettings =
@@ -110,51 +110,6 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
     Ok((cfg, seed))
 }
 
-fn tensor_entry(batch: &Map, key: &str) -> ApiResult<tch::Tensor> {
-    let v = batch.get(key).ok_or_else(|| {
-        err(format!(
-            "batch: the map needs `{key}` (replay's sample gives it)"
-        ))
-    })?;
-    from_dynamic(v)
-}
-
-/// The native [`Batch`] of a script's batch map (replay's `sample`, or one
-/// built by hand): the same batch-major tensors, no copy.
-pub fn batch_from_map(batch: &Map) -> ApiResult<Batch> {
-    let obs = tensor_entry(batch, "obs")?;
-    let action = tensor_entry(batch, "action")?;
-    let reward = tensor_entry(batch, "reward")?;
-    if obs.dim() < 3 || action.dim() != 3 || reward.dim() != 2 {
-        return Err(err(format!(
-            "batch: expected obs [B, L, ..], action [B, L, A], reward [B, L]; got {:?}, {:?}, {:?}",
-            obs.size(),
-            action.size(),
-            reward.size()
-        )));
-    }
-    let bl = &obs.size()[..2];
-    if action.size()[..2] != *bl || reward.size()[..2] != *bl {
-        return Err(err(format!(
-            "batch: obs, action and reward must share [B, L]; got {:?}, {:?}, {:?}",
-            obs.size(),
-            action.size(),
-            reward.size()
-        )));
-    }
-    let reward = if reward.is_floating_point() {
-        reward
-    } else {
-        reward.to_kind(tch::Kind::Float)
-    };
-    Ok(Batch::new(obs, action, reward))
-}
-
-/// The RSSM's time-major `[L, B, ..]` as batch-major `[B, L, ..]`.
-fn batch_major(t: &tch::Tensor) -> Tensor {
-    Tensor(t.transpose(0, 1).contiguous())
-}
-
 /// Accepts a single row (`[A]`, one obs) for a one-state latent by adding the batch dimension.
 fn rows(t: tch::Tensor, rank: usize) -> tch::Tensor {
     if t.dim() == rank {
@@ -205,9 +160,9 @@ pub mod world_model_module {
     /// `world_model_defaults()`, whose values are the defaults (listed under "Option maps"):
     /// `stoch`, `belief`, `hidden`, `units` and `layers` (reward head and vector codecs, ELU),
     /// `embed` (a state vector's embedding; () is `units`), `min_std`, `reward_min_std` (the
-    /// floor of the reward head's learned std), `free_nats`, `kappa` (alias `reward_noise`:
-    /// the std of the Normal noise added to the reward targets, App. B.1; `train::config`
-    /// sets Table 2's value for the task, see `task_kappa`), `lr`, `eps`, `clip` (0
+    /// floor of the reward head's learned std), `free_nats`, `kappa` (the std of
+    /// the Normal noise added to the reward targets, App. B.1; `train::config` sets Table 2's
+    /// value for the task, see `task_kappa`; `reward_noise` is its deprecated spelling), `lr`, `eps`, `clip` (0
     /// disables), `reconstruction` ("normal_log_lik", the Normal log-likelihood with sigma `obs_std`, as
     /// the base code and Dreamer; "squared_error", `-sum (x - mu)^2 / sigma^2`, twice it; or
     /// "symlog_mse", DreamerV3's `-sum (mu - symlog x)^2`, whose decoded values are mapped
@@ -226,18 +181,18 @@ pub mod world_model_module {
             last_posterior: Rc::new(RefCell::new(None)),
         })
     }
-    /// One Adam update on a replay batch `#{obs [B,L,..], action [B,L,A], reward [B,L], ..}`.
+    /// One Adam update on a replay Batch (`rb.sample(b, l)`, or `batch(#{obs, action, reward})`).
     /// Returns every loss term: `loss` (= -(recon_log_lik + reward_log_lik) + kl_clamped),
     /// `recon_log_lik` (per step, summed over the observation), `reward_log_lik`, `kl`
     /// (KL(posterior || prior) per step), `kl_clamped` (after free nats), `grad_norm` (before
     /// clipping), `updates`, and `starts`: the detached posterior states of every step (a
     /// Latent of B*L rows), the start states of behavior learning.
     #[rhai_fn(return_raw)]
-    pub fn train_step(wm: &mut WorldModelHandle, batch: Map) -> ApiResult<Map> {
-        let batch = batch_from_map(&batch)?;
+    pub fn train_step(wm: &mut WorldModelHandle, batch: BatchHandle) -> ApiResult<Map> {
+        let batch = &batch.0;
         let (out, updates) = {
             let mut model = wm.borrow_mut()?;
-            let out = model.train_step(&batch).map_err(anyhow_err)?;
+            let out = model.train_step(batch).map_err(anyhow_err)?;
             (out, model.updates())
         };
         let mut map = loss_terms(&out.stats);
@@ -252,9 +207,9 @@ pub mod world_model_module {
     }
     /// The loss terms of `train_step` on a batch without an update (no gradients, no `starts`).
     #[rhai_fn(return_raw)]
-    pub fn evaluate(wm: &mut WorldModelHandle, batch: Map) -> ApiResult<Map> {
-        let batch = batch_from_map(&batch)?;
-        let s = wm.borrow()?.evaluate(&batch).map_err(anyhow_err)?;
+    pub fn evaluate(wm: &mut WorldModelHandle, batch: BatchHandle) -> ApiResult<Map> {
+        let batch = &batch.0;
+        let s = wm.borrow()?.evaluate(batch).map_err(anyhow_err)?;
         Ok(loss_terms(&s))
     }
     /// The posterior states (a Latent) of the latest `train_step`, or `()` before the first.
@@ -269,14 +224,15 @@ pub mod world_model_module {
     /// B*L rows, batch-major), and Tensors `belief` [B,L,belief], `stoch` [B,L,stoch],
     /// `post_mean`, `post_std`, `prior_mean`, `prior_std` [B,L,stoch].
     #[rhai_fn(return_raw)]
-    pub fn observe(wm: &mut WorldModelHandle, batch: Map) -> ApiResult<Map> {
-        let batch = batch_from_map(&batch)?;
+    pub fn observe(wm: &mut WorldModelHandle, batch: BatchHandle) -> ApiResult<Map> {
+        let batch = &batch.0;
         let o = wm
             .borrow_mut()?
             .observe(&batch.obs, &batch.action)
             .map_err(anyhow_err)?;
-        let belief = batch_major(&o.beliefs);
-        let stoch = batch_major(&o.stochs);
+        // The model returns them batch-major [B, L, ..]; scripts get contiguous copies.
+        let out = |t: &tch::Tensor| Tensor(t.contiguous());
+        let (belief, stoch) = (out(&o.beliefs), out(&o.stochs));
         let states = Latent {
             belief: belief.0.flatten(0, 1),
             stoch: stoch.0.flatten(0, 1),
@@ -285,19 +241,10 @@ pub mod world_model_module {
         map.insert("states".into(), Dynamic::from(LatentHandle(states)));
         map.insert("belief".into(), Dynamic::from(belief));
         map.insert("stoch".into(), Dynamic::from(stoch));
-        map.insert(
-            "post_mean".into(),
-            Dynamic::from(batch_major(&o.posterior.mean)),
-        );
-        map.insert(
-            "post_std".into(),
-            Dynamic::from(batch_major(&o.posterior.std)),
-        );
-        map.insert(
-            "prior_mean".into(),
-            Dynamic::from(batch_major(&o.prior.mean)),
-        );
-        map.insert("prior_std".into(), Dynamic::from(batch_major(&o.prior.std)));
+        map.insert("post_mean".into(), Dynamic::from(out(&o.posterior.mean)));
+        map.insert("post_std".into(), Dynamic::from(out(&o.posterior.std)));
+        map.insert("prior_mean".into(), Dynamic::from(out(&o.prior.mean)));
+        map.insert("prior_std".into(), Dynamic::from(out(&o.prior.std)));
         Ok(map)
     }
     /// Open-loop prediction on a replay batch (what imagination sees): the posterior over the
@@ -307,11 +254,15 @@ pub mod world_model_module {
     /// reward error) and `obs_mse` (squared error summed over the observation, mean over steps),
     /// also per open-loop step `k` as the arrays `reward_mse_by_step` and `obs_mse_by_step`.
     #[rhai_fn(return_raw)]
-    pub fn open_loop(wm: &mut WorldModelHandle, batch: Map, context: INT) -> ApiResult<Map> {
-        let batch = batch_from_map(&batch)?;
+    pub fn open_loop(
+        wm: &mut WorldModelHandle,
+        batch: BatchHandle,
+        context: INT,
+    ) -> ApiResult<Map> {
+        let batch = &batch.0;
         let o = wm
             .borrow_mut()?
-            .open_loop(&batch, context)
+            .open_loop(batch, context)
             .map_err(anyhow_err)?;
         let reward_err = (&o.reward_pred - &o.reward).square(); // [B, K]
         let obs_err = (&o.obs_pred - &o.obs)
@@ -431,12 +382,12 @@ pub mod world_model_module {
     /// The std kappa of the noise added to the reward targets (App. B.1).
     #[rhai_fn(get = "kappa", pure, return_raw)]
     pub fn kappa(wm: &mut WorldModelHandle) -> ApiResult<FLOAT> {
-        Ok(wm.borrow()?.config().reward_noise)
+        Ok(wm.borrow()?.config().kappa)
     }
     /// Sets the reward-noise std kappa (an ablation switch: 0 for dense tasks, 0.3 sparse).
     #[rhai_fn(set = "kappa", return_raw)]
     pub fn set_kappa(wm: &mut WorldModelHandle, kappa: FLOAT) -> ApiResult<()> {
-        wm.borrow_mut()?.set_reward_noise(kappa).map_err(anyhow_err)
+        wm.borrow_mut()?.set_kappa(kappa).map_err(anyhow_err)
     }
     /// The world model's settings as a map (sizes, free nats, kappa, optimiser).
     #[rhai_fn(get = "config", pure, return_raw)]

@@ -272,7 +272,7 @@ fn start(sweep: &Sweep, exe: &std::path::Path, i: usize, threads: usize) -> Resu
     writeln!(
         log,
         "=== drive sweep {} (attempt {}): {}",
-        crate::script::context::utc_stamp(),
+        crate::clock::utc_stamp(),
         run.attempts + 1,
         shell_line(exe, &run_args(&sweep.dir, &sweep.manifest, run, threads))
     )?;

@@ -110,7 +110,7 @@ pub struct Manifest {
 impl Manifest {
     /// A fresh manifest for `def` (every run pending).
     pub fn new(name: &str, def: Definition, runs: &[RunSpec], device: &str) -> Self {
-        let now = crate::script::context::utc_stamp();
+        let now = crate::clock::utc_stamp();
         Manifest {
             format: FORMAT,
             name: name.to_string(),
@@ -202,7 +202,7 @@ impl Manifest {
 
     /// Writes `<dir>/sweep.json` atomically.
     pub fn save(&mut self, dir: &Path) -> Result<()> {
-        self.updated = crate::script::context::utc_stamp();
+        self.updated = crate::clock::utc_stamp();
         write_atomic(&dir.join(MANIFEST), &serde_json::to_vec_pretty(self)?)
     }
 

@@ -5,8 +5,8 @@
 //! read is a typo, an error before anything is launched or written.
 
 use crate::runtime::{Limits, Output, Runtime, RuntimeOptions};
-use crate::script::context::Settings;
 use crate::script::permissions::Permissions;
+use crate::settings::Settings;
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 

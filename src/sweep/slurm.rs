@@ -309,7 +309,7 @@ pub fn submit(sweep: &mut Sweep, opts: &SlurmOptions, dry_run: bool) -> Result<i
         job_id: job_id.clone(),
         tasks: tasks.clone(),
         script: path_text.clone(),
-        submitted: crate::script::context::utc_stamp(),
+        submitted: crate::clock::utc_stamp(),
     });
     sweep.manifest.save(&sweep.dir)?;
     println!(

@@ -114,8 +114,10 @@ pub struct WorldModelConfig {
     pub reward_min_std: f64,
     /// Std kappa of the Normal noise added to the reward targets (App. B.1).
     /// `train::config` takes Table 2's value for the task unless given:
-    /// see `crate::env::dmc::sparsity::table2_kappa`.
-    pub reward_noise: f64,
+    /// see `crate::env::dmc::sparsity::table2_kappa`. (Read from the
+    /// `reward_noise` of older checkpoints too.)
+    #[serde(alias = "reward_noise")]
+    pub kappa: f64,
     /// Scoring of the reconstruction term.
     pub reconstruction: ReconstructionLoss,
     /// Std sigma of the decoder's Normal ([`default_obs_std`]: 1 on pixels,
@@ -250,7 +252,7 @@ impl WorldModelSettings {
             reward_min_std: self.reward_min_std,
             reward_mlp: mlp,
             free_nats: self.free_nats,
-            reward_noise: self.kappa,
+            kappa: self.kappa,
             reconstruction: self.reconstruction,
             obs_std,
             optimizer: AdamConfig {
@@ -324,8 +326,8 @@ impl WorldModelConfig {
             self.obs_std
         );
         anyhow::ensure!(
-            self.reward_noise >= 0.0,
-            "world model config: 'reward_noise' (kappa) must be >= 0"
+            self.kappa >= 0.0,
+            "world model config: 'kappa' (the reward noise) must be >= 0"
         );
         anyhow::ensure!(
             self.optimizer.lr > 0.0,

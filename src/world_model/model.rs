@@ -196,12 +196,12 @@ impl WorldModel {
     }
 
     /// Sets the std kappa of the noise added to the reward targets (App. B.1).
-    pub fn set_reward_noise(&mut self, kappa: f64) -> Result<()> {
+    pub fn set_kappa(&mut self, kappa: f64) -> Result<()> {
         ensure!(
             kappa.is_finite() && kappa >= 0.0,
             "world model: kappa (reward noise) must be >= 0, got {kappa}"
         );
-        self.cfg.reward_noise = kappa;
+        self.cfg.kappa = kappa;
         Ok(())
     }
 
@@ -328,8 +328,8 @@ impl WorldModel {
 
     /// The posterior rollout over observations (uint8 or normalised pixels,
     /// or float states) `[B, L, ..]` and actions `[B, L, A]`, from the zero
-    /// state, without gradients; the result is the RSSM's, time-major
-    /// `[L, B, ..]`. A sampling step: it reseeds libtorch from its own counter.
+    /// state, without gradients; every tensor of the result is batch-major
+    /// `[B, L, ..]`. A sampling step: it reseeds libtorch from its own counter.
     pub fn observe(&mut self, obs: &Tensor, actions: &Tensor) -> Result<Observed> {
         let (batch, _) = self.check_sequence(obs, actions)?;
         let x = self.preprocess(obs)?;
@@ -421,7 +421,8 @@ impl WorldModel {
 
     /// Encodes `x` `[B, L, ..]` and runs the posterior over it under
     /// `actions` `[B, L, A]`. The RSSM's scan over time is the one
-    /// time-major place: it takes `[L, B, ..]` views and returns `[L, B, ..]`.
+    /// time-major place: it takes `[L, B, ..]` views, and its outputs come
+    /// back here, the one place, as batch-major `[B, L, ..]` views.
     fn observe_preprocessed(&self, x: &Tensor, actions: &Tensor, batch: i64) -> Observed {
         let embed = profile::time("wm/encode", || self.embed(x));
         let opts = (Kind::Float, self.device);
@@ -430,6 +431,7 @@ impl WorldModel {
         profile::time("wm/rssm observe", || {
             self.rssm
                 .observe(&embed.transpose(0, 1), &actions.transpose(0, 1), &h0, &s0)
+                .batch_major()
         })
     }
 
@@ -522,7 +524,10 @@ impl WorldModel {
                 &actions.narrow(1, 0, context),
                 size,
             );
-            let (mut h, mut s) = (obs.beliefs.get(context - 1), obs.stochs.get(context - 1));
+            let (mut h, mut s) = (
+                obs.beliefs.select(1, context - 1),
+                obs.stochs.select(1, context - 1),
+            );
             let mut features = Vec::new();
             for t in context..steps {
                 (h, s, _) = self.rssm.img_step(&h, &s, &actions.select(1, t));
@@ -552,8 +557,8 @@ impl WorldModel {
         let x = profile::time("wm/preprocess", || self.preprocess(&batch.obs))?;
         let actions = batch.action.to_device(self.device).to_kind(Kind::Float);
         let obs = self.observe_preprocessed(&x, &actions, size);
-        // Back to the batch's layout for the heads: [B, L, F] (a small copy).
-        let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1).transpose(0, 1);
+        // The heads read [B, L, F], the batch's layout.
+        let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1);
         let per_step = 1.0 / (steps * size) as f64;
         // Decoder: Normal with std `obs_std` (1 on pixels, 0.1 on state vectors, or
         // DreamerV3's symlog error), summed over the observation, mean over steps
@@ -562,8 +567,8 @@ impl WorldModel {
         let recon = reconstruction_log_lik(&self.cfg, &decoded, &x, per_step);
         // Reward head: Normal log-likelihood of the targets plus N(0, kappa^2) noise.
         let rewards = batch.reward.to_device(self.device).to_kind(Kind::Float);
-        let targets = if self.cfg.reward_noise > 0.0 {
-            &rewards + rewards.randn_like() * self.cfg.reward_noise
+        let targets = if self.cfg.kappa > 0.0 {
+            &rewards + rewards.randn_like() * self.cfg.kappa
         } else {
             rewards
         };
@@ -622,8 +627,8 @@ impl WorldModel {
             .backward_step_as(&losses.total, ["wm/backward", "wm/adam"]);
         // Batch-major rows (window b, step t at b * L + t), as `observe` gives them.
         let posterior = Latent {
-            belief: obs.beliefs.detach().transpose(0, 1).flatten(0, 1),
-            stoch: obs.stochs.detach().transpose(0, 1).flatten(0, 1),
+            belief: obs.beliefs.detach().flatten(0, 1),
+            stoch: obs.stochs.detach().flatten(0, 1),
         };
         Ok(TrainOutput {
             stats: Self::stats(&losses, grad_norm),

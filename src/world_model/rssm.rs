@@ -206,7 +206,9 @@ impl Rssm {
     }
 }
 
-/// The result of [`Rssm::observe`], every tensor `[L, B, ..]`.
+/// The result of [`Rssm::observe`], every tensor `[L, B, ..]` (time-major,
+/// as the scan makes them); the world model hands it on batch-major
+/// (`batch_major`), so every caller outside the scan sees `[B, L, ..]`.
 #[derive(Debug)]
 pub struct Observed {
     /// Beliefs `h_t`.
@@ -217,4 +219,21 @@ pub struct Observed {
     pub posterior: NormalStats,
     /// Prior `p(s_t | h_t)`.
     pub prior: NormalStats,
+}
+
+impl Observed {
+    /// The same tensors as batch-major `[B, L, ..]` views (no copy).
+    pub fn batch_major(self) -> Observed {
+        let swap = |t: Tensor| t.transpose(0, 1);
+        let stats = |n: NormalStats| NormalStats {
+            mean: swap(n.mean),
+            std: swap(n.std),
+        };
+        Observed {
+            beliefs: swap(self.beliefs),
+            stochs: swap(self.stochs),
+            posterior: stats(self.posterior),
+            prior: stats(self.prior),
+        }
+    }
 }

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use drive::runtime::{Limits, Output, Runtime, RuntimeOptions};
-use drive::script::context::Settings;
+use drive::settings::Settings;
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;

@@ -6,13 +6,13 @@ fn tiny_wm(seed) {
 }
 
 fn tiny_batch(b, l) {
-    #{
+    batch(#{
         obs: randn([b, l, 5]),
         action: rand([b, l, 2]) * 2.0 - 1.0,
         reward: rand([b, l]),
         discount: ones([b, l]),
         first: zeros([b, l]),
-    }
+    })
 }
 
 fn tiny_agent(wm, opts) {

@@ -1,7 +1,7 @@
 // The pixel path (conv encoder, deconv decoder for 64x64) through the script
 // API, with floats already mapped to x/255 - 0.5 and with uint8 frames (as replay gives them).
 let wm = world_model(#{obs: "pixels", action_dim: 2, stoch: 4, belief: 8, hidden: 16, units: 16, layers: 1});
-let b = #{obs: rand([2, 2, 3, 64, 64]) - 0.5, action: zeros([2, 2, 2]), reward: zeros([2, 2])};
+let b = batch(#{obs: rand([2, 2, 3, 64, 64]) - 0.5, action: zeros([2, 2, 2]), reward: zeros([2, 2])});
 let out = wm.train_step(b);
 assert(out.recon_log_lik < 0.0, "the log-likelihood of 12288 pixels under sigma 1 is negative");
 assert_eq(out.starts.len, 4);

@@ -31,3 +31,17 @@ rp.add(ts, zeros([c.action_dim]));
 ts = c.step([0.3]);
 rp.add(ts, [0.3]);
 assert(rp.bytes_per_step == 4 * (c.obs_shape[0] + c.action_dim + 2), `${rp.bytes_per_step}`);
+
+// A sample is the replay's own Batch handle, which the world model takes as
+// it is; `batch(#{..})` builds one from tensors (discount 1 and `first` at
+// each window's start unless given).
+assert_eq(type_of(b), "Batch");
+assert_eq(b.shape, [3, 11]);
+assert_eq(b.proprio, ());
+let d = batch(#{ obs: b.obs, action: b.action, reward: b.reward });
+assert_eq(d.discount.to_array(), ones([3, 11]).to_array());
+assert_eq(d.first.select(1, 0).to_array(), [1.0, 1.0, 1.0]);
+assert_eq(d.first.select(1, 1).to_array(), [0.0, 0.0, 0.0]);
+assert_err(|| batch(#{ obs: b.obs, action: b.action, reward: b.reward, first: zeros([3]) }), "`first` must be [B, L]");
+assert_err(|| batch(#{ obs: b.obs, action: b.action, reward: b.reward, bogus: 1 }), "bogus");
+assert_err(|| batch(#{ obs: b.obs, action: b.action }), "needs `reward`");
