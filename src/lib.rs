@@ -17,6 +17,7 @@ pub mod bench;
 pub mod beneath;
 pub mod cli;
 pub mod device;
+pub mod durable;
 pub mod env;
 pub mod interrupts;
 pub mod nn;

@@ -11,6 +11,8 @@
 //! folder, then in the override folder (`--stdlib DIR` or `DRIVE_STDLIB`),
 //! then in the standard library embedded in the binary (`stdlib/`).
 
+pub mod probe;
+
 use crate::script::context::{RunContext, Settings};
 use rhai::module_resolvers::ModuleResolver;
 use rhai::Shared;
@@ -351,6 +353,9 @@ impl Runtime {
             loading: RefCell::default(),
         });
         crate::script::register_all(&mut engine);
+        // A script's sweep() checks its runs' settings by running the
+        // script, which only the runtime can: it hands that down.
+        crate::script::sweep_api::install_probe(|bound| Box::new(probe::ScriptProbe { bound }));
         let stem = options.script_stem.unwrap_or_else(|| "repl".into());
         let context = Rc::new(RunContext::new(
             options.settings,

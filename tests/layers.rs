@@ -89,7 +89,9 @@ fn strip(src: &str) -> String {
             let len = if rest.get(1) == Some(&b'\\') {
                 rest.iter().skip(3).position(|&c| c == b'\'').map(|p| p + 4)
             } else {
-                let next = std::str::from_utf8(&rest[1..]).ok().and_then(|s| s.chars().next());
+                let next = std::str::from_utf8(&rest[1..])
+                    .ok()
+                    .and_then(|s| s.chars().next());
                 next.and_then(|c| {
                     let n = 1 + c.len_utf8();
                     (rest.get(n) == Some(&b'\'')).then_some(n + 1)
@@ -229,7 +231,11 @@ fn file_of(files: &Sources, path: &[String]) -> Module {
 
 /// The paths of the `use` tree starting at `toks[i]`, each with `prefix`
 /// in front, and the index after the tree.
-fn use_tree(toks: &[(Token, usize)], mut i: usize, prefix: Vec<String>) -> (Vec<(Vec<String>, usize)>, usize) {
+fn use_tree(
+    toks: &[(Token, usize)],
+    mut i: usize,
+    prefix: Vec<String>,
+) -> (Vec<(Vec<String>, usize)>, usize) {
     let mut segs = prefix;
     let mut out = Vec::new();
     let line = toks.get(i).map_or(0, |t| t.1);
@@ -276,7 +282,12 @@ fn use_tree(toks: &[(Token, usize)], mut i: usize, prefix: Vec<String>) -> (Vec<
 /// The absolute module path that `segs`, written in module `here` of file
 /// module `file` (which declares the child modules `children`), names; `None`
 /// for a path outside the crate (`std::..`, a type's `Kind::Variant`).
-fn absolute(segs: &[String], here: &[String], file: &[String], children: &BTreeSet<String>) -> Option<Vec<String>> {
+fn absolute(
+    segs: &[String],
+    here: &[String],
+    file: &[String],
+    children: &BTreeSet<String>,
+) -> Option<Vec<String>> {
     let first = segs.first()?;
     let (mut base, rest): (Vec<String>, &[String]) = match first.as_str() {
         "crate" => (Vec::new(), &segs[1..]),
@@ -306,7 +317,9 @@ fn edges(files: &Sources) -> BTreeMap<Module, BTreeMap<Module, Use>> {
         let children: BTreeSet<String> = toks
             .windows(3)
             .filter_map(|w| match w {
-                [(Token::Ident(m), _), (Token::Ident(c), _), (Token::Punct(';'), _)] if m == "mod" => {
+                [(Token::Ident(m), _), (Token::Ident(c), _), (Token::Punct(';'), _)]
+                    if m == "mod" =>
+                {
                     Some(c.clone())
                 }
                 _ => None,
@@ -317,10 +330,16 @@ fn edges(files: &Sources) -> BTreeMap<Module, BTreeMap<Module, Use>> {
         let mut scopes: Vec<Option<String>> = Vec::new();
         let mut i = 0;
         while i < toks.len() {
-            let here: Module = module.iter().cloned().chain(scopes.iter().flatten().cloned()).collect();
+            let here: Module = module
+                .iter()
+                .cloned()
+                .chain(scopes.iter().flatten().cloned())
+                .collect();
             match &toks[i].0 {
                 Token::Ident(w) if w == "mod" => {
-                    if let (Some((Token::Ident(m), _)), Some((Token::Punct('{'), _))) = (toks.get(i + 1), toks.get(i + 2)) {
+                    if let (Some((Token::Ident(m), _)), Some((Token::Punct('{'), _))) =
+                        (toks.get(i + 1), toks.get(i + 2))
+                    {
                         scopes.push(Some(m.clone()));
                         i += 3;
                         continue;
@@ -457,7 +476,10 @@ fn describe(g: &Graph, cycle: &[String]) -> String {
     let mut text = cycle.join(" → ");
     for pair in cycle.windows(2) {
         let u = &g[&pair[0]][&pair[1]];
-        text += &format!("\n    {} → {}: {}:{} `{}`", pair[0], pair[1], u.file, u.line, u.path);
+        text += &format!(
+            "\n    {} → {}: {}:{} `{}`",
+            pair[0], pair[1], u.file, u.line, u.path
+        );
     }
     text
 }
@@ -487,7 +509,10 @@ fn the_modules_of_src_import_without_cycles() {
             (f == *from || f.starts_with(&format!("{from}::")))
                 && targets.keys().any(|t| module_name(t) == *to)
         });
-        assert!(present, "ALLOWED lists {from} → {to}, which no file imports any more: delete the entry");
+        assert!(
+            present,
+            "ALLOWED lists {from} → {to}, which no file imports any more: delete the entry"
+        );
     }
 }
 
@@ -498,23 +523,53 @@ fn the_modules_of_src_import_without_cycles() {
 fn the_checker_finds_cycles_and_passes_a_child_naming_its_parent() {
     let file = |m: &str, text: &str| {
         let module: Module = m.split("::").map(String::from).collect();
-        (module, (format!("src/{}.rs", m.replace("::", "/")), text.to_string()))
+        (
+            module,
+            (format!("src/{}.rs", m.replace("::", "/")), text.to_string()),
+        )
     };
     let files: Sources = [
-        file("a", "use crate::b::{self, c::{Thing as T}};\n// crate::z::no\nfn f() {}"),
-        file("b", "mod c;\nmod d;\npub use c::Thing;\nfn g() { let s = \"crate::a::x\"; d::h(); }"),
-        file("b::c", "use super::Parent;\npub struct Thing;\nfn h() { super::d::k() }"),
-        file("b::d", "pub fn k() { crate::a::f() }\n#[cfg(test)]\nmod tests { use super::super::c::Thing; }"),
-        file("e", "pub(crate) fn e() { let _: Vec<u8> = std::vec::Vec::new(); }"),
+        file(
+            "a",
+            "use crate::b::{self, c::{Thing as T}};\n// crate::z::no\nfn f() {}",
+        ),
+        file(
+            "b",
+            "mod c;\nmod d;\npub use c::Thing;\nfn g() { let s = \"crate::a::x\"; d::h(); }",
+        ),
+        file(
+            "b::c",
+            "use super::Parent;\npub struct Thing;\nfn h() { super::d::k() }",
+        ),
+        file(
+            "b::d",
+            "pub fn k() { crate::a::f() }\n#[cfg(test)]\nmod tests { use super::super::c::Thing; }",
+        ),
+        file(
+            "e",
+            "pub(crate) fn e() { let _: Vec<u8> = std::vec::Vec::new(); }",
+        ),
     ]
     .into_iter()
     .collect();
     let found = all_cycles(&files, &[]);
     assert_eq!(found.len(), 2, "{found:#?}");
-    assert!(found[0].starts_with("a → b → a\n    a → b: src/a.rs:1 `crate::b`"), "{}", found[0]);
-    assert!(found[0].contains("b → a: src/b/d.rs:1 `crate::a::f`"), "{}", found[0]);
+    assert!(
+        found[0].starts_with("a → b → a\n    a → b: src/a.rs:1 `crate::b`"),
+        "{}",
+        found[0]
+    );
+    assert!(
+        found[0].contains("b → a: src/b/d.rs:1 `crate::a::f`"),
+        "{}",
+        found[0]
+    );
     assert!(found[1].starts_with("b::c → b::d → b::c"), "{}", found[1]);
-    assert!(found[1].contains("src/b/d.rs:3 `super::super::c::Thing`"), "{}", found[1]);
+    assert!(
+        found[1].contains("src/b/d.rs:3 `super::super::c::Thing`"),
+        "{}",
+        found[1]
+    );
     // Allowing one edge of each cycle leaves none.
     assert!(all_cycles(&files, &[("b", "a"), ("b::d", "b::c")]).is_empty());
     // The crate's own sources are read: `sweep` is a module with files.

@@ -550,16 +550,19 @@ fn sweep(action: Option<SweepAction>, args: SweepArgs) -> anyhow::Result<i32> {
         .iter()
         .map(|g| crate::sweep::GridAxis::parse(g))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut sweep = crate::sweep::plan(&crate::sweep::Request {
-        script,
-        name: args.name,
-        root: args.root,
-        set: args.set,
-        grid,
-        seeds: args.seeds,
-        device: args.device,
-        bound: None,
-    })?;
+    let mut sweep = crate::sweep::plan(
+        &crate::sweep::Request {
+            script,
+            name: args.name,
+            root: args.root,
+            set: args.set,
+            grid,
+            seeds: args.seeds,
+            device: args.device,
+            bound: None,
+        },
+        &crate::runtime::probe::ScriptProbe::default(),
+    )?;
     if args.slurm {
         let opts = slurm::SlurmOptions {
             partition: args.partition,

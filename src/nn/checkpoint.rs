@@ -112,7 +112,7 @@ pub fn save_tensors(path: &Path, what: &str, tensors: &[(String, Tensor)]) -> Re
         .with_context(|| format!("writing checkpoint {}", path.display()))?;
     // The rename is durable only once the folder is synced.
     let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
-    crate::replay::persist::sync_dir(parent.unwrap_or(Path::new(".")))?;
+    crate::durable::sync_dir(parent.unwrap_or(Path::new(".")))?;
     Ok(())
 }
 

@@ -17,8 +17,7 @@
 //! `run::checkpoint`). Loading copies the pixels back into the store.
 
 use std::collections::VecDeque;
-use std::fs::{self, File};
-use std::io::{Read, Write};
+use std::fs;
 use std::path::Path;
 
 use anyhow::{bail, ensure, Context, Result};
@@ -26,21 +25,14 @@ use serde::{Deserialize, Serialize};
 
 use super::store::{episode_file_name, DiskEpisode, DiskStore, EpisodePixels};
 use super::{Episode, ReplayBuffer, SplitMix64, StepSpec};
+use crate::durable::{
+    self, checksum_file, copy_synced, sync_dir, Checksum, Publish, SavedFile, Versioned,
+};
 
-const FORMAT: u32 = 1;
 const META: &str = "replay.json";
 const ARRAYS: &str = "replay-arrays.bin";
 /// The folder of a save that holds the episodes' pixel files.
 pub const PIXELS_DIR: &str = "replay-pixels";
-
-/// One file written by a save: its path relative to the save folder, its
-/// size and CRC-32 (what a checkpoint manifest records).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct SavedFile {
-    pub path: String,
-    pub bytes: u64,
-    pub crc32: u32,
-}
 
 #[derive(Debug, Serialize, Deserialize)]
 struct EpisodeMeta {
@@ -53,7 +45,6 @@ struct EpisodeMeta {
 
 #[derive(Debug, Serialize, Deserialize)]
 struct ReplayMeta {
-    format: u32,
     capacity: usize,
     spec: Option<StepSpec>,
     rng_state: u64,
@@ -63,55 +54,15 @@ struct ReplayMeta {
     episodes: Vec<EpisodeMeta>,
 }
 
-/// Writes `bytes` to `path`, fsyncs it and returns its size and CRC-32.
-pub fn write_synced(path: &Path, rel: &str, bytes: &[u8]) -> Result<SavedFile> {
-    // Never through a link left in a run folder (it could point anywhere).
-    let mut file = crate::beneath::open_nofollow(
-        path,
-        File::options().write(true).create(true).truncate(true),
-    )?;
-    file.write_all(bytes)
-        .with_context(|| format!("writing {}", path.display()))?;
-    file.sync_all()
-        .with_context(|| format!("syncing {}", path.display()))?;
-    Ok(SavedFile {
-        path: rel.to_string(),
-        bytes: bytes.len() as u64,
-        crc32: crc32fast::hash(bytes),
-    })
+impl Versioned for ReplayMeta {
+    const FORMAT: u32 = 1;
+    const WHAT: &'static str = "replay save";
 }
 
-/// Fsyncs a folder, so the names created or renamed in it are durable.
-pub fn sync_dir(dir: &Path) -> Result<()> {
-    File::open(dir)
-        .and_then(|d| d.sync_all())
-        .with_context(|| format!("syncing folder {}", dir.display()))
-}
-
-/// Copies `from` to `to` and fsyncs the copy.
-pub fn copy_synced(from: &Path, to: &Path) -> Result<()> {
-    let ctx = || format!("copying {} to {}", from.display(), to.display());
-    fs::copy(from, to).with_context(ctx)?;
-    File::open(to).and_then(|f| f.sync_all()).with_context(ctx)
-}
-
-/// Size and CRC-32 of a file, read in 1 MiB chunks.
-pub fn checksum_file(path: &Path) -> Result<(u64, u32)> {
-    let mut file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut hasher = crc32fast::Hasher::new();
-    let mut buf = vec![0u8; 1 << 20];
-    let mut total = 0u64;
-    loop {
-        let n = file
-            .read(&mut buf)
-            .with_context(|| format!("reading {}", path.display()))?;
-        if n == 0 {
-            break;
-        }
-        hasher.update(&buf[..n]);
-        total += n as u64;
-    }
-    Ok((total, hasher.finalize()))
+/// Writes a new file of the save and returns its record.
+fn write_part(dir: &Path, rel: &str, bytes: &[u8]) -> Result<SavedFile> {
+    let sum = durable::write(&dir.join(rel), bytes, Publish::Part)?;
+    Ok(SavedFile::new(rel, sum))
 }
 
 fn f32s_to_bytes(out: &mut Vec<u8>, xs: &[f32]) {
@@ -151,7 +102,7 @@ impl ReplayBuffer {
             let target = dir.join(&rel);
             let pixels = match &ep.pixels {
                 EpisodePixels::None => None,
-                EpisodePixels::Memory(bytes) => Some(write_synced(&target, &rel, bytes)?),
+                EpisodePixels::Memory(bytes) => Some(write_part(dir, &rel, bytes)?),
                 EpisodePixels::Disk(d) if !d.is_open() => {
                     // A closed episode never changes: share an earlier save's
                     // copy, else make the save's own (never the store's file).
@@ -173,7 +124,7 @@ impl ReplayBuffer {
                     // The open episode keeps growing: copy what it holds now.
                     let mut bytes = Vec::new();
                     ep.pixels.read(0, d.bytes as usize, &mut bytes)?;
-                    Some(write_synced(&target, &rel, &bytes)?)
+                    Some(write_part(dir, &rel, &bytes)?)
                 }
             };
             files.extend(pixels.clone());
@@ -184,10 +135,9 @@ impl ReplayBuffer {
                 pixels,
             });
         }
-        let arrays = write_synced(&dir.join(ARRAYS), ARRAYS, &arrays)?;
+        let arrays = write_part(dir, ARRAYS, &arrays)?;
         files.push(arrays.clone());
         let meta = ReplayMeta {
-            format: FORMAT,
             capacity: self.capacity,
             spec: self.spec.clone(),
             rng_state: self.rng.state(),
@@ -196,8 +146,8 @@ impl ReplayBuffer {
             arrays,
             episodes,
         };
-        let json = serde_json::to_vec_pretty(&meta)?;
-        files.push(write_synced(&dir.join(META), META, &json)?);
+        let sum = durable::write_json(&dir.join(META), &meta, Publish::Part)?;
+        files.push(SavedFile::new(META, sum));
         sync_dir(&pixels_dir)?;
         sync_dir(dir)?;
         Ok(files)
@@ -209,25 +159,11 @@ impl ReplayBuffer {
     /// CRC-32 (a checkpoint that verified its manifest can skip it).
     pub fn load(dir: &Path, disk_dir: Option<&Path>, verify_pixels: bool) -> Result<ReplayBuffer> {
         let meta_path = dir.join(META);
-        let meta_bytes = fs::read(&meta_path)
-            .with_context(|| format!("reading replay save {}", meta_path.display()))?;
-        let meta: ReplayMeta = serde_json::from_slice(&meta_bytes)
-            .with_context(|| format!("parsing {}", meta_path.display()))?;
-        ensure!(
-            meta.format == FORMAT,
-            "{} has replay format {}, this drive reads format {FORMAT}",
-            meta_path.display(),
-            meta.format
-        );
+        let meta: ReplayMeta = durable::read_json(&meta_path)?;
         let arrays_path = dir.join(ARRAYS);
         let arrays =
             fs::read(&arrays_path).with_context(|| format!("reading {}", arrays_path.display()))?;
-        check_saved(
-            &arrays_path,
-            &meta.arrays,
-            arrays.len() as u64,
-            crc32fast::hash(&arrays),
-        )?;
+        check_saved(&arrays_path, &meta.arrays, Checksum::of(&arrays))?;
         let mut rb = match disk_dir {
             Some(d) => ReplayBuffer::with_disk(meta.capacity, 0, d)?,
             None => ReplayBuffer::new(meta.capacity, 0)?,
@@ -336,17 +272,19 @@ impl ReplayBuffer {
     }
 }
 
-fn check_saved(path: &Path, saved: &SavedFile, bytes: u64, crc: u32) -> Result<()> {
+fn check_saved(path: &Path, saved: &SavedFile, got: Checksum) -> Result<()> {
     ensure!(
-        bytes == saved.bytes,
-        "{} has {bytes} bytes, the replay save records {}",
+        got.bytes == saved.bytes,
+        "{} has {} bytes, the replay save records {}",
         path.display(),
+        got.bytes,
         saved.bytes
     );
     ensure!(
-        crc == saved.crc32,
-        "{} has CRC-32 {crc:08x}, the replay save records {:08x} (the file is corrupted)",
+        got.crc32 == saved.crc32,
+        "{} has CRC-32 {:08x}, the replay save records {:08x} (the file is corrupted)",
         path.display(),
+        got.crc32,
         saved.crc32
     );
     Ok(())
@@ -363,13 +301,12 @@ fn load_pixels(
     match disk {
         None => {
             let bytes = fs::read(&src).with_context(|| format!("reading {}", src.display()))?;
-            check_saved(&src, saved, bytes.len() as u64, crc32fast::hash(&bytes))?;
+            check_saved(&src, saved, Checksum::of(&bytes))?;
             Ok(EpisodePixels::Memory(bytes))
         }
         Some(store) => {
             if verify {
-                let (bytes, crc) = checksum_file(&src)?;
-                check_saved(&src, saved, bytes, crc)?;
+                check_saved(&src, saved, checksum_file(&src)?)?;
             } else {
                 let bytes = fs::metadata(&src)
                     .with_context(|| format!("reading {}", src.display()))?

@@ -57,12 +57,12 @@ impl DiskStore {
                 foreign.iter().take(3).cloned().collect::<Vec<_>>().join(", ")
                     + if foreign.len() > 3 { ", ..." } else { "" }
             );
-            crate::replay::persist::write_synced(
+            crate::durable::write(
                 &marker,
-                STORE_MARKER,
                 b"A drive replay disk store: ep-*.u8 hold episode pixels; stale ones are deleted.\n",
+                crate::durable::Publish::Part,
             )?;
-            crate::replay::persist::sync_dir(dir)?;
+            crate::durable::sync_dir(dir)?;
         }
         Ok(Self {
             dir: dir.to_path_buf(),

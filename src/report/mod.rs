@@ -76,11 +76,10 @@ fn setting_text(settings: &Value, key: &str) -> Option<String> {
 /// Run folders under `dir`: the manifest's runs for a sweep folder, else
 /// every folder below holding `config.json` and `metrics.jsonl`.
 fn run_folders(dir: &Path) -> Result<Vec<PathBuf>> {
-    if let Some(m) = crate::sweep::manifest::Manifest::load(dir)? {
-        return Ok(m
-            .runs
-            .iter()
-            .map(|r| dir.join(&r.dir))
+    if let Some(listing) = crate::run::listing::SweepListing::load(dir)? {
+        return Ok(listing
+            .run_dirs(dir)
+            .into_iter()
             .filter(|p| p.join("metrics.jsonl").is_file())
             .collect());
     }
@@ -452,7 +451,7 @@ pub fn run(opts: &ReportOptions) -> Result<ReportOutput> {
         ("aggregates.csv", &agg),
     ] {
         let path = out_dir.join(name);
-        crate::run::write_atomic(&path, text.as_bytes())?;
+        crate::durable::write(&path, text.as_bytes(), crate::durable::Publish::Replace)?;
         files.push(path);
     }
     let curve_resamples = opts.resamples.min(2000);

@@ -15,24 +15,29 @@ use anyhow::{bail, ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::replay::persist::{checksum_file, copy_synced, sync_dir, write_synced, SavedFile};
+use crate::durable::{
+    self, checksum_file, copy_synced, sync_dir, Checksum, Publish, SavedFile, Versioned,
+};
 use crate::replay::ReplayBuffer;
 
 const MANIFEST: &str = "MANIFEST.json";
-const FORMAT: u32 = 1;
 /// The folder a replay buffer is saved under inside a checkpoint.
 pub const REPLAY_PART: &str = "replay";
 
 /// What a checkpoint holds, written last.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Manifest {
-    pub format: u32,
     /// The checkpoint's number (`ckpt-<sequence>`).
     pub sequence: u64,
     /// Caller's description: counters, the settings it must match, ...
     pub meta: Value,
     /// Every file but the manifest, with its size and CRC-32.
     pub files: Vec<SavedFile>,
+}
+
+impl Versioned for Manifest {
+    const FORMAT: u32 = 1;
+    const WHAT: &'static str = "checkpoint manifest";
 }
 
 /// The checkpoints folder of a run.
@@ -215,8 +220,9 @@ impl CheckpointWriter {
             !self.files.contains_key(name),
             "checkpoint part {name:?} was already written"
         );
-        let saved = write_synced(&path, name, bytes)?;
-        self.files.insert(name.to_string(), saved);
+        let sum = durable::write(&path, bytes, Publish::Part)?;
+        self.files
+            .insert(name.to_string(), SavedFile::new(name, sum));
         Ok(())
     }
 
@@ -271,29 +277,17 @@ impl CheckpointWriter {
                     File::open(&path)
                         .and_then(|f| f.sync_all())
                         .with_context(|| format!("syncing {}", path.display()))?;
-                    let (bytes, crc32) = checksum_file(&path)?;
-                    self.files.insert(
-                        rel.clone(),
-                        SavedFile {
-                            path: rel,
-                            bytes,
-                            crc32,
-                        },
-                    );
+                    let sum = checksum_file(&path)?;
+                    self.files.insert(rel.clone(), SavedFile::new(rel, sum));
                 }
             }
         }
         let manifest = Manifest {
-            format: FORMAT,
             sequence: self.sequence,
             meta: self.meta.clone(),
             files: self.files.values().cloned().collect(),
         };
-        write_synced(
-            &self.tmp.join(MANIFEST),
-            MANIFEST,
-            &serde_json::to_vec_pretty(&manifest)?,
-        )?;
+        durable::write_json(&self.tmp.join(MANIFEST), &manifest, Publish::Part)?;
         for dir in dirs.iter().rev() {
             sync_dir(dir)?;
         }
@@ -331,17 +325,7 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     fn read_manifest(dir: &Path) -> Result<Manifest> {
-        let path = dir.join(MANIFEST);
-        let bytes = fs::read(&path)
-            .with_context(|| format!("checkpoint {} has no readable {MANIFEST}", dir.display()))?;
-        let manifest: Manifest = serde_json::from_slice(&bytes)
-            .with_context(|| format!("checkpoint {}: {MANIFEST} does not parse", dir.display()))?;
-        ensure!(
-            manifest.format == FORMAT,
-            "checkpoint {} has format {}, this drive reads format {FORMAT}",
-            dir.display(),
-            manifest.format
-        );
+        let manifest: Manifest = durable::read_json(&dir.join(MANIFEST))?;
         // A forged manifest must not name files outside its folder: they
         // would be read, and their sizes and CRCs told, before any check.
         for f in &manifest.files {
@@ -399,7 +383,7 @@ impl Checkpoint {
         match Self::repair_plan(&damaged, repair_from) {
             Ok(plan) => Self::repair(dir, plan)?,
             Err(f) => {
-                let crc = checksum_file(&dir.join(&f.path)).map_or(0, |(_, c)| c);
+                let crc = checksum_file(&dir.join(&f.path)).map_or(0, |c: Checksum| c.crc32);
                 bail!(
                     "checkpoint {}: part {} is corrupted (CRC-32 {crc:08x}, the manifest records {:08x})",
                     dir.display(),
@@ -422,7 +406,7 @@ impl Checkpoint {
             .filter(|f| {
                 let path = dir.join(&f.path);
                 if crc {
-                    checksum_file(&path).map_or(true, |got| got != (f.bytes, f.crc32))
+                    checksum_file(&path).map_or(true, |got| got != f.checksum())
                 } else {
                     fs::metadata(&path).map_or(true, |m| m.len() != f.bytes)
                 }
@@ -446,7 +430,7 @@ impl Checkpoint {
                     sources
                         .iter()
                         .map(|s| s.join(name))
-                        .find(|s| checksum_file(s).is_ok_and(|got| got == (f.bytes, f.crc32)))
+                        .find(|s| checksum_file(s).is_ok_and(|got| got == f.checksum()))
                 });
                 source.map(|s| (f, s)).ok_or(f)
             })

@@ -23,6 +23,7 @@
 pub mod checkpoint;
 pub mod figure;
 pub mod hist;
+pub mod listing;
 pub mod lock;
 pub mod plot;
 pub mod video;
@@ -33,6 +34,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{ensure, Context, Result};
 use serde_json::{json, Map, Value};
+
+use crate::durable::Publish;
 
 pub use checkpoint::{Checkpoint, CheckpointWriter, Checkpoints, Refusal};
 
@@ -58,27 +61,6 @@ pub const DONE_FILE: &str = "done.json";
 
 /// The lock file of a run folder (see [`lock`]).
 pub const RUN_LOCK: &str = "run.lock";
-
-/// Writes `bytes` to `path` atomically: a synced temporary file beside it,
-/// renamed over `path`, then the folder synced, so a crash leaves the old
-/// file or the new one, never a part.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .with_context(|| format!("cannot write {}: no file name", path.display()))?;
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(".{}.tmp", name.to_string_lossy()));
-    crate::replay::persist::write_synced(&tmp, &name.to_string_lossy(), bytes)?;
-    fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
-}
 
 /// The record of a finished run folder (`done.json`), or `None` while it is
 /// not finished.
@@ -162,13 +144,8 @@ impl MetricsWriter {
 /// Writes `text` to `path` atomically (a synced temporary file renamed into
 /// place), so a reader never sees half a table.
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| anyhow::anyhow!("write_text: {} has no file name", path.display()))?;
-    let tmp = path.with_file_name(format!(".{}.tmp", name.to_string_lossy()));
-    crate::replay::persist::write_synced(&tmp, &name.to_string_lossy(), text.as_bytes())
+    crate::durable::write(path, text.as_bytes(), crate::durable::Publish::Replace)
         .with_context(|| format!("writing {}", path.display()))?;
-    fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
@@ -246,7 +223,7 @@ pub fn claim_folder(root: &Path) -> Result<()> {
     let marker = root.join(RUN_MARKER);
     crate::beneath::refuse_link(&marker)?;
     if !marker.exists() {
-        write_atomic(&marker, b"a drive run folder\n")?;
+        crate::durable::write(&marker, b"a drive run folder\n", Publish::Replace)?;
     }
     Ok(())
 }
@@ -301,15 +278,12 @@ impl RunDir {
                 dst.extend(src.clone());
             }
             let config = json!({ "settings": settings, "versions": all_versions });
-            let tmp = root.join(".config.json.tmp");
-            crate::replay::persist::write_synced(
-                &tmp,
-                "config.json",
+            crate::durable::write(
+                &config_path,
                 &serde_json::to_vec_pretty(&config)?,
-            )?;
-            fs::rename(&tmp, &config_path)
-                .with_context(|| format!("writing {}", config_path.display()))?;
-            crate::replay::persist::sync_dir(&root)?;
+                Publish::Replace,
+            )
+            .with_context(|| format!("writing {}", config_path.display()))?;
         }
         // A reopened folder trains on: it is not finished until it says so again.
         match fs::remove_file(root.join(DONE_FILE)) {
@@ -350,7 +324,7 @@ impl RunDir {
         );
         self.metrics.sync()?;
         let path = self.root.join(DONE_FILE);
-        write_atomic(&path, &serde_json::to_vec_pretty(record)?)?;
+        crate::durable::write(&path, &serde_json::to_vec_pretty(record)?, Publish::Replace)?;
         Ok(path)
     }
 

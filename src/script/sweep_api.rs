@@ -12,14 +12,29 @@
 //! ```
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use rhai::plugin::*;
 use rhai::{Array, Dynamic, Map, FLOAT, INT};
 
 use crate::sweep::local::{self, LocalOptions};
-use crate::sweep::{self as sweeps, Request};
+use crate::sweep::{self as sweeps, Bound, Request, SettingsProbe};
 
 use super::args::{check_keys, err, ApiResult};
+use super::permissions::{Permissions, PARENT_ENV};
+
+/// Makes the settings probe of a `sweep()` from the most its runs may do.
+pub type ProbeMaker = fn(Option<Permissions>) -> Box<dyn SettingsProbe>;
+
+/// The runtime's probe maker: a probe runs the script, which only the
+/// runtime (a layer above this one) can.
+static PROBE: OnceLock<ProbeMaker> = OnceLock::new();
+
+/// Installs the probe `sweep()` gives to `sweep::plan`; the runtime calls it
+/// when it builds an engine (it is the same function every time).
+pub fn install_probe(make: ProbeMaker) {
+    PROBE.get_or_init(|| make);
+}
 
 /// A plain script value as the text of a `--set` value.
 fn setting_text(v: &Dynamic, what: &str) -> ApiResult<String> {
@@ -36,7 +51,7 @@ fn setting_text(v: &Dynamic, what: &str) -> ApiResult<String> {
 const SWEEP_KEYS: [&str; 6] = ["dir", "grid", "seeds", "set", "jobs", "threads"];
 
 /// Turns a `sweep(...)` option map into the request `drive sweep` builds from its flags.
-fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
+fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions, Box<dyn SettingsProbe>)> {
     check_keys(opts, "sweep", &SWEEP_KEYS)?;
     let dir = opts
         .get("dir")
@@ -114,6 +129,20 @@ fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
         }
     };
     let local = LocalOptions::new(int("jobs")?.unwrap_or(1), int("threads")?);
+    // The children, and the probe of their settings, may do at most what
+    // this script may.
+    let permissions = crate::script::permissions::in_force();
+    let bound = match &permissions {
+        None => None,
+        Some(p) => Some(Bound {
+            var: PARENT_ENV.into(),
+            value: serde_json::to_string(p)
+                .map_err(|e| err(format!("sweep: the script's permissions: {e}")))?,
+        }),
+    };
+    let make_probe = PROBE.get().ok_or_else(|| {
+        err("sweep: needs the drive runtime (its settings probe runs the script)")
+    })?;
     let req = Request {
         script: PathBuf::from(script),
         name: Some(name),
@@ -122,10 +151,9 @@ fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions)> {
         grid,
         seeds,
         device: crate::device::device_name(crate::device::default_device()),
-        // The children may do at most what this script may.
-        bound: crate::script::permissions::in_force(),
+        bound,
     };
-    Ok((req, local))
+    Ok((req, local, make_probe(permissions)))
 }
 
 #[export_module]
@@ -142,7 +170,7 @@ pub mod sweep_module {
     /// interrupted or failed run is an error naming it.
     #[rhai_fn(return_raw)]
     pub fn sweep(script: &str, opts: Map) -> ApiResult<Array> {
-        let (req, local) = request(script, &opts)?;
+        let (req, local, probe) = request(script, &opts)?;
         crate::script::permissions::check_read("sweep", &req.script)?;
         // Made beneath the allowed folder now; the sweep keeps its path.
         crate::script::permissions::grant_write(
@@ -150,7 +178,8 @@ pub mod sweep_module {
             &req.root.join(req.name.as_deref().unwrap_or("")),
         )?
         .create_dir()?;
-        let mut plan = sweeps::plan(&req).map_err(|e| err(format!("sweep: {e:#}")))?;
+        let mut plan =
+            sweeps::plan(&req, probe.as_ref()).map_err(|e| err(format!("sweep: {e:#}")))?;
         let code = local::run(&mut plan, local);
         // The script goes on after the sweep: signals are its own again.
         crate::interrupts::set_supervising(false);

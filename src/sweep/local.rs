@@ -9,13 +9,13 @@
 //! state of each run.
 
 use super::manifest::{folder_state, RunState, SweepLock};
-use super::{last_eval, run_args, run_command, shell_line, Sweep};
+use super::{exit_code, last_eval, run_args, run_command, shell_line, Sweep};
 use crate::interrupts::{last_signal, signal_count, signal_name};
 use anyhow::{bail, Context as _, Result};
 use std::collections::VecDeque;
 use std::io::Write as _;
 use std::os::unix::process::CommandExt as _;
-use std::process::{Child, ExitStatus, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 /// How the local executor runs.
@@ -44,15 +44,6 @@ struct Active {
     index: usize,
     child: Child,
     started: Instant,
-}
-
-/// The exit status as a shell reports it: the code, or 128 + the signal.
-pub fn exit_code(status: ExitStatus) -> i32 {
-    use std::os::unix::process::ExitStatusExt as _;
-    status
-        .code()
-        .or_else(|| status.signal().map(|s| 128 + s))
-        .unwrap_or(1)
 }
 
 /// Whether an exit status says "stopped by a signal" (drive exits 128 + it).
@@ -287,10 +278,7 @@ fn start(sweep: &Sweep, exe: &std::path::Path, i: usize, threads: usize) -> Resu
         .process_group(0);
     if let Some(bound) = &sweep.bound {
         // A run of a script's sweep() may do at most what that script may.
-        command.env(
-            crate::script::permissions::PARENT_ENV,
-            serde_json::to_string(bound)?,
-        );
+        command.env(&bound.var, &bound.value);
     }
     command
         .spawn()

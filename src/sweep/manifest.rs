@@ -14,18 +14,18 @@
 //! ```
 
 use super::spec::{Definition, RunSpec};
-use crate::run::{read_done, read_metrics, write_atomic};
+use crate::durable::{self, Publish, Versioned};
+use crate::run::{read_done, read_metrics};
 use anyhow::{bail, ensure, Context as _, Result};
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
 
 /// The manifest's file name in the sweep folder.
-pub const MANIFEST: &str = "sweep.json";
+pub const MANIFEST: &str = crate::run::listing::SWEEP_MANIFEST;
 /// The marker in each run folder.
 pub const RUN_MARKER: &str = "sweep-run.json";
 const LOCK: &str = "sweep.lock";
-const FORMAT: u32 = 1;
 
 /// A run's state as the last executor saw it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -93,7 +93,6 @@ pub struct Submission {
 /// `sweep.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
-    pub format: u32,
     pub name: String,
     /// [`Definition::id`]: also in every run folder's marker.
     pub id: String,
@@ -107,12 +106,16 @@ pub struct Manifest {
     pub updated: String,
 }
 
+impl Versioned for Manifest {
+    const FORMAT: u32 = crate::run::listing::SWEEP_FORMAT;
+    const WHAT: &'static str = "sweep manifest";
+}
+
 impl Manifest {
     /// A fresh manifest for `def` (every run pending).
     pub fn new(name: &str, def: Definition, runs: &[RunSpec], device: &str) -> Self {
         let now = crate::script::context::utc_stamp();
         Manifest {
-            format: FORMAT,
             name: name.to_string(),
             id: def.id(),
             runs: runs
@@ -140,19 +143,9 @@ impl Manifest {
     /// Reads `<dir>/sweep.json`; `None` when the folder has none.
     pub fn load(dir: &Path) -> Result<Option<Self>> {
         let path = dir.join(MANIFEST);
-        let bytes = match fs::read(&path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        let Some(m) = durable::read_json_if_present::<Manifest>(&path)? else {
+            return Ok(None);
         };
-        let m: Manifest = serde_json::from_slice(&bytes)
-            .with_context(|| format!("parsing {} (not a drive sweep manifest?)", path.display()))?;
-        ensure!(
-            m.format == FORMAT,
-            "{}: manifest format {} (this drive reads {FORMAT})",
-            path.display(),
-            m.format
-        );
         m.check_runs()
             .with_context(|| format!("{} (edited by hand?)", path.display()))?;
         Ok(Some(m))
@@ -203,7 +196,8 @@ impl Manifest {
     /// Writes `<dir>/sweep.json` atomically.
     pub fn save(&mut self, dir: &Path) -> Result<()> {
         self.updated = crate::script::context::utc_stamp();
-        write_atomic(&dir.join(MANIFEST), &serde_json::to_vec_pretty(self)?)
+        durable::write_json(&dir.join(MANIFEST), self, Publish::Replace)?;
+        Ok(())
     }
 
     /// What differs between this manifest's sweep and `other` (empty: the same).
@@ -323,7 +317,11 @@ pub fn prepare_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> 
     let path = root.join(RUN_MARKER);
     if !path.exists() {
         let marker = RunMarker::of(m, run);
-        write_atomic(&path, &serde_json::to_vec_pretty(&marker)?)?;
+        durable::write(
+            &path,
+            &serde_json::to_vec_pretty(&marker)?,
+            Publish::Replace,
+        )?;
     }
     Ok(root)
 }

@@ -5,7 +5,9 @@
 //! `runs/<sweep>/<key=value,...>/seed-<n>`, and the sweep folder keeps a
 //! manifest of the runs and their state ([`manifest`]). Before anything is
 //! launched the settings are checked by running the script up to its run
-//! folder ([`probe`]). Two executors start the processes: [`local`] (`-j N`
+//! folder: [`plan`] is given that check ([`SettingsProbe`]) by its caller,
+//! since running a script is the runtime's, a layer above this one
+//! (`runtime::probe`). Two executors start the processes: [`local`] (`-j N`
 //! children of this binary) and [`slurm`] (one sbatch job array; Slurm's own
 //! tools do the scheduling).
 //!
@@ -16,17 +18,15 @@
 
 pub mod local;
 pub mod manifest;
-pub mod probe;
 pub mod slurm;
 pub mod spec;
 
-use crate::script::permissions::Permissions;
 use anyhow::{bail, ensure, Context as _, Result};
 use manifest::{check_run_folder, folder_state, prepare_run_folder, Manifest, ManifestRun};
 pub use spec::GridAxis;
 use spec::{parse_seeds, Definition};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, ExitStatus};
 
 /// The grid points whose settings are probed (a huge grid checks its first ones).
 const MAX_PROBES: usize = 64;
@@ -47,7 +47,26 @@ pub struct Request {
     pub device: String,
     /// The most the runs may read and write (`sweep()` passes its own
     /// permissions); `None`: each run gets `drive run`'s defaults.
-    pub bound: Option<Permissions>,
+    pub bound: Option<Bound>,
+}
+
+/// What the runs of a sweep may do at most, as the environment variable
+/// that tells each run process so: a script's `sweep()` passes its own
+/// permissions this way (the script layer names and writes the variable,
+/// and each run reads it back; the sweep only hands it on).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Bound {
+    pub var: String,
+    pub value: String,
+}
+
+/// Checks the settings of one run before anything is launched: runs the
+/// script with the run's `--set` items and seed up to its run folder, and
+/// fails on a key it never read or an error on the way. The runtime
+/// implements it (`runtime::probe`); [`plan`] is given one.
+pub trait SettingsProbe {
+    /// Checks run `what` (its folder) of `script`; the error names it.
+    fn check(&self, script: &Path, settings: &[String], seed: u64, what: &str) -> Result<()>;
 }
 
 /// A checked sweep: its folder (absolute) and manifest, not yet written
@@ -59,14 +78,14 @@ pub struct Sweep {
     pub fresh: bool,
     /// What the runs may do at most (see [`Request::bound`]); handed to
     /// each local run process.
-    pub bound: Option<Permissions>,
+    pub bound: Option<Bound>,
 }
 
 /// Checks a request and finds (or plans) its sweep folder, writing nothing:
 /// the script exists, the grid and seeds are well formed, the keys are
 /// known to the script, an existing sweep folder holds this same sweep and
-/// every existing run folder belongs to it.
-pub fn plan(req: &Request) -> Result<Sweep> {
+/// every existing run folder belongs to it (`probe` runs the script).
+pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
     ensure!(
         req.script.is_file(),
         "script {}: no such file",
@@ -143,13 +162,7 @@ pub fn plan(req: &Request) -> Result<Sweep> {
         .filter(|r| r.seed == first_seed)
         .take(MAX_PROBES)
     {
-        probe::check_settings(
-            &script,
-            &run.settings,
-            run.seed,
-            &run.dir,
-            probe::permissions(&script, &run.settings, req.bound.as_ref())?,
-        )?;
+        probe.check(&script, &run.settings, run.seed, &run.dir)?;
     }
     Ok(Sweep {
         dir,
@@ -188,6 +201,15 @@ impl Sweep {
         }
         Ok(out)
     }
+}
+
+/// The exit status as a shell reports it: the code, or 128 + the signal.
+pub fn exit_code(status: ExitStatus) -> i32 {
+    use std::os::unix::process::ExitStatusExt as _;
+    status
+        .code()
+        .or_else(|| status.signal().map(|s| 128 + s))
+        .unwrap_or(1)
 }
 
 /// The `drive run` process of one run: `exe run SCRIPT --run-dir DIR --seed

@@ -292,7 +292,7 @@ pub fn submit(sweep: &mut Sweep, opts: &SlurmOptions, dry_run: bool) -> Result<i
         .dir
         .join("slurm")
         .join(format!("submit-{}.sbatch", sweep.manifest.slurm.len() + 1));
-    crate::run::write_atomic(&path, text.as_bytes())?;
+    crate::durable::write(&path, text.as_bytes(), crate::durable::Publish::Replace)?;
     let path_text = path.display().to_string();
     let out = tool("sbatch", &["--parsable", &path_text])
         .with_context(|| format!("submitting {path_text}"))?;
@@ -473,7 +473,7 @@ pub fn run_task(dir: &Path, index: usize, requeue: bool) -> Result<i32> {
         }
         std::thread::sleep(Duration::from_millis(100));
     };
-    let code = super::local::exit_code(status);
+    let code = super::exit_code(status);
     let finished = folder_state(&root)?.is_finished();
     println!(
         "drive sweep run-task: run {index} {} (exit {code})",

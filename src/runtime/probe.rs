@@ -3,12 +3,33 @@
 //! for its run folder (`run_dir()`, which `train::run` calls once its config
 //! is built). Every key the script read on the way is known; a key it never
 //! read is a typo, an error before anything is launched or written.
+//!
+//! [`ScriptProbe`] is the [`SettingsProbe`] that `drive sweep` and a
+//! script's `sweep()` give to `sweep::plan`: the sweep layer sits below the
+//! runtime and never builds one itself.
 
 use crate::runtime::{Limits, Output, Runtime, RuntimeOptions};
 use crate::script::context::Settings;
 use crate::script::permissions::Permissions;
+use crate::sweep::SettingsProbe;
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
+
+/// Runs a sweep's script up to its run folder, in the sandbox each run
+/// would get.
+#[derive(Debug, Clone, Default)]
+pub struct ScriptProbe {
+    /// The most the runs may do (a script's `sweep()` passes its own
+    /// permissions); `None`: `drive run`'s defaults.
+    pub bound: Option<Permissions>,
+}
+
+impl SettingsProbe for ScriptProbe {
+    fn check(&self, script: &Path, settings: &[String], seed: u64, what: &str) -> Result<()> {
+        let permissions = permissions(script, settings, self.bound.as_ref())?;
+        check_settings(script, settings, seed, what, permissions)
+    }
+}
 
 /// Operations a probe may take before `run_dir()` (config building takes a
 /// few thousand).
@@ -16,7 +37,7 @@ const PROBE_OPERATIONS: u64 = 20_000_000;
 
 /// What a run of `script` with `settings` may touch: `drive run`'s
 /// defaults, cut down to `bound` when the sweep was started by a script.
-pub fn permissions(
+fn permissions(
     script: &Path,
     settings: &[String],
     bound: Option<&Permissions>,
@@ -31,7 +52,7 @@ pub fn permissions(
 
 /// Runs `script` with `settings` and `seed` up to its `run_dir()`; errors
 /// name the run (`what`) and the unknown keys, or quote the script's error.
-pub fn check_settings(
+fn check_settings(
     script: &Path,
     settings: &[String],
     seed: u64,
