@@ -18,6 +18,7 @@ pub mod beneath;
 pub mod cli;
 pub mod clock;
 pub mod device;
+pub mod durable;
 pub mod env;
 pub mod interrupts;
 pub mod nn;
