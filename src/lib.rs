@@ -20,6 +20,7 @@ pub mod device;
 pub mod env;
 pub mod interrupts;
 pub mod nn;
+pub mod plot;
 pub mod repl;
 pub mod replay;
 pub mod report;

@@ -45,7 +45,6 @@
 //! so each seed's run is exactly what it would be alone.
 
 pub mod experiment;
-pub mod plot;
 
 use anyhow::{bail, ensure, Context, Result};
 use rand::rngs::StdRng;

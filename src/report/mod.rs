@@ -12,7 +12,7 @@
 //! A method is a sweep (several DIRs side by side), or the values of a grid
 //! key within one (`--by agent.branching`), or both.
 
-pub mod plot;
+pub mod curves;
 pub mod stats;
 
 use anyhow::{bail, ensure, Context as _, Result};
@@ -456,16 +456,16 @@ pub fn run(opts: &ReportOptions) -> Result<ReportOutput> {
         files.push(path);
     }
     let curve_resamples = opts.resamples.min(2000);
-    let panels: Vec<plot::TaskCurves> = tasks
+    let panels: Vec<curves::TaskCurves> = tasks
         .iter()
-        .map(|task| plot::task_curves(&runs, task, &methods, curve_resamples, opts.seed))
+        .map(|task| curves::task_curves(&runs, task, &methods, curve_resamples, opts.seed))
         .collect::<Result<_>>()?;
     let all = out_dir.join("curves.png");
-    plot::plot_curves(&all, &panels, metric)?;
+    curves::plot_curves(&all, &panels, metric)?;
     files.push(all);
     for p in &panels {
         let path = out_dir.join(format!("curves-{}.png", file_safe(&p.task)));
-        plot::plot_curves(&path, std::slice::from_ref(p), metric)?;
+        curves::plot_curves(&path, std::slice::from_ref(p), metric)?;
         files.push(path);
     }
     Ok(ReportOutput {

@@ -21,10 +21,8 @@
 //! writes the same lines an uninterrupted one would.
 
 pub mod checkpoint;
-pub mod figure;
-pub mod hist;
+pub mod curves;
 pub mod lock;
-pub mod plot;
 pub mod video;
 
 use std::fs::{self, File, OpenOptions};

@@ -226,25 +226,16 @@ fn plots_are_written_as_png() {
     let png_header = |p: &Path| fs::read(p).unwrap()[..8].to_vec();
     let magic = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
     let curve = dir.join("curve.png");
-    plot::plot_learning_curve(&metrics, &curve, "env_steps", "eval_return", "walker-walk").unwrap();
+    curves::plot_learning_curve(&metrics, &curve, "env_steps", "eval_return", "walker-walk")
+        .unwrap();
     assert_eq!(png_header(&curve), magic);
     let terms = dir.join("terms.png");
-    plot::plot_terms(&metrics, &terms, "env_steps", &[]).unwrap();
+    curves::plot_terms(&metrics, &terms, "env_steps", &[]).unwrap();
     assert_eq!(png_header(&terms), magic);
-    let dist = dir.join("dist.png");
-    plot::plot_return_dist(
-        &dist,
-        &[10.0, 12.0, 30.0],
-        &[2.0, 1.0, 4.0],
-        "p(U|x,a) at 3 states",
-    )
-    .unwrap();
-    assert_eq!(png_header(&dist), magic);
-    let err = plot::plot_learning_curve(&metrics, &curve, "env_steps", "nope", "t")
+    let err = curves::plot_learning_curve(&metrics, &curve, "env_steps", "nope", "t")
         .unwrap_err()
         .to_string();
     assert!(err.contains("\"nope\""), "{err}");
-    assert!(plot::plot_return_dist(&dir.join("no/such/dir.png"), &[0.0], &[1.0], "t").is_err());
     let _ = fs::remove_dir_all(&dir);
 }
 
@@ -357,17 +348,6 @@ fn done_marks_a_finished_run_until_it_is_reopened() {
     let err = read_done(&dir).unwrap_err().to_string();
     assert!(err.contains("done.json"), "{err}");
     let _ = fs::remove_dir_all(dir.parent().unwrap());
-}
-
-#[test]
-fn axis_ticks_are_short() {
-    use super::plot::tick;
-    assert_eq!(tick(10_000.0), "10k");
-    assert_eq!(tick(15_500.0), "15.5k");
-    assert_eq!(tick(2_000_000.0), "2M");
-    assert_eq!(tick(0.25), "0.25");
-    assert_eq!(tick(-1e-17), "0");
-    assert_eq!(tick(300.0), "300");
 }
 
 #[test]

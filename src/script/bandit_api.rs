@@ -10,9 +10,10 @@
 use super::args::{anyhow_err, err, ApiResult, Options};
 use super::handles::UtilityHandle;
 use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
-use crate::behavior::bandit::plot::{self, CurveSet, Rendering};
 use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};
 use crate::behavior::utility::Utility;
+use crate::plot::bandit::BanditCurves;
+use crate::plot::Rendering;
 use rhai::plugin::*;
 use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext};
 use std::rc::Rc;
@@ -43,6 +44,16 @@ const KEYS: [&str; 16] = [
 
 fn floats(xs: &[f64]) -> Array {
     xs.iter().map(|&x| Dynamic::from_float(x)).collect()
+}
+
+/// The curves Fig. 3 draws, as plain series.
+fn figure_curves(r: &ExperimentResult) -> BanditCurves {
+    BanditCurves {
+        label: r.method.name().to_string(),
+        average_regret: r.average_regret.clone(),
+        optimal_action: r.optimal_action.clone(),
+        visitation: r.visitation.clone(),
+    }
 }
 
 fn tail(xs: &[f64], window: usize) -> f64 {
@@ -120,7 +131,7 @@ pub mod bandit_module {
             .map(|r| {
                 r.clone()
                     .try_cast::<BanditResult>()
-                    .map(|b| CurveSet::from(&*b.0))
+                    .map(|b| figure_curves(&b.0))
                     .ok_or_else(|| {
                         err(format!(
                             "bandit_plot: expected BanditResults, got {}",
@@ -131,7 +142,7 @@ pub mod bandit_module {
             .collect::<Result<Vec<_>, _>>()?;
         let granted =
             crate::script::permissions::grant_write("bandit_plot", std::path::Path::new(path))?;
-        match granted.with_write(|io| plot::plot(&curves, io))? {
+        match granted.with_write(|io| crate::plot::bandit::plot(&curves, io))? {
             Rendering::WithText => Ok("with_text".into()),
             Rendering::WithoutText => Ok("without_text".into()),
         }

@@ -1,5 +1,6 @@
-//! The run folder for scripts: settings, metrics, checkpoints, plots and
-//! videos (see `crate::run` for the layout).
+//! The run folder for scripts: settings, metrics, checkpoints (see
+//! `crate::run` for the layout), and the conversion of script values to and
+//! from the JSON these files hold.
 //!
 //! ```rhai
 //! let run = open_run(run_dir(), cfg);          // writes config.json, or checks it on resume
@@ -16,16 +17,14 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, FnPtr, Map, FLOAT, INT};
+use rhai::{Array, CustomType, Dynamic, FnPtr, Map, INT};
 use serde_json::{json, Value};
-use tch::Kind;
 
-use crate::replay::rng::SplitMix64;
 use crate::run::checkpoint::{Checkpoint, CheckpointWriter};
-use crate::run::{hist, plot, video, RunDir};
+use crate::run::RunDir;
 use crate::script::args::{ctx_err, err, ApiResult};
 use crate::script::handles::Replay;
-use crate::script::tensor::{from_dynamic, torch_error, Tensor};
+use crate::script::tensor::{torch_error, Tensor};
 
 // ---- Dynamic <-> JSON ---------------------------------------------------------
 
@@ -170,18 +169,6 @@ impl CheckpointDraft {
 #[rhai_type(name = "Checkpoint")]
 pub struct CheckpointHandle(#[rhai_type(skip)] pub Rc<Checkpoint>);
 
-/// A seeded random generator with a savable state (`rng(seed)`, `.state`, `.set_state(s)`).
-#[derive(Clone, CustomType)]
-#[rhai_type(name = "Rng")]
-pub struct Rng(#[rhai_type(skip)] Rc<RefCell<SplitMix64>>);
-
-impl Rng {
-    fn next_f64(&self) -> f64 {
-        // 53 random bits -> [0, 1).
-        (self.0.borrow_mut().next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 // ---- helpers ---------------------------------------------------------------------
 
 /// The versions recorded in config.json.
@@ -192,76 +179,6 @@ fn versions() -> Value {
         "device": crate::device::device_name(crate::device::default_device()),
         "devices_found": crate::device::devices_found(),
     })
-}
-
-/// A tensor or array of numbers as f64s.
-fn f64_values(v: &Dynamic, what: &str) -> ApiResult<Vec<f64>> {
-    let t = from_dynamic(v)?;
-    let flat = t
-        .f_to_device(tch::Device::Cpu)
-        .and_then(|t| t.f_to_kind(Kind::Double))
-        .and_then(|t| t.f_reshape([-1]))
-        .map_err(torch_error(what))?;
-    Vec::<f64>::try_from(&flat).map_err(torch_error(what))
-}
-
-/// `(mean, std)` of a return distribution map `#{mean, std}`.
-fn dist_arg(dist: &Map, what: &str) -> ApiResult<(Vec<f64>, Vec<f64>)> {
-    let get = |k: &str| {
-        dist.get(k).ok_or_else(|| {
-            err(format!(
-                "{what}: the distribution map needs `{k}` (as `ag.return_dist` returns)"
-            ))
-        })
-    };
-    Ok((
-        f64_values(get("mean")?, what)?,
-        f64_values(get("std")?, what)?,
-    ))
-}
-
-/// Frames `[T, H, W, 3]` or `[T, 3, H, W]` (leading dims flattened), uint8
-/// or float in the model's `x/255 - 0.5` space, as HWC uint8 bytes.
-fn frames_arg(v: &Dynamic, what: &str) -> ApiResult<(Vec<u8>, usize, usize, usize)> {
-    let mut t = from_dynamic(v)?
-        .f_to_device(tch::Device::Cpu)
-        .map_err(torch_error(what))?;
-    if t.dim() < 3 {
-        return Err(err(format!(
-            "{what}: frames must be [T, H, W, 3] or [T, 3, H, W], got {:?}",
-            t.size()
-        )));
-    }
-    if t.dim() == 3 {
-        t = t.unsqueeze(0);
-    }
-    while t.dim() > 4 {
-        t = t.flatten(0, 1);
-    }
-    let size = t.size();
-    if size[3] != 3 && size[1] == 3 {
-        t = t.permute([0, 2, 3, 1]);
-    }
-    let size = t.size();
-    if size[3] != 3 {
-        return Err(err(format!(
-            "{what}: frames must have 3 colour channels, got {size:?}"
-        )));
-    }
-    if t.is_floating_point() {
-        t = ((t.to_kind(Kind::Float) + 0.5) * 255.0)
-            .round()
-            .clamp(0.0, 255.0)
-            .to_kind(Kind::Uint8);
-    } else if t.kind() != Kind::Uint8 {
-        return Err(err(format!(
-            "{what}: frames must be uint8 or float, got {:?}",
-            t.kind()
-        )));
-    }
-    let flat = t.contiguous().reshape([-1]);
-    let bytes = Vec::<u8>::try_from(&flat).map_err(torch_error(what))?;
-    Ok((bytes, size[0] as usize, size[1] as usize, size[2] as usize))
 }
 
 /// The checkpoint at `path`: a checkpoint folder, or a run folder (its newest good one).
@@ -293,24 +210,6 @@ fn open_checkpoint_at(path: &Path) -> anyhow::Result<Checkpoint> {
         ),
         (None, None) => anyhow::bail!("no checkpoint in {}", dir.display()),
     }
-}
-
-/// Reads `/proc/self/status` for `VmRSS` / `VmHWM` in MiB.
-fn memory_mib(key: &str) -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix(key))
-                .and_then(|rest| {
-                    rest.trim()
-                        .trim_end_matches("kB")
-                        .trim()
-                        .parse::<f64>()
-                        .ok()
-                })
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
 }
 
 #[export_module]
@@ -670,7 +569,7 @@ pub mod run_module {
             .map_err(ctx_err("checkpoint.check_settings"))
     }
 
-    // ---- metrics, plots, videos, histograms ----
+    // ---- metrics ----
 
     /// Every complete record of a `metrics.jsonl` file, as maps.
     #[rhai_fn(return_raw)]
@@ -682,230 +581,12 @@ pub mod run_module {
             .map(|m| from_json(&Value::Object(m)))
             .collect())
     }
-    /// A PNG learning curve: `y_key` against `x_key` from the records of `metrics`.
-    #[rhai_fn(return_raw)]
-    pub fn plot_learning_curve(
-        metrics: &str,
-        out: &str,
-        x_key: &str,
-        y_key: &str,
-        title: &str,
-    ) -> ApiResult<()> {
-        let input =
-            crate::script::permissions::grant_read("plot_learning_curve", Path::new(metrics))?;
-        let output =
-            crate::script::permissions::grant_write("plot_learning_curve", Path::new(out))?;
-        input.with_read(|metrics| {
-            output
-                .with_write(|out| plot::plot_learning_curve(metrics, out, x_key, y_key, title))
-                .map_err(|e| anyhow::anyhow!(crate::script::args::bare_message(&e)))
-        })
-    }
-    /// A PNG grid of one chart per key of `keys` (every numeric key when empty) against `x_key`.
-    #[rhai_fn(return_raw)]
-    pub fn plot_terms(metrics: &str, out: &str, x_key: &str, keys: Array) -> ApiResult<()> {
-        let keys: Vec<String> = keys.into_iter().map(|k| k.to_string()).collect();
-        let input = crate::script::permissions::grant_read("plot_terms", Path::new(metrics))?;
-        let output = crate::script::permissions::grant_write("plot_terms", Path::new(out))?;
-        input.with_read(|metrics| {
-            output
-                .with_write(|out| plot::plot_terms(metrics, out, x_key, &keys))
-                .map_err(|e| anyhow::anyhow!(crate::script::args::bare_message(&e)))
-        })
-    }
-    /// A PNG snapshot of a return distribution `#{mean, std}` (as `ag.return_dist` gives):
-    /// each state's Normal density and their mixture.
-    #[rhai_fn(return_raw)]
-    pub fn plot_return_dist(out: &str, dist: Map, title: &str) -> ApiResult<()> {
-        let (mu, sigma) = dist_arg(&dist, "plot_return_dist")?;
-        crate::script::permissions::grant_write("plot_return_dist", Path::new(out))?
-            .with_write(|out| plot::plot_return_dist(out, &mu, &sigma, title))
-    }
-    /// A PNG figure of line panels from plain numbers (the figure scripts use it):
-    /// `#{title, columns, panels: [#{title, x_label, y_label, series: [#{name, x: [..], y: [..],
-    /// lo: [..], hi: [..], points: false}]}]}`. `lo`/`hi` shade a band (a confidence interval)
-    /// and are optional, as are the titles, labels, `columns` (1) and `points` (a scatter).
-    #[rhai_fn(return_raw)]
-    pub fn plot_figure(out: &str, figure: Map) -> ApiResult<()> {
-        let fig: crate::run::figure::Figure = rhai::serde::from_dynamic(&Dynamic::from_map(figure))
-            .map_err(|e| err(format!("plot_figure: {e}")))?;
-        crate::script::permissions::grant_write("plot_figure", Path::new(out))?
-            .with_write(|out| crate::run::figure::plot_figure(out, &fig))
-    }
-    /// Writes `text` to the file `path` atomically (e.g. a Markdown or CSV table of results).
-    #[rhai_fn(return_raw)]
-    pub fn write_text(path: &str, text: &str) -> ApiResult<()> {
-        crate::script::permissions::grant_write("write_text", Path::new(path))?
-            .with_write(|path| crate::run::write_text(path, text))
-    }
-    /// A terminal histogram of a return distribution `#{mean, std}`: the density of the
-    /// mixture of the states' Normals in `bins` rows.
-    #[rhai_fn(return_raw)]
-    pub fn return_histogram(dist: Map, bins: INT) -> ApiResult<String> {
-        let (mu, sigma) = dist_arg(&dist, "return_histogram")?;
-        hist::normal_text(&mu, &sigma, bins.max(0) as usize, 50)
-            .map_err(ctx_err("return_histogram"))
-    }
-    /// A terminal histogram of the numbers in a tensor or array, in `bins` rows.
-    #[rhai_fn(return_raw)]
-    pub fn histogram(values: Dynamic, bins: INT) -> ApiResult<String> {
-        let xs = f64_values(&values, "histogram")?;
-        hist::histogram_text(&xs, bins.max(0) as usize, 50).map_err(ctx_err("histogram"))
-    }
-    /// An animated GIF at `out`: the environment's frames (left) beside the world model's
-    /// reconstructions (right). Frames are tensors `[T, H, W, 3]` or `[T, 3, H, W]`,
-    /// uint8 or float in the model's `x/255 - 0.5` space (or arrays of such frames).
-    #[rhai_fn(return_raw)]
-    pub fn write_video(
-        out: &str,
-        env_frames: Dynamic,
-        recon_frames: Dynamic,
-        fps: INT,
-    ) -> ApiResult<()> {
-        let (a, t, h, w) = frames_arg(&env_frames, "write_video")?;
-        let (b, t2, h2, w2) = frames_arg(&recon_frames, "write_video")?;
-        let scale = if h <= 128 { 4 } else { 1 };
-        let granted = crate::script::permissions::grant_write("write_video", Path::new(out))?;
-        granted.with_write(|out| {
-            video::write_comparison_gif(
-                out,
-                video::Frames {
-                    data: &a,
-                    count: t,
-                    height: h,
-                    width: w,
-                },
-                video::Frames {
-                    data: &b,
-                    count: t2,
-                    height: h2,
-                    width: w2,
-                },
-                fps.clamp(1, 100) as u32,
-                scale,
-            )
-        })
-    }
-    /// An animated GIF at `out` of several frame sequences side by side, left to right
-    /// (the open-loop video: real | predicted | error). Each element of `panels` is frames
-    /// as `write_video` takes them; all must have the same count and size.
-    #[rhai_fn(return_raw)]
-    pub fn write_video_panels(out: &str, panels: Array, fps: INT) -> ApiResult<()> {
-        if panels.is_empty() || panels.len() > 16 {
-            return Err(err(format!(
-                "write_video_panels: expected 1 to 16 panels, got {}",
-                panels.len()
-            )));
-        }
-        let decoded = panels
-            .iter()
-            .map(|p| frames_arg(p, "write_video_panels"))
-            .collect::<ApiResult<Vec<_>>>()?;
-        let frames: Vec<video::Frames> = decoded
-            .iter()
-            .map(|(data, count, height, width)| video::Frames {
-                data,
-                count: *count,
-                height: *height,
-                width: *width,
-            })
-            .collect();
-        // Enlarged up to 4x, the longer side at most 512 pixels (a GIF of
-        // four stacked 64x64 windows is drawn at 2x).
-        let longest = frames[0].height.max(frames[0].width).max(1);
-        let scale = (512 / longest).clamp(1, 4) as u32;
-        let granted =
-            crate::script::permissions::grant_write("write_video_panels", Path::new(out))?;
-        granted.with_write(|out| {
-            video::write_panels_gif(out, &frames, fps.clamp(1, 100) as u32, scale)
-        })
-    }
-    /// Whether the default device runs bf16 matmuls natively (a CUDA GPU, or a CPU with
-    /// AVX512-BF16 / AMX-BF16), so that `precision: "bf16"` takes effect rather than
-    /// falling back to fp32.
-    pub fn bf16_units() -> bool {
-        crate::nn::precision::native_bf16(crate::device::default_device())
-    }
-    /// Sets the CPU threads libtorch uses within one operation (`n` >= 1). On a
-    /// busy machine fewer threads than cores can be much faster.
-    #[rhai_fn(return_raw)]
-    pub fn set_torch_threads(n: INT) -> ApiResult<()> {
-        if !(1..=1024).contains(&n) {
-            return Err(err(format!(
-                "set_torch_threads: expected 1..=1024 threads, got {n}"
-            )));
-        }
-        tch::set_num_threads(n as i32);
-        Ok(())
-    }
-    /// The CPU threads libtorch uses within one operation.
-    pub fn torch_threads() -> INT {
-        tch::get_num_threads() as INT
-    }
-    /// Resident memory of this process, `#{rss_mib, peak_mib}`.
-    pub fn process_memory() -> Map {
-        let mut m = Map::new();
-        m.insert("rss_mib".into(), Dynamic::from_float(memory_mib("VmRSS:")));
-        m.insert("peak_mib".into(), Dynamic::from_float(memory_mib("VmHWM:")));
-        m
-    }
-
-    // ---- a savable RNG ----
-
-    /// A random generator seeded with `seed`, whose state is one int (`.state`), so a
-    /// checkpoint can save and restore it exactly.
-    pub fn rng(seed: INT) -> Rng {
-        Rng(Rc::new(RefCell::new(SplitMix64::new(seed as u64))))
-    }
-    /// The generator's state (save it; `set_state` restores it).
-    #[rhai_fn(get = "state", pure)]
-    pub fn rng_state(r: &mut Rng) -> INT {
-        r.0.borrow().state() as INT
-    }
-    /// Restores a state read from `.state`.
-    #[rhai_fn(pure)]
-    pub fn set_state(r: &mut Rng, state: INT) {
-        r.0.borrow_mut().set_state(state as u64);
-    }
-    /// A uniform float in [0, 1).
-    #[rhai_fn(name = "uniform", pure)]
-    pub fn uniform01(r: &mut Rng) -> FLOAT {
-        r.next_f64()
-    }
-    /// A float32 tensor of `shape` (int or array), uniform in [low, high), on the default device.
-    #[rhai_fn(name = "uniform", return_raw, pure)]
-    pub fn uniform_tensor(
-        r: &mut Rng,
-        shape: Dynamic,
-        low: FLOAT,
-        high: FLOAT,
-    ) -> ApiResult<Tensor> {
-        let shape = crate::script::tensor::new_shape(&shape, "rng.uniform")?;
-        let n = crate::script::sizes::numel(&shape).unwrap_or(0);
-        let values: Vec<f32> = (0..n)
-            .map(|_| (low + (high - low) * r.next_f64()) as f32)
-            .collect();
-        tch::Tensor::from_slice(&values)
-            .f_reshape(&shape)
-            .and_then(|t| t.f_to_device(crate::device::default_device()))
-            .map(Tensor)
-            .map_err(torch_error("rng.uniform"))
-    }
-    /// A uniform int in [low, high).
-    #[rhai_fn(name = "int", return_raw, pure)]
-    pub fn rng_int(r: &mut Rng, low: INT, high: INT) -> ApiResult<INT> {
-        if high <= low {
-            return Err(err(format!("rng.int: empty range [{low}, {high})")));
-        }
-        Ok(low + r.0.borrow_mut().below((high - low) as u64) as INT)
-    }
 }
 
-/// Registers `open_run`, checkpoints, plots, videos, histograms and `rng`.
+/// Registers `open_run`, its checkpoints and `read_metrics`.
 pub fn register(engine: &mut rhai::Engine) {
     engine.build_type::<Run>();
     engine.build_type::<CheckpointDraft>();
     engine.build_type::<CheckpointHandle>();
-    engine.build_type::<Rng>();
     engine.register_global_module(rhai::exported_module!(run_module).into());
 }

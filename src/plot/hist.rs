@@ -1,6 +1,16 @@
-//! Plain-text histograms for the REPL: bars of `#` a terminal shows anywhere.
+//! Histograms and densities: plain-text bars of `#` for the REPL (a
+//! terminal shows them anywhere), and the PNG figure of a return
+//! distribution, a mixture of Normals.
 
 use anyhow::{ensure, Result};
+
+use super::figure::{Figure, Legend, Panel, Series, Stroke};
+use super::style::{colour, Rgb, SIZE};
+
+/// The figure of a return distribution draws at most this many states' densities.
+const SHOWN_STATES: usize = 64;
+/// Points per density curve.
+const CURVE_POINTS: usize = 400;
 
 /// How far either side of the means a Normal density is drawn, in sigmas.
 const SPAN_SIGMAS: f64 = 3.5;
@@ -135,6 +145,56 @@ pub fn mixture_density(mu: &[f64], sigma: &[f64], x: f64) -> f64 {
     total / mu.len() as f64
 }
 
+/// A snapshot of the return distribution: the density of each state's
+/// `N(mu_i, sigma_i^2)` (thin, the first 64) and of their mixture (thick).
+pub fn return_distribution(mu: &[f64], sigma: &[f64], title: &str) -> Result<Figure> {
+    let (lo, hi) = mixture_span(mu, sigma)?;
+    let xs: Vec<f64> = (0..=CURVE_POINTS)
+        .map(|i| lo + (hi - lo) * i as f64 / CURVE_POINTS as f64)
+        .collect();
+    let density = |mu: &[f64], sigma: &[f64]| -> Vec<f64> {
+        xs.iter().map(|&x| mixture_density(mu, sigma, x)).collect()
+    };
+    let mut series: Vec<Series> = mu
+        .iter()
+        .zip(sigma)
+        .take(SHOWN_STATES)
+        .enumerate()
+        .map(|(i, (m, s))| Series {
+            stroke: Stroke {
+                colour: Some(colour(i)),
+                width: 1,
+                opacity: 0.6,
+                markers: false,
+            },
+            ..Series::new("", xs.clone(), density(&[*m], &[*s]))
+        })
+        .collect();
+    // The peak of every state's density, drawn or not, sets the y axis.
+    let top = mu
+        .iter()
+        .zip(sigma)
+        .map(|(m, s)| mixture_density(&[*m], &[*s], *m))
+        .fold(0.0, f64::max);
+    let mixture = density(mu, sigma);
+    let top = mixture.iter().copied().fold(top, f64::max);
+    series.push(Series {
+        stroke: Stroke {
+            colour: Some(Rgb::BLACK),
+            width: 3,
+            ..Stroke::default()
+        },
+        ..Series::new(format!("mixture of {} state(s)", mu.len()), xs, mixture)
+    });
+    let panel = Panel {
+        x_range: Some((lo, hi)),
+        y_range: Some((0.0, top * 1.05)),
+        legend: Legend::UpperRight,
+        ..Panel::new(title, "return U", "density p(U | x, a)", series)
+    };
+    Ok(Figure::grid("", vec![panel], 1, SIZE))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,5 +236,18 @@ mod tests {
             .map(|i| mixture_density(&mu, &sigma, i as f64 * dx) * dx)
             .sum();
         assert!((total - 1.0).abs() < 1e-4, "{total}");
+    }
+
+    #[test]
+    fn return_distribution_is_drawn_and_checked() {
+        let dir = std::env::temp_dir().join(format!("drive-dist-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fig = return_distribution(&[10.0, 12.0, 30.0], &[2.0, 1.0, 4.0], "p(U|x,a)").unwrap();
+        assert_eq!(fig.panels[0].series.len(), 4);
+        let out = dir.join("dist.png");
+        crate::plot::draw(&out, &fig).unwrap();
+        assert_eq!(std::fs::read(&out).unwrap()[..4], [0x89, b'P', b'N', b'G']);
+        assert!(return_distribution(&[0.0], &[0.0], "t").is_err());
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
