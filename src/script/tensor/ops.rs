@@ -11,8 +11,8 @@ use crate::script::args::ApiResult;
 #[export_module]
 pub mod tensor_module {
     use super::{
-        dim_arg, dims_arg, dtype_arg, from_dynamic, new_shape, options, shape_arg, tensors_arg,
-        to_dynamic, torch_error, ApiResult, Tensor,
+        dim_arg, dtype_arg, from_dynamic, new_shape, options, shape_arg, tensors_arg, to_dynamic,
+        torch_error, ApiResult, Tensor,
     };
     use crate::script::sizes;
     use rhai::{Array, Dynamic, FnPtr, ImmutableString, NativeCallContext, FLOAT, INT};
@@ -424,81 +424,8 @@ pub mod tensor_module {
             .map_err(torch_error("log_softmax"))
     }
 
-    // ---- reductions ----------------------------------------------------
+    // ---- reductions: see `reduction!` below for sum, mean, std, min, max, logsumexp --
 
-    /// Sum of all elements (a 0-dim tensor).
-    #[rhai_fn(return_raw)]
-    pub fn sum(t: Tensor) -> ApiResult<Tensor> {
-        t.0.f_sum(None::<Kind>)
-            .map(Tensor)
-            .map_err(torch_error("sum"))
-    }
-    /// Sum along a dim (or an array of dims), dropping it.
-    #[rhai_fn(name = "sum", return_raw)]
-    pub fn sum_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
-        sum_keepdim(t, dim, false)
-    }
-    /// Sum along a dim (or dims); `keepdim` keeps it with size 1.
-    #[rhai_fn(name = "sum", return_raw)]
-    pub fn sum_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
-        t.0.f_sum_dim_intlist(dims_arg(&dim)?.as_slice(), keepdim, None::<Kind>)
-            .map(Tensor)
-            .map_err(torch_error("sum"))
-    }
-    /// Mean of all elements.
-    #[rhai_fn(return_raw)]
-    pub fn mean(t: Tensor) -> ApiResult<Tensor> {
-        t.0.f_mean(None::<Kind>)
-            .map(Tensor)
-            .map_err(torch_error("mean"))
-    }
-    /// Mean along a dim (or an array of dims).
-    #[rhai_fn(name = "mean", return_raw)]
-    pub fn mean_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
-        mean_keepdim(t, dim, false)
-    }
-    /// Mean along a dim (or dims); `keepdim` keeps it with size 1.
-    #[rhai_fn(name = "mean", return_raw)]
-    pub fn mean_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
-        t.0.f_mean_dim(dims_arg(&dim)?.as_slice(), keepdim, None::<Kind>)
-            .map(Tensor)
-            .map_err(torch_error("mean"))
-    }
-    /// Standard deviation of all elements (unbiased, as PyTorch's default).
-    #[rhai_fn(return_raw)]
-    pub fn std(t: Tensor) -> ApiResult<Tensor> {
-        t.0.f_std(true).map(Tensor).map_err(torch_error("std"))
-    }
-    /// Unbiased standard deviation along a dim (or dims).
-    #[rhai_fn(name = "std", return_raw)]
-    pub fn std_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
-        std_keepdim(t, dim, false)
-    }
-    /// Unbiased standard deviation along a dim (or dims), optionally keeping it.
-    #[rhai_fn(name = "std", return_raw)]
-    pub fn std_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
-        t.0.f_std_dim(dims_arg(&dim)?.as_slice(), true, keepdim)
-            .map(Tensor)
-            .map_err(torch_error("std"))
-    }
-    /// Smallest element.
-    #[rhai_fn(return_raw)]
-    pub fn min(t: Tensor) -> ApiResult<Tensor> {
-        t.0.f_min().map(Tensor).map_err(torch_error("min"))
-    }
-    /// Smallest values along `dim`.
-    #[rhai_fn(name = "min", return_raw)]
-    pub fn min_dim(t: Tensor, dim: INT) -> ApiResult<Tensor> {
-        min_keepdim(t, dim, false)
-    }
-    /// Smallest values along `dim`, optionally keeping it.
-    #[rhai_fn(name = "min", return_raw)]
-    pub fn min_keepdim(t: Tensor, dim: INT, keepdim: bool) -> ApiResult<Tensor> {
-        let d = dim_arg(&t.0, dim, "min")?;
-        t.0.f_amin(d, keepdim)
-            .map(Tensor)
-            .map_err(torch_error("min"))
-    }
     /// Elementwise minimum of two tensors (broadcasting).
     #[rhai_fn(name = "minimum", return_raw)]
     pub fn minimum(a: Tensor, b: Tensor) -> ApiResult<Tensor> {
@@ -506,24 +433,6 @@ pub mod tensor_module {
         a.0.f_minimum(&b.0)
             .map(Tensor)
             .map_err(torch_error("minimum"))
-    }
-    /// Largest element.
-    #[rhai_fn(return_raw)]
-    pub fn max(t: Tensor) -> ApiResult<Tensor> {
-        t.0.f_max().map(Tensor).map_err(torch_error("max"))
-    }
-    /// Largest values along `dim`.
-    #[rhai_fn(name = "max", return_raw)]
-    pub fn max_dim(t: Tensor, dim: INT) -> ApiResult<Tensor> {
-        max_keepdim(t, dim, false)
-    }
-    /// Largest values along `dim`, optionally keeping it.
-    #[rhai_fn(name = "max", return_raw)]
-    pub fn max_keepdim(t: Tensor, dim: INT, keepdim: bool) -> ApiResult<Tensor> {
-        let d = dim_arg(&t.0, dim, "max")?;
-        t.0.f_amax(d, keepdim)
-            .map(Tensor)
-            .map_err(torch_error("max"))
     }
     /// Elementwise maximum of two tensors (broadcasting).
     #[rhai_fn(name = "maximum", return_raw)]
@@ -548,26 +457,6 @@ pub mod tensor_module {
         t.0.f_argmin(d, false)
             .map(Tensor)
             .map_err(torch_error("argmin"))
-    }
-    /// `log(sum(exp(x)))` over all elements, computed stably.
-    #[rhai_fn(return_raw)]
-    pub fn logsumexp(t: Tensor) -> ApiResult<Tensor> {
-        t.0.f_reshape([-1])
-            .and_then(|f| f.f_logsumexp([0i64].as_slice(), false))
-            .map(Tensor)
-            .map_err(torch_error("logsumexp"))
-    }
-    /// `log(sum(exp(x)))` along a dim (or dims).
-    #[rhai_fn(name = "logsumexp", return_raw)]
-    pub fn logsumexp_dim(t: Tensor, dim: Dynamic) -> ApiResult<Tensor> {
-        logsumexp_keepdim(t, dim, false)
-    }
-    /// `log(sum(exp(x)))` along a dim (or dims), optionally keeping it.
-    #[rhai_fn(name = "logsumexp", return_raw)]
-    pub fn logsumexp_keepdim(t: Tensor, dim: Dynamic, keepdim: bool) -> ApiResult<Tensor> {
-        t.0.f_logsumexp(dims_arg(&dim)?.as_slice(), keepdim)
-            .map(Tensor)
-            .map_err(torch_error("logsumexp"))
     }
 
     // ---- linear algebra and shape ----------------------------------------
@@ -989,8 +878,118 @@ comparison_operator!(
     "Elementwise `a <= x` (a float or int) as a bool mask."
 );
 
-/// Every tensor operation as one module: `tensor_module` and the operator
-/// families.
+/// One reduction under the name `$name`, over all elements and along a
+/// dim, dropping it or (`keepdim`) keeping it with size 1. `$dim` is the
+/// type of the dim argument: `Dynamic` (an int or an array of dims, read by
+/// `dims_arg`) or `INT` (one dim, checked by `dim_arg`). `$all` and `$along`
+/// are closures over tch's fallible methods; the docs are those of the three
+/// overloads.
+macro_rules! reduction {
+    ($module:ident, $name:tt, $dim:ident, $all:expr, $along:expr, $doc_all:tt, $doc_dim:tt, $doc_keepdim:tt) => {
+        #[export_module]
+        pub mod $module {
+            use super::{torch_error, ApiResult, Tensor};
+            // One of the two dim types per family.
+            #[allow(unused_imports)]
+            use rhai::{Dynamic, INT};
+
+            #[doc = $doc_all]
+            #[rhai_fn(name = $name, return_raw)]
+            pub fn all(t: Tensor) -> ApiResult<Tensor> {
+                let all: fn(&tch::Tensor) -> Result<tch::Tensor, tch::TchError> = $all;
+                all(&t.0).map(Tensor).map_err(torch_error($name))
+            }
+            #[doc = $doc_dim]
+            #[rhai_fn(name = $name, return_raw)]
+            pub fn along(t: Tensor, dim: $dim) -> ApiResult<Tensor> {
+                along_keepdim(t, dim, false)
+            }
+            #[doc = $doc_keepdim]
+            #[rhai_fn(name = $name, return_raw)]
+            pub fn along_keepdim(t: Tensor, dim: $dim, keepdim: bool) -> ApiResult<Tensor> {
+                let along: fn(&tch::Tensor, &[i64], bool) -> Result<tch::Tensor, tch::TchError> =
+                    $along;
+                let dims = reduction!(@dims $dim, &t.0, dim, $name);
+                along(&t.0, &dims, keepdim)
+                    .map(Tensor)
+                    .map_err(torch_error($name))
+            }
+        }
+    };
+    (@dims Dynamic, $t:expr, $dim:ident, $name:tt) => {
+        super::dims_arg(&$dim)?
+    };
+    (@dims INT, $t:expr, $dim:ident, $name:tt) => {
+        vec![super::dim_arg($t, $dim, $name)?]
+    };
+}
+
+reduction!(
+    reduce_sum,
+    "sum",
+    Dynamic,
+    |t| t.f_sum(None::<tch::Kind>),
+    |t, dims, keepdim| t.f_sum_dim_intlist(dims, keepdim, None::<tch::Kind>),
+    "Sum of all elements (a 0-dim tensor).",
+    "Sum along a dim (or an array of dims), dropping it.",
+    "Sum along a dim (or dims); `keepdim` keeps it with size 1."
+);
+reduction!(
+    reduce_mean,
+    "mean",
+    Dynamic,
+    |t| t.f_mean(None::<tch::Kind>),
+    |t, dims, keepdim| t.f_mean_dim(dims, keepdim, None::<tch::Kind>),
+    "Mean of all elements.",
+    "Mean along a dim (or an array of dims).",
+    "Mean along a dim (or dims); `keepdim` keeps it with size 1."
+);
+reduction!(
+    reduce_std,
+    "std",
+    Dynamic,
+    |t| t.f_std(true),
+    |t, dims, keepdim| t.f_std_dim(dims, true, keepdim),
+    "Standard deviation of all elements (unbiased, as PyTorch's default).",
+    "Unbiased standard deviation along a dim (or dims).",
+    "Unbiased standard deviation along a dim (or dims), optionally keeping it."
+);
+reduction!(
+    reduce_min,
+    "min",
+    INT,
+    |t| t.f_min(),
+    |t, dims, keepdim| t.f_amin(dims, keepdim),
+    "Smallest element.",
+    "Smallest values along `dim`.",
+    "Smallest values along `dim`, optionally keeping it."
+);
+reduction!(
+    reduce_max,
+    "max",
+    INT,
+    |t| t.f_max(),
+    |t, dims, keepdim| t.f_amax(dims, keepdim),
+    "Largest element.",
+    "Largest values along `dim`.",
+    "Largest values along `dim`, optionally keeping it."
+);
+reduction!(
+    reduce_logsumexp,
+    "logsumexp",
+    Dynamic,
+    |t| {
+        t.f_reshape([-1])
+            .and_then(|f| f.f_logsumexp([0i64].as_slice(), false))
+    },
+    |t, dims, keepdim| t.f_logsumexp(dims, keepdim),
+    "`log(sum(exp(x)))` over all elements, computed stably.",
+    "`log(sum(exp(x)))` along a dim (or dims).",
+    "`log(sum(exp(x)))` along a dim (or dims), optionally keeping it."
+);
+
+/// Every tensor operation as one module: `tensor_module`, the operator
+/// families and the reductions.
 pub fn module() -> rhai::Module {
     let mut all = exported_module!(tensor_module);
     for family in [
@@ -1002,6 +1001,12 @@ pub fn module() -> rhai::Module {
         exported_module!(ge),
         exported_module!(lt),
         exported_module!(le),
+        exported_module!(reduce_sum),
+        exported_module!(reduce_mean),
+        exported_module!(reduce_std),
+        exported_module!(reduce_min),
+        exported_module!(reduce_max),
+        exported_module!(reduce_logsumexp),
     ] {
         all.combine(family);
     }
