@@ -22,6 +22,7 @@ pub mod durable;
 pub mod env;
 pub mod interrupts;
 pub mod nn;
+pub mod plot;
 pub mod repl;
 pub mod replay;
 pub mod report;
