@@ -1,6 +1,9 @@
-//! The bandit experiment of Fig. 3 (App. C.3) for scripts.
+//! The bandit of Fig. 3 (App. C.3) for scripts: the environment handle
+//! (`bandit(opts)`, `b.pull(arm)`, its closed-form regrets) beside the
+//! experiment over seeds and its figure.
 //!
 //! ```rhai
+//! let b = bandit(#{seed: 0}); let r = b.pull(3);
 //! let d = bandit_experiment(#{method: "drive", seeds: 50, steps: 1000});
 //! let g = bandit_experiment(#{method: "greedy", epsilon: 0.1});
 //! print(d.summary);
@@ -9,15 +12,42 @@
 
 use super::args::{anyhow_err, err, settings_from_map, ApiResult};
 use super::handles::UtilityHandle;
+use super::steps::{action_values, floats_array, obs_tensor, step_map};
 use crate::behavior::bandit::experiment::{self, ExperimentConfig, ExperimentResult, Method};
 use crate::behavior::bandit::{CriticUpdate, DriveBanditConfig};
 use crate::behavior::utility::Utility;
+use crate::env::bandit::Bandit;
+use crate::env::Env as _;
 use crate::plot::bandit::BanditCurves;
 use crate::plot::Rendering;
 use rhai::plugin::*;
-use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext};
+use rhai::{Array, CustomType, Dynamic, Map, NativeCallContext, INT};
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 use std::rc::Rc;
+
+/// The six-armed truncated-Normal bandit of the paper's Fig. 3 / App. C.3, made by `bandit(opts)`.
+#[derive(Clone, CustomType)]
+#[rhai_type(name = "Bandit")]
+pub struct ScriptBandit(#[rhai_type(skip)] Rc<RefCell<Bandit>>);
+
+fn arm_index(b: &Bandit, arm: INT) -> ApiResult<usize> {
+    if arm < 0 || arm as usize >= b.num_arms() {
+        return Err(err(format!(
+            "bandit: arm {arm} out of range, the bandit has arms 0..={}",
+            b.num_arms() - 1
+        )));
+    }
+    Ok(arm as usize)
+}
+
+/// The options of `bandit(opts)`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BanditEnvSettings {
+    /// The seed of its reward draws; () is the run's.
+    seed: Option<i64>,
+}
 
 /// The curves of one bandit experiment (Fig. 3): per-step averages over seeds.
 #[derive(Clone, CustomType)]
@@ -248,10 +278,113 @@ pub mod bandit_module {
         m.insert("seconds".into(), Dynamic::from_float(r.seconds));
         m
     }
+
+    // ---- the bandit as an environment (App. C.3) ----
+
+    /// The paper's bandit (App. C.3) seeded with the run's seed.
+    #[rhai_fn(name = "bandit")]
+    pub fn bandit_default() -> ScriptBandit {
+        ScriptBandit(Rc::new(RefCell::new(Bandit::paper(crate::device::seed()))))
+    }
+
+    /// The paper's bandit (App. C.3): six arms (0-based) with truncated
+    /// Normal rewards on [1, 10]; `#{seed}` seeds its reward draws.
+    #[rhai_fn(return_raw)]
+    pub fn bandit(opts: Map) -> ApiResult<ScriptBandit> {
+        let o: BanditEnvSettings =
+            settings_from_map(&opts, "bandit", &BanditEnvSettings::default(), &[])?;
+        let seed = match o.seed {
+            None => crate::device::seed(),
+            Some(s) if s >= 0 => s as u64,
+            Some(s) => return Err(err(format!("bandit: option `seed` must be >= 0, got {s}"))),
+        };
+        Ok(ScriptBandit(Rc::new(RefCell::new(Bandit::paper(seed)))))
+    }
+
+    /// Pulls an arm (0-based) and returns its reward, drawn exactly from
+    /// the arm's truncated Normal.
+    #[rhai_fn(return_raw, pure)]
+    pub fn pull(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
+        let mut bandit = b.0.borrow_mut();
+        let arm = arm_index(&bandit, arm)?;
+        bandit.pull(arm).map_err(anyhow_err)
+    }
+
+    /// The number of arms.
+    #[rhai_fn(get = "arms", pure)]
+    pub fn arms(b: &mut ScriptBandit) -> INT {
+        b.0.borrow().num_arms() as INT
+    }
+
+    /// The arm with the lowest adjusted regret (eq. 28), 0-based.
+    #[rhai_fn(get = "optimal_arm", pure)]
+    pub fn bandit_optimal_arm(b: &mut ScriptBandit) -> INT {
+        b.0.borrow().optimal_arm() as INT
+    }
+
+    /// The closed-form mean of each arm's truncated reward law.
+    #[rhai_fn(pure)]
+    pub fn true_means(b: &mut ScriptBandit) -> Array {
+        floats_array(&b.0.borrow().true_means())
+    }
+
+    /// The closed-form std of each arm's truncated reward law.
+    #[rhai_fn(pure)]
+    pub fn true_stds(b: &mut ScriptBandit) -> Array {
+        floats_array(&b.0.borrow().true_stds())
+    }
+
+    /// `lambda(mu(a))` of eq. 28 per arm: the mean rescaled to [0, 1].
+    #[rhai_fn(pure)]
+    pub fn lambdas(b: &mut ScriptBandit) -> Array {
+        floats_array(&b.0.borrow().lambdas())
+    }
+
+    /// The per-pull adjusted regret of `arm`, `mu* - mu(a) + lambda(mu(a)) sigma(a)`
+    /// (eq. 28); 0 for the optimal arm.
+    #[rhai_fn(return_raw, pure)]
+    pub fn adjusted_regret(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
+        let bandit = b.0.borrow();
+        let arm = arm_index(&bandit, arm)?;
+        Ok(bandit.adjusted_regrets()[arm])
+    }
+
+    /// `rho(T)` of eq. 28: the adjusted regret summed over an array of pulled arms.
+    #[rhai_fn(return_raw, pure)]
+    pub fn cumulative_regret(b: &mut ScriptBandit, pulls: Array) -> ApiResult<f64> {
+        let bandit = b.0.borrow();
+        let arms = pulls
+            .iter()
+            .map(|a| {
+                let a = a
+                    .as_int()
+                    .map_err(|t| err(format!("cumulative_regret: arms are ints, got {t}")))?;
+                arm_index(&bandit, a)
+            })
+            .collect::<ApiResult<Vec<_>>>()?;
+        bandit.cumulative_regret(&arms).map_err(anyhow_err)
+    }
+
+    /// Marks a new (one-step) episode: `#{obs [1], reward: 0.0, discount: 1.0, last: false, first: true}`.
+    #[rhai_fn(name = "reset", return_raw, pure)]
+    pub fn bandit_reset(b: &mut ScriptBandit) -> ApiResult<Map> {
+        let ts = b.0.borrow_mut().reset().map_err(anyhow_err)?;
+        Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
+    }
+
+    /// Pulls `arm` as an environment step: a terminal step (`last`,
+    /// discount 0) whose reward is the draw.
+    #[rhai_fn(name = "step", return_raw, pure)]
+    pub fn bandit_step(b: &mut ScriptBandit, arm: Dynamic) -> ApiResult<Map> {
+        let a = action_values(&arm, 1, "bandit: step")?;
+        let ts = b.0.borrow_mut().step(&a).map_err(anyhow_err)?;
+        Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
+    }
 }
 
 /// Registers `bandit_experiment`, `bandit_plot` and the `BanditResult` type.
 pub fn register(engine: &mut rhai::Engine) {
+    engine.build_type::<ScriptBandit>();
     engine.build_type::<BanditResult>();
     engine.register_global_module(rhai::exported_module!(bandit_module).into());
 }

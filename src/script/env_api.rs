@@ -1,12 +1,11 @@
 //! Environments for scripts: the DeepMind Control Suite tasks, a vector of
-//! them stepped on threads, and the bandit of the paper's Fig. 3.
+//! them stepped on threads (the bandit of Fig. 3 is `bandit_api.rs`'s).
 //!
 //! ```rhai
 //! let e = env("walker-walk", #{pixels: true, size: 64, action_repeat: 2, seed: 1});
 //! let t = e.reset();                       // #{obs, reward, discount, last, first}
 //! while !t.last { t = e.step(zeros(e.action_dim)); }
 //! let v = envs("cartpole-swingup", 4, #{pixels: false, seed: 3});
-//! let b = bandit(#{seed: 0}); let r = b.pull(3);
 //! ```
 //!
 //! Observations are tensors on the CPU: pixels uint8 `[3, H, W]`, or the
@@ -21,8 +20,10 @@ use rhai::{Array, CustomType, Dynamic, Map, INT};
 use tch::Kind;
 
 use super::args::{anyhow_err, err, settings_from_map, settings_map, ApiResult};
+use super::steps::{
+    action_rows, action_values, floats_array, frame_hwc, obs_dict, obs_tensor, step_map,
+};
 use super::tensor::{torch_error, Tensor};
-use crate::env::bandit::Bandit;
 use crate::env::dmc::{self, DmcEnv, DmcOptions, ObsMode, RenderQuality};
 use crate::env::vector::VecEnv;
 use crate::env::{Env as _, Frame, Observation, TimeStep};
@@ -63,14 +64,6 @@ impl Default for EnvSettings {
             render: d.render.name().to_string(),
         }
     }
-}
-
-/// The options of `bandit(opts)`.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct BanditEnvSettings {
-    /// The seed of its reward draws; () is the run's.
-    seed: Option<i64>,
 }
 
 /// Script options of `env` / `envs`, checked.
@@ -148,162 +141,8 @@ fn parse_opts(opts: &Map, what: &str, with_threads: bool) -> ApiResult<Opts> {
     })
 }
 
-// ---- conversions --------------------------------------------------------------
-
-/// HWC RGB bytes as a uint8 tensor `[H, W, 3]`.
-fn frame_hwc(frame: &Frame) -> ApiResult<tch::Tensor> {
-    tch::Tensor::from_slice(&frame.rgb)
-        .f_reshape([frame.height as i64, frame.width as i64, 3])
-        .map_err(torch_error("render"))
-}
-
-/// HWC RGB bytes as a uint8 tensor `[3, H, W]` (the pixel observation).
-fn frame_chw(frame: &Frame) -> ApiResult<tch::Tensor> {
-    frame_hwc(frame)?
-        .f_permute([2, 0, 1])
-        .and_then(|t| t.f_contiguous())
-        .map_err(torch_error("obs"))
-}
-
-/// The agent's observation: pixels `[3, H, W]` or the flat float32 vector.
-fn obs_tensor(obs: &Observation, pixels: bool) -> ApiResult<tch::Tensor> {
-    if pixels {
-        let frame = obs
-            .pixels
-            .as_ref()
-            .ok_or_else(|| err("internal: a pixel environment returned no frame"))?;
-        return frame_chw(frame);
-    }
-    let flat: Vec<f32> = dmc::flatten(&obs.fields)
-        .data
-        .iter()
-        .map(|&x| x as f32)
-        .collect();
-    Ok(tch::Tensor::from_slice(&flat))
-}
-
-/// The observation dict as a map of float32 tensors (plus `pixels`).
-fn obs_dict(obs: &Observation) -> ApiResult<Map> {
-    let mut map = Map::new();
-    for (name, arr) in &obs.fields {
-        let data: Vec<f32> = arr.data.iter().map(|&x| x as f32).collect();
-        let shape: Vec<i64> = arr.shape.iter().map(|&d| d as i64).collect();
-        let t = tch::Tensor::from_slice(&data)
-            .f_reshape(&shape)
-            .map_err(torch_error("obs_map"))?;
-        map.insert(name.as_str().into(), Dynamic::from(Tensor(t)));
-    }
-    if let Some(frame) = &obs.pixels {
-        map.insert("pixels".into(), Dynamic::from(Tensor(frame_chw(frame)?)));
-    }
-    Ok(map)
-}
-
-fn step_map(obs: tch::Tensor, ts: &TimeStep) -> Map {
-    let mut m = Map::new();
-    m.insert("obs".into(), Dynamic::from(Tensor(obs)));
-    m.insert(
-        "reward".into(),
-        Dynamic::from_float(ts.reward.unwrap_or(0.0)),
-    );
-    m.insert("discount".into(), Dynamic::from_float(ts.discount));
-    m.insert("last".into(), Dynamic::from_bool(ts.last()));
-    m.insert(
-        "first".into(),
-        Dynamic::from_bool(ts.step_type == crate::env::StepType::First),
-    );
-    m
-}
-
-/// An action given as a Tensor, an array of numbers or (for 1-d actions)
-/// a number, checked against the expected length.
-fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResult<Vec<f64>> {
-    let values: Vec<f64> = if let Some(t) = action.clone().try_cast::<Tensor>() {
-        let size = t.0.size();
-        if t.0.numel() != dim || size.iter().filter(|&&d| d != 1).count() > 1 {
-            return Err(err(format!(
-                "{what}: action has shape {size:?} ({} values), expected {dim} values (action_dim)",
-                t.0.numel()
-            )));
-        }
-        tensor_values(&t.0, what)?
-    } else if let Some(items) = action.clone().try_cast::<Array>() {
-        items
-            .iter()
-            .enumerate()
-            .map(|(i, x)| {
-                x.as_float()
-                    .or_else(|_| x.as_int().map(|v| v as f64))
-                    .map_err(|t| err(format!("{what}: action[{i}] must be a number, got {t}")))
-            })
-            .collect::<ApiResult<_>>()?
-    } else if let Ok(x) = action.as_float() {
-        vec![x]
-    } else if let Ok(x) = action.as_int() {
-        vec![x as f64]
-    } else {
-        return Err(err(format!(
-            "{what}: an action is a Tensor or an array of numbers, got {}",
-            action.type_name()
-        )));
-    };
-    if values.len() != dim {
-        return Err(err(format!(
-            "{what}: action has {} values, expected {dim} (action_dim)",
-            values.len()
-        )));
-    }
-    Ok(values)
-}
-
-/// Every value of a tensor, row-major, as f64 on the CPU.
-fn tensor_values(t: &tch::Tensor, what: &str) -> ApiResult<Vec<f64>> {
-    let flat = t
-        .f_detach()
-        .and_then(|x| x.f_to_device(tch::Device::Cpu))
-        .and_then(|x| x.f_to_kind(Kind::Double))
-        .and_then(|x| x.f_reshape([-1]))
-        .map_err(torch_error(what))?;
-    Vec::<f64>::try_from(&flat).map_err(torch_error(what))
-}
-
-/// `n` actions of `dim` values: a Tensor `[n, A]` or an array of `n` actions.
-fn action_rows(actions: &Dynamic, n: usize, dim: usize, what: &str) -> ApiResult<Vec<Vec<f64>>> {
-    if let Some(t) = actions.clone().try_cast::<Tensor>() {
-        let size = t.0.size();
-        if size != [n as i64, dim as i64] && !(dim == 1 && size == [n as i64]) {
-            return Err(err(format!(
-                "{what}: actions have shape {size:?}, expected [{n}, {dim}] (n, action_dim)"
-            )));
-        }
-        let flat = tensor_values(&t.0, what)?;
-        return Ok(flat.chunks(dim).map(<[f64]>::to_vec).collect());
-    }
-    if let Some(items) = actions.clone().try_cast::<Array>() {
-        if items.len() != n {
-            return Err(err(format!(
-                "{what}: got {} actions, expected {n} (one per environment)",
-                items.len()
-            )));
-        }
-        return items
-            .iter()
-            .enumerate()
-            .map(|(i, a)| action_values(a, dim, &format!("{what} (environment {i})")))
-            .collect();
-    }
-    Err(err(format!(
-        "{what}: actions are a Tensor [n, action_dim] or an array of actions, got {}",
-        actions.type_name()
-    )))
-}
-
 fn shape_array(shape: &[i64]) -> Array {
     shape.iter().map(|&d| Dynamic::from_int(d)).collect()
-}
-
-fn floats_array(values: &[f64]) -> Array {
-    values.iter().map(|&x| Dynamic::from_float(x)).collect()
 }
 
 fn obs_shape_of(fields: &[(String, Vec<usize>)], opts: &DmcOptions, pixels: bool) -> Vec<i64> {
@@ -456,21 +295,6 @@ impl ScriptVecEnv {
         m.insert("steps".into(), Dynamic::from_array(per_env));
         Ok(m)
     }
-}
-
-/// The six-armed truncated-Normal bandit of the paper's Fig. 3 / App. C.3, made by `bandit(opts)`.
-#[derive(Clone, CustomType)]
-#[rhai_type(name = "Bandit")]
-pub struct ScriptBandit(#[rhai_type(skip)] Rc<RefCell<Bandit>>);
-
-fn arm_index(b: &Bandit, arm: INT) -> ApiResult<usize> {
-    if arm < 0 || arm as usize >= b.num_arms() {
-        return Err(err(format!(
-            "bandit: arm {arm} out of range, the bandit has arms 0..={}",
-            b.num_arms() - 1
-        )));
-    }
-    Ok(arm as usize)
 }
 
 #[export_module]
@@ -777,114 +601,11 @@ pub mod env_module {
     pub fn vec_name(v: &mut ScriptVecEnv) -> String {
         v.0.borrow().envs.name().to_string()
     }
-
-    // ---- bandit ----
-
-    /// The paper's bandit (App. C.3) seeded with the run's seed.
-    #[rhai_fn(name = "bandit")]
-    pub fn bandit_default() -> ScriptBandit {
-        ScriptBandit(Rc::new(RefCell::new(Bandit::paper(crate::device::seed()))))
-    }
-
-    /// The paper's bandit (App. C.3): six arms (0-based) with truncated
-    /// Normal rewards on [1, 10]; `#{seed}` seeds its reward draws.
-    #[rhai_fn(return_raw)]
-    pub fn bandit(opts: Map) -> ApiResult<ScriptBandit> {
-        let o: BanditEnvSettings =
-            settings_from_map(&opts, "bandit", &BanditEnvSettings::default(), &[])?;
-        let seed = match o.seed {
-            None => crate::device::seed(),
-            Some(s) if s >= 0 => s as u64,
-            Some(s) => return Err(err(format!("bandit: option `seed` must be >= 0, got {s}"))),
-        };
-        Ok(ScriptBandit(Rc::new(RefCell::new(Bandit::paper(seed)))))
-    }
-
-    /// Pulls an arm (0-based) and returns its reward, drawn exactly from
-    /// the arm's truncated Normal.
-    #[rhai_fn(return_raw, pure)]
-    pub fn pull(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
-        let mut bandit = b.0.borrow_mut();
-        let arm = arm_index(&bandit, arm)?;
-        bandit.pull(arm).map_err(anyhow_err)
-    }
-
-    /// The number of arms.
-    #[rhai_fn(get = "arms", pure)]
-    pub fn arms(b: &mut ScriptBandit) -> INT {
-        b.0.borrow().num_arms() as INT
-    }
-
-    /// The arm with the lowest adjusted regret (eq. 28), 0-based.
-    #[rhai_fn(get = "optimal_arm", pure)]
-    pub fn optimal_arm(b: &mut ScriptBandit) -> INT {
-        b.0.borrow().optimal_arm() as INT
-    }
-
-    /// The closed-form mean of each arm's truncated reward law.
-    #[rhai_fn(pure)]
-    pub fn true_means(b: &mut ScriptBandit) -> Array {
-        floats_array(&b.0.borrow().true_means())
-    }
-
-    /// The closed-form std of each arm's truncated reward law.
-    #[rhai_fn(pure)]
-    pub fn true_stds(b: &mut ScriptBandit) -> Array {
-        floats_array(&b.0.borrow().true_stds())
-    }
-
-    /// `lambda(mu(a))` of eq. 28 per arm: the mean rescaled to [0, 1].
-    #[rhai_fn(pure)]
-    pub fn lambdas(b: &mut ScriptBandit) -> Array {
-        floats_array(&b.0.borrow().lambdas())
-    }
-
-    /// The per-pull adjusted regret of `arm`, `mu* - mu(a) + lambda(mu(a)) sigma(a)`
-    /// (eq. 28); 0 for the optimal arm.
-    #[rhai_fn(return_raw, pure)]
-    pub fn adjusted_regret(b: &mut ScriptBandit, arm: INT) -> ApiResult<f64> {
-        let bandit = b.0.borrow();
-        let arm = arm_index(&bandit, arm)?;
-        Ok(bandit.adjusted_regrets()[arm])
-    }
-
-    /// `rho(T)` of eq. 28: the adjusted regret summed over an array of pulled arms.
-    #[rhai_fn(return_raw, pure)]
-    pub fn cumulative_regret(b: &mut ScriptBandit, pulls: Array) -> ApiResult<f64> {
-        let bandit = b.0.borrow();
-        let arms = pulls
-            .iter()
-            .map(|a| {
-                let a = a
-                    .as_int()
-                    .map_err(|t| err(format!("cumulative_regret: arms are ints, got {t}")))?;
-                arm_index(&bandit, a)
-            })
-            .collect::<ApiResult<Vec<_>>>()?;
-        bandit.cumulative_regret(&arms).map_err(anyhow_err)
-    }
-
-    /// Marks a new (one-step) episode: `#{obs [1], reward: 0.0, discount: 1.0, last: false, first: true}`.
-    #[rhai_fn(name = "reset", return_raw, pure)]
-    pub fn bandit_reset(b: &mut ScriptBandit) -> ApiResult<Map> {
-        let ts = b.0.borrow_mut().reset().map_err(anyhow_err)?;
-        Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
-    }
-
-    /// Pulls `arm` as an environment step: a terminal step (`last`,
-    /// discount 0) whose reward is the draw.
-    #[rhai_fn(name = "step", return_raw, pure)]
-    pub fn bandit_step(b: &mut ScriptBandit, arm: Dynamic) -> ApiResult<Map> {
-        let a = action_values(&arm, 1, "bandit: step")?;
-        let ts = b.0.borrow_mut().step(&a).map_err(anyhow_err)?;
-        Ok(step_map(obs_tensor(&ts.observation, false)?, &ts))
-    }
 }
 
-/// Registers `env`, `envs`, `tasks`, `save_frame`, `bandit` and their types.
+/// Registers `env`, `envs`, `tasks`, `save_frame` and their types.
 pub fn register(engine: &mut rhai::Engine) {
     engine.build_type::<ScriptEnv>();
     engine.build_type::<ScriptVecEnv>();
-    engine.build_type::<ScriptBandit>();
     engine.register_global_module(rhai::exported_module!(env_module).into());
 }

@@ -15,6 +15,7 @@ pub mod progress;
 pub mod replay_api;
 pub mod run_api;
 pub mod sizes;
+pub mod steps;
 pub mod sweep_api;
 pub mod system_api;
 pub mod tensor;

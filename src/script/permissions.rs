@@ -22,7 +22,7 @@
 //! runtime built without one (the library API, tests) is unrestricted.
 
 use crate::beneath::{self, Dir};
-use crate::script::args::ApiResult;
+use crate::script::args::{err, ApiResult};
 use rhai::EvalAltResult;
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
@@ -160,10 +160,6 @@ fn inside(path: &Path, roots: &[PathBuf]) -> bool {
     roots.iter().any(|root| path.starts_with(resolve(root)))
 }
 
-fn error(msg: String) -> Box<EvalAltResult> {
-    msg.into()
-}
-
 /// Where a refused path's folder is, for the flag that would allow it.
 fn folder_of(path: &Path) -> PathBuf {
     if path.is_dir() {
@@ -239,7 +235,7 @@ fn grant(op: &str, path: &Path, access: Access) -> ApiResult<Granted> {
             if access == Access::Write && root == &run && !root_path.exists() {
                 // The run folder is made on first use (a trusted path).
                 std::fs::create_dir_all(&root_path).map_err(|e| {
-                    error(format!("{op}: cannot create {}: {e}", root_path.display()))
+                    err(format!("{op}: cannot create {}: {e}", root_path.display()))
                 })?;
             }
             let dir = match beneath::open_root(&root_path) {
@@ -256,10 +252,10 @@ fn grant(op: &str, path: &Path, access: Access) -> ApiResult<Granted> {
                                 ..free
                             })
                         }
-                        Err(e) => return Err(error(format!("{op}: {}: {e}", path.display()))),
+                        Err(e) => return Err(err(format!("{op}: {}: {e}", path.display()))),
                     }
                 }
-                Err(e) => return Err(error(format!("{op}: {}: {e}", path.display()))),
+                Err(e) => return Err(err(format!("{op}: {}: {e}", path.display()))),
             };
             return Ok(Granted {
                 at: Some((dir, rel.to_path_buf())),
@@ -267,7 +263,7 @@ fn grant(op: &str, path: &Path, access: Access) -> ApiResult<Granted> {
                 ..free
             });
         }
-        Err(error(why))
+        Err(err(why))
     })
 }
 
@@ -306,13 +302,13 @@ impl Granted {
     /// of it is the refusal, anything else names the path.
     fn open_error(&self, e: std::io::Error) -> Box<EvalAltResult> {
         if beneath::is_escape(&e) {
-            error(format!(
+            err(format!(
                 "{} (a link or `..` in {} leads out of the allowed folder)",
                 self.refusal,
                 self.given.display()
             ))
         } else {
-            error(format!("{}: {}: {e}", self.op, self.given.display()))
+            err(format!("{}: {}: {e}", self.op, self.given.display()))
         }
     }
 
@@ -327,16 +323,16 @@ impl Granted {
         };
         let (io, shown) = (io.display().to_string(), shown.display().to_string());
         if io.is_empty() {
-            return error(text);
+            return err(text);
         }
-        error(text.replace(&io, &shown))
+        err(text.replace(&io, &shown))
     }
 
     /// Opens the file (or folder) for reading, beneath its allowed folder.
     pub fn open_read(&self) -> ApiResult<std::fs::File> {
         match &self.at {
             None => std::fs::File::open(&self.given)
-                .map_err(|e| error(format!("{}: {}: {e}", self.op, self.given.display()))),
+                .map_err(|e| err(format!("{}: {}: {e}", self.op, self.given.display()))),
             Some((dir, rel)) => dir
                 .open(if rel.as_os_str().is_empty() {
                     Path::new(".")
@@ -352,7 +348,7 @@ impl Granted {
     pub fn read_limited(&self, max: u64) -> ApiResult<Vec<u8>> {
         let file = self.open_read()?;
         beneath::read_limited(file, max, &self.given)
-            .map_err(|e| error(format!("{}: {e:#}", self.op)))
+            .map_err(|e| err(format!("{}: {e:#}", self.op)))
     }
 
     /// Runs `f` with a path naming the opened file or folder (`f` reads it).
@@ -405,7 +401,7 @@ impl Granted {
             return f(&self.given).map_err(|e| self.shown_error(e, Path::new(""), Path::new("")));
         };
         let (Some(name), parent) = (rel.file_name(), rel.parent().unwrap_or(Path::new(""))) else {
-            return Err(error(format!(
+            return Err(err(format!(
                 "{}: {} is a folder, not a file",
                 self.op,
                 self.given.display()
@@ -414,7 +410,7 @@ impl Granted {
         let dir = self.made_dir(parent)?.expect("restricted");
         if let Ok(m) = dir.symlink_metadata(name) {
             if m.file_type().is_symlink() {
-                return Err(error(format!(
+                return Err(err(format!(
                     "{}: {} is a symbolic link; a script does not write through links (remove it)",
                     self.op,
                     self.given.display()
@@ -502,7 +498,7 @@ pub fn check_name(op: &str, name: &str) -> ApiResult<()> {
     if ok {
         Ok(())
     } else {
-        Err(error(format!(
+        Err(err(format!(
             "{op}: {name:?} must be a relative file name without `..`"
         )))
     }

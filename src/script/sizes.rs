@@ -8,8 +8,7 @@
 //! conversion. The limits live per thread: the runtime sets them on the
 //! thread that runs its scripts ([`set_limits`]).
 
-use crate::script::args::ApiResult;
-use rhai::EvalAltResult;
+use crate::script::args::{err, ApiResult};
 use std::cell::Cell;
 
 /// The default limit on the elements of one tensor made by a script:
@@ -49,20 +48,16 @@ pub fn limits() -> SizeLimits {
     LIMITS.with(|l| l.get())
 }
 
-fn error(msg: String) -> Box<EvalAltResult> {
-    msg.into()
-}
-
 /// Checks that `count` elements (already computed with checked arithmetic;
 /// `None` = it overflowed) may be allocated by `op`; `what` describes the
 /// size for the error (e.g. "shape [20000, 100000]").
 pub fn check_elements(op: &str, count: Option<u64>, what: &str) -> ApiResult<u64> {
     let max = limits().max_tensor_elements;
     match count {
-        None => Err(error(format!(
+        None => Err(err(format!(
             "{op}: {what} has more elements than a 64-bit count holds"
         ))),
-        Some(n) if max > 0 && n > max => Err(error(format!(
+        Some(n) if max > 0 && n > max => Err(err(format!(
             "{op}: {what} has {n} elements, more than the limit of {max} for one tensor (raise it with --max-tensor-elements N; 0 means no limit)"
         ))),
         Some(n) => Ok(n),
@@ -82,7 +77,7 @@ pub fn numel(shape: &[i64]) -> Option<u64> {
 /// an element count within the limit. Returns the count.
 pub fn check_shape(op: &str, shape: &[i64]) -> ApiResult<u64> {
     if let Some(d) = shape.iter().find(|&&d| d < 0) {
-        return Err(error(format!(
+        return Err(err(format!(
             "{op}: shape {shape:?} has a negative size {d}"
         )));
     }
@@ -165,7 +160,7 @@ pub fn check_matmul(a: &[i64], b: &[i64]) -> ApiResult<()> {
 pub fn check_array(op: &str, n: u64) -> ApiResult<()> {
     let max = limits().max_array_size;
     if max > 0 && n > max {
-        return Err(error(format!(
+        return Err(err(format!(
             "{op}: the result would be an array of {n} items, more than the limit of {max}"
         )));
     }
@@ -178,9 +173,7 @@ pub fn check_array(op: &str, n: u64) -> ApiResult<()> {
 /// `(layers + 2) * widest^2` must fit the limit of one tensor.
 pub fn check_network(op: &str, widths: &[(&str, i64)], layers: i64) -> ApiResult<()> {
     if let Some((name, w)) = widths.iter().find(|(_, w)| *w < 0) {
-        return Err(error(format!(
-            "{op}: `{name}` must not be negative, got {w}"
-        )));
+        return Err(err(format!("{op}: `{name}` must not be negative, got {w}")));
     }
     let widest = widths.iter().map(|&(_, w)| w).max().unwrap_or(0);
     let count = numel(&[widest, widest, layers.max(0).saturating_add(2)]);
