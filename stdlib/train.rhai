@@ -166,6 +166,13 @@ fn config(overrides) {
     // () left open: Table 2's kappa for the task, and the decoder's sigma by observation.
     cfg.wm.kappa = if type_of(cfg.wm.kappa) == "()" { task_kappa(cfg.task) } else { as_number(cfg.wm.kappa) };
     cfg.wm.obs_std = if type_of(cfg.wm.obs_std) == "()" { default_obs_std(cfg.pixels) } else { as_number(cfg.wm.obs_std) };
+    // The control's actor std left open: its distribution's (v1's 5 and 1e-4 for the tanh-Normal).
+    if kind == "dreamer" {
+        let d = dreamer_actor_std(cfg.agent.actor_dist);
+        for k in ["init_std", "min_std"] {
+            cfg.agent[k] = if type_of(cfg.agent[k]) == "()" { d[k] } else { as_number(cfg.agent[k]) };
+        }
+    }
     cfg
 }
 

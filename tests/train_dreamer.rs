@@ -133,12 +133,8 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
     let config: Value =
         serde_json::from_slice(&std::fs::read(run.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["settings"]["agent"]["lambda"], 0.5, "{config}");
-    // Left open, resolved by the actor's distribution (5 for v1's tanh-Normal).
-    assert_eq!(
-        config["settings"]["agent"]["init_std"],
-        Value::Null,
-        "{config}"
-    );
+    // Left open, resolved by the actor's distribution: v1's 5 for the tanh-Normal.
+    assert_eq!(config["settings"]["agent"]["init_std"], 5.0, "{config}");
     assert_eq!(
         config["settings"]["agent"]["actor_dist"], "tanh_normal",
         "{config}"

@@ -50,6 +50,15 @@ pub const RESUME_MAY_CHANGE: &[&str] = &[
     "checkpoint",
     "quiet",
 ];
+/// Settings added after runs were made, each with the value under which a
+/// new run computes what those runs computed without it (as JSON): a run
+/// folder that lacks such a key still resumes when the new value is this
+/// one. The Dreamer control's DreamerV2 actor options: v1's tanh-Normal
+/// without an entropy bonus.
+pub const ADDED_SETTINGS: &[(&str, &str)] = &[
+    ("agent.actor_dist", "\"tanh_normal\""),
+    ("agent.actor_entropy", "0.0"),
+];
 /// The key under which checkpoints written through a [`RunDir`] record the
 /// length of `metrics.jsonl`.
 pub const METRICS_BYTES: &str = "metrics_bytes";
@@ -440,6 +449,9 @@ fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<Str
             continue;
         }
         let (a, b) = (old.get(k), new.get(k));
+        if a.is_none() && b.is_some_and(|b| is_added_default(&format!("{prefix}{k}"), b)) {
+            continue;
+        }
         match (a, b) {
             (Some(a @ Value::Object(_)), Some(b @ Value::Object(_))) => {
                 collect_differences(&format!("{prefix}{k}."), a, b, out)
@@ -451,6 +463,18 @@ fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<Str
             _ => {}
         }
     }
+}
+
+/// Whether `value` of `key` is the [`ADDED_SETTINGS`] value that keeps an
+/// older run's computation.
+fn is_added_default(key: &str, value: &Value) -> bool {
+    ADDED_SETTINGS.iter().any(|(k, v)| {
+        *k == key
+            && serde_json::from_str::<Value>(v).is_ok_and(|v| match (v.as_f64(), value.as_f64()) {
+                (Some(x), Some(y)) => x == y,
+                _ => v == *value,
+            })
+    })
 }
 
 #[cfg(test)]

@@ -368,3 +368,33 @@ fn a_second_writer_of_one_run_folder_is_refused_naming_the_holder() {
     let _again = RunDir::open(&dir, &settings, &json!({})).unwrap();
     let _ = fs::remove_dir_all(dir.parent().unwrap());
 }
+
+/// A run made before a setting existed resumes when the new run gives it
+/// the value that keeps the old computation (`ADDED_SETTINGS`), and is
+/// refused at any other value, or when the old run had another.
+#[test]
+fn settings_added_later_resume_at_their_old_behaviour() {
+    let old = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "init_std": 5.0 } });
+    let same = json!({ "task": "walker-walk",
+        "agent": { "lambda": 0.95, "init_std": 5.0, "actor_dist": "tanh_normal", "actor_entropy": 0.0 } });
+    assert!(
+        differing_settings(&old, &same).is_empty(),
+        "{:?}",
+        differing_settings(&old, &same)
+    );
+    let bonus = json!({ "task": "walker-walk",
+        "agent": { "lambda": 0.95, "init_std": 5.0, "actor_dist": "tanh_normal", "actor_entropy": 1e-4 } });
+    assert_eq!(
+        differing_settings(&old, &bonus),
+        vec!["agent.actor_entropy: unset -> 0.0001"]
+    );
+    let trunc = json!({ "task": "walker-walk",
+        "agent": { "lambda": 0.95, "init_std": 5.0, "actor_dist": "trunc_normal", "actor_entropy": 0.0 } });
+    assert_eq!(
+        differing_settings(&old, &trunc),
+        vec![r#"agent.actor_dist: unset -> "trunc_normal""#]
+    );
+    // Only a key the old run lacks: one it had at another value still differs.
+    let had = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "init_std": 5.0, "actor_entropy": 1e-4 } });
+    assert_eq!(differing_settings(&had, &same).len(), 1);
+}

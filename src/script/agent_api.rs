@@ -297,6 +297,22 @@ pub mod agent_module {
     pub fn agent_defaults() -> ApiResult<Map> {
         settings_map(&AgentConfig::default())
     }
+    /// `#{init_std, min_std}`: what the control's actor takes for those keys left open (`()`)
+    /// under `actor_dist` ("tanh_normal": Dreamer v1's 5 and 1e-4; "trunc_normal": DreamerV2's
+    /// 0 and 0.1). `train::config` writes them into the settings, so config.json shows them.
+    #[rhai_fn(return_raw)]
+    pub fn dreamer_actor_std(actor_dist: &str) -> ApiResult<Map> {
+        let cfg: DreamerConfig = settings_from_map(
+            &Map::from_iter([("actor_dist".into(), Dynamic::from(actor_dist.to_string()))]),
+            "dreamer_actor_std",
+            &DreamerConfig::default(),
+            &[],
+        )?;
+        let mut out = Map::new();
+        out.insert("init_std".into(), Dynamic::from_float(cfg.init_std()));
+        out.insert("min_std".into(), Dynamic::from_float(cfg.min_std()));
+        Ok(out)
+    }
     /// The Dreamer v1 control's settings with their defaults (Dreamer's `define_config`, with
     /// DRIVE's network sizes): the keys `dreamer_agent` takes besides `seed` and the sizes.
     #[rhai_fn(return_raw)]
