@@ -4,7 +4,7 @@
 //! These tests reseed libtorch's global generator and compare exact draws, so
 //! they run one at a time (a shared lock) in this process of their own.
 
-use drive::agent::{ActMode, Agent, AgentConfig};
+use drive::agent::{ActMode, ActorCriticConfig, Agent, AgentConfig};
 use drive::behavior::dynamics::toy::ToyDynamics;
 use drive::behavior::dynamics::FrozenParameters;
 use drive::behavior::LatentDynamics;
@@ -19,12 +19,15 @@ const ACTIONS: i64 = 2;
 
 fn small_config() -> AgentConfig {
     AgentConfig {
-        feature_size: BELIEF + STOCH,
-        action_size: ACTIONS,
-        units: 16,
-        horizon: 5,
-        actor_lr: 1e-3,
-        value_lr: 1e-3,
+        common: ActorCriticConfig {
+            feature_size: BELIEF + STOCH,
+            action_size: ACTIONS,
+            units: 16,
+            horizon: 5,
+            actor_lr: 1e-3,
+            value_lr: 1e-3,
+            ..AgentConfig::default().common
+        },
         ..AgentConfig::default()
     }
 }
@@ -174,8 +177,11 @@ fn regularizer_off_gives_zero_kl2() {
 fn several_trajectories_and_horizons_run_and_widen_q() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = AgentConfig {
+        common: ActorCriticConfig {
+            horizon: 3,
+            ..small_config().common
+        },
         trajectories: 4,
-        horizon: 3,
         ..small_config()
     };
     let (mut agent, world) = setup(5, cfg);
@@ -195,7 +201,10 @@ fn several_trajectories_and_horizons_run_and_widen_q() {
 fn mismatched_sizes_are_clear_errors() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = AgentConfig {
-        feature_size: 99,
+        common: ActorCriticConfig {
+            feature_size: 99,
+            ..small_config().common
+        },
         ..small_config()
     };
     let (mut agent, world) = setup(6, cfg);
@@ -250,7 +259,10 @@ fn save_then_load_reproduces_outputs_and_training() {
     assert_eq!(bits(&trained), bits(&restored));
     // A wrong-sized agent refuses the file with a message naming it.
     let mut other = Agent::new(AgentConfig {
-        units: 8,
+        common: ActorCriticConfig {
+            units: 8,
+            ..small_config().common
+        },
         ..small_config()
     })
     .unwrap();

@@ -4,7 +4,7 @@
 //! that the unit tests of each term cannot see. The Dreamer v1 control
 //! must learn it too.
 
-use drive::agent::{ActMode, Agent, AgentConfig, DreamerAgent, DreamerConfig};
+use drive::agent::{ActMode, ActorCriticConfig, Agent, AgentConfig, DreamerAgent, DreamerConfig};
 use drive::behavior::{Latent, LatentDynamics};
 use tch::{Device, Kind, Tensor};
 
@@ -106,14 +106,17 @@ fn learns_to_return_to_the_origin(cfg: AgentConfig) {
 
 fn small(cfg: AgentConfig) -> AgentConfig {
     AgentConfig {
-        feature_size: 2,
-        action_size: 1,
-        units: 32,
-        layers: 2,
-        horizon: 8,
-        gamma: 0.95,
-        actor_lr: 1e-3,
-        value_lr: 1e-3,
+        common: ActorCriticConfig {
+            feature_size: 2,
+            action_size: 1,
+            units: 32,
+            layers: 2,
+            horizon: 8,
+            gamma: 0.95,
+            actor_lr: 1e-3,
+            value_lr: 1e-3,
+            ..cfg.common
+        },
         ..cfg
     }
 }
@@ -140,14 +143,17 @@ fn dreamer_learns_a_known_optimum() {
     tch::manual_seed(7);
     let world = PointOnALine;
     let cfg = DreamerConfig {
-        feature_size: 2,
-        action_size: 1,
-        units: 32,
-        layers: 2,
-        horizon: 8,
-        gamma: 0.95,
-        actor_lr: 1e-3,
-        value_lr: 1e-3,
+        common: ActorCriticConfig {
+            feature_size: 2,
+            action_size: 1,
+            units: 32,
+            layers: 2,
+            horizon: 8,
+            gamma: 0.95,
+            actor_lr: 1e-3,
+            value_lr: 1e-3,
+            ..DreamerConfig::default().common
+        },
         ..DreamerConfig::default()
     };
     let mut agent = DreamerAgent::new_seeded(cfg, 7).unwrap();

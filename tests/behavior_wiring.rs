@@ -5,7 +5,7 @@
 //! These tests reseed libtorch's global generator and compare exact draws, so
 //! they hold one lock.
 
-use drive::agent::{Agent, AgentConfig, BehaviorTerms, ValueLoss};
+use drive::agent::{ActorCriticConfig, Agent, AgentConfig, BehaviorTerms, ValueLoss};
 use drive::behavior::utility::Utility;
 use drive::behavior::{Latent, LatentDynamics};
 use std::sync::Mutex;
@@ -74,10 +74,13 @@ fn starts(batch: i64) -> Latent {
 /// The agent's defaults (Table 2, Algorithm 1) at test sizes.
 fn small(cfg: AgentConfig) -> AgentConfig {
     AgentConfig {
-        feature_size: 2,
-        action_size: 1,
-        units: 16,
-        layers: 2,
+        common: ActorCriticConfig {
+            feature_size: 2,
+            action_size: 1,
+            units: 16,
+            layers: 2,
+            ..cfg.common
+        },
         ..cfg
     }
 }
@@ -91,7 +94,7 @@ fn the_default_imagination_samples_rewards_from_the_reward_head() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = small(AgentConfig::default());
     assert!(cfg.sample_rewards, "Algorithm 1 samples r ~ p(r|x)");
-    let (gamma, horizon) = (cfg.gamma, cfg.horizon);
+    let (gamma, horizon) = (cfg.common.gamma, cfg.common.horizon);
     let agent = Agent::new_seeded(cfg, 3).unwrap();
     let world = Counting::constant();
     tch::manual_seed(5);
@@ -121,8 +124,11 @@ fn the_default_imagination_samples_rewards_from_the_reward_head() {
 fn the_reward_of_each_action_is_read_at_the_state_it_leads_to() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = small(AgentConfig {
-        horizon: 4,
-        gamma: 0.5,
+        common: ActorCriticConfig {
+            horizon: 4,
+            gamma: 0.5,
+            ..AgentConfig::default().common
+        },
         sample_rewards: false,
         ..AgentConfig::default()
     });
@@ -167,9 +173,12 @@ const GAMMA: f64 = 0.9;
 
 fn wiring_config(value_loss: ValueLoss) -> AgentConfig {
     small(AgentConfig {
+        common: ActorCriticConfig {
+            horizon: H,
+            gamma: GAMMA,
+            ..AgentConfig::default().common
+        },
         trajectories: N,
-        horizon: H,
-        gamma: GAMMA,
         value_loss,
         ..AgentConfig::default()
     })

@@ -6,7 +6,9 @@
 //! These tests reseed libtorch's global generator and compare exact draws, so
 //! they run one at a time (a shared lock) in this process of their own.
 
-use drive::agent::{ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig};
+use drive::agent::{
+    ActMode, ActorCriticConfig, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig,
+};
 use drive::behavior::dreamer::{discount_weights, lambda_return, ActorDistKind};
 use drive::behavior::dynamics::toy::ToyDynamics;
 use drive::behavior::{Latent, LatentDynamics};
@@ -25,13 +27,16 @@ const ACTIONS: i64 = 2;
 
 fn small_config() -> DreamerConfig {
     DreamerConfig {
-        feature_size: BELIEF + STOCH,
-        action_size: ACTIONS,
-        units: 16,
-        layers: 2,
-        horizon: 5,
-        actor_lr: 1e-3,
-        value_lr: 1e-3,
+        common: ActorCriticConfig {
+            feature_size: BELIEF + STOCH,
+            action_size: ACTIONS,
+            units: 16,
+            layers: 2,
+            horizon: 5,
+            actor_lr: 1e-3,
+            value_lr: 1e-3,
+            ..DreamerConfig::default().common
+        },
         ..DreamerConfig::default()
     }
 }
@@ -97,16 +102,19 @@ impl LatentDynamics for Counter {
 fn the_update_reads_rewards_and_values_after_each_action() {
     let _lock = lock();
     let cfg = DreamerConfig {
-        feature_size: 2,
-        action_size: 1,
-        units: 8,
-        layers: 1,
-        horizon: 4,
-        gamma: 0.9,
+        common: ActorCriticConfig {
+            feature_size: 2,
+            action_size: 1,
+            units: 8,
+            layers: 1,
+            horizon: 4,
+            gamma: 0.9,
+            ..DreamerConfig::default().common
+        },
         lambda: 0.95,
         ..DreamerConfig::default()
     };
-    let (horizon, gamma, lambda) = (cfg.horizon, cfg.gamma, cfg.lambda);
+    let (horizon, gamma, lambda) = (cfg.common.horizon, cfg.common.gamma, cfg.lambda);
     let mut agent = DreamerAgent::new_seeded(cfg, 11).unwrap();
     let batch = 3;
     let starts = Latent {
@@ -253,9 +261,12 @@ fn a_drive_checkpoint_is_refused_by_a_dreamer_agent_and_vice_versa() {
     let drive_path = dir.join(format!("drive-kind-drive-{pid}.ckpt"));
     let dreamer_path = dir.join(format!("drive-kind-dreamer-{pid}.ckpt"));
     let drive_cfg = AgentConfig {
-        feature_size: BELIEF + STOCH,
-        action_size: ACTIONS,
-        units: 16,
+        common: ActorCriticConfig {
+            feature_size: BELIEF + STOCH,
+            action_size: ACTIONS,
+            units: 16,
+            ..AgentConfig::default().common
+        },
         ..AgentConfig::default()
     };
     let mut drive = Agent::new_seeded(drive_cfg, 1).unwrap();
@@ -293,7 +304,10 @@ fn bad_settings_are_errors_naming_the_key() {
     for (cfg, key) in [
         (
             DreamerConfig {
-                horizon: 1,
+                common: ActorCriticConfig {
+                    horizon: 1,
+                    ..small_config().common
+                },
                 ..small_config()
             },
             "horizon",
@@ -386,12 +400,15 @@ fn the_entropy_bonus_is_the_actors_only_gradient_when_returns_ignore_actions() {
     };
     let run = |dist: ActorDistKind, bonus: f64, init_std: Option<f64>| {
         let cfg = DreamerConfig {
-            feature_size: 2,
-            action_size: 1,
-            units: 8,
-            layers: 1,
-            horizon: 4,
-            actor_lr: 3e-2,
+            common: ActorCriticConfig {
+                feature_size: 2,
+                action_size: 1,
+                units: 8,
+                layers: 1,
+                horizon: 4,
+                actor_lr: 3e-2,
+                ..DreamerConfig::default().common
+            },
             actor_dist: dist,
             actor_entropy: bonus,
             init_std,

@@ -227,16 +227,19 @@ fn small_world_model(seed: u64) -> drive::world_model::WorldModel {
 
 #[test]
 fn tensor_files_never_panic_the_loaders() {
-    use drive::agent::{Agent, AgentConfig};
+    use drive::agent::{ActorCriticConfig, Agent, AgentConfig};
     let dir = scratch("tensors");
     let wm_path = dir.join("wm.ckpt");
     small_world_model(1).save(&wm_path).unwrap();
     let wm_base = std::fs::read(&wm_path).unwrap();
     let agent_cfg = AgentConfig {
-        feature_size: 5,
-        action_size: 1,
-        units: 4,
-        layers: 1,
+        common: ActorCriticConfig {
+            feature_size: 5,
+            action_size: 1,
+            units: 4,
+            layers: 1,
+            ..AgentConfig::default().common
+        },
         ..AgentConfig::default()
     };
     let ag_path = dir.join("ag.ckpt");

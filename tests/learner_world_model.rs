@@ -5,7 +5,7 @@
 //!
 //! Every test reseeds libtorch's global generator, so they hold one lock.
 
-use drive::agent::{ActMode, Agent, AgentConfig};
+use drive::agent::{ActMode, ActorCriticConfig, Agent, AgentConfig};
 use drive::behavior::LatentDynamics;
 use drive::nn::MlpConfig;
 use drive::world_model::{
@@ -408,10 +408,13 @@ fn behavior_gradients_flow_through_the_frozen_world_model_into_actions_only() {
     let mut wm = WorldModel::new_seeded(proprio_config(), Device::Cpu, 31).unwrap();
     let starts = wm.train_step(&batch).unwrap().posterior;
     let cfg = AgentConfig {
-        feature_size: 12,
-        action_size: ACTIONS,
-        units: 16,
-        horizon: 4,
+        common: ActorCriticConfig {
+            feature_size: 12,
+            action_size: ACTIONS,
+            units: 16,
+            horizon: 4,
+            ..AgentConfig::default().common
+        },
         ..AgentConfig::default()
     };
     let mut agent = Agent::new_seeded(cfg, 31).unwrap();
@@ -493,10 +496,13 @@ fn world_model_and_behavior_steps_are_bitwise_reproducible() {
         )
         .unwrap();
         let cfg = AgentConfig {
-            feature_size: 12,
-            action_size: ACTIONS,
-            units: 16,
-            horizon: 3,
+            common: ActorCriticConfig {
+                feature_size: 12,
+                action_size: ACTIONS,
+                units: 16,
+                horizon: 3,
+                ..AgentConfig::default().common
+            },
             trajectories: 2,
             ..AgentConfig::default()
         };
@@ -563,12 +569,15 @@ fn kappa_widens_the_reward_head_and_the_variance_of_q_under_the_defaults() {
     // The mean std of q over the last of `steps` behavior updates.
     let q_std = |wm: &WorldModel, starts: &drive::behavior::Latent| {
         let cfg = AgentConfig {
-            feature_size: 12,
-            action_size: ACTIONS,
-            units: 32,
-            layers: 2,
-            // A larger step than Table 2's 8e-5, only to converge in the test's budget.
-            value_lr: 3e-3,
+            common: ActorCriticConfig {
+                feature_size: 12,
+                action_size: ACTIONS,
+                units: 32,
+                layers: 2,
+                // A larger step than Table 2's 8e-5, only to converge in the test's budget.
+                value_lr: 3e-3,
+                ..AgentConfig::default().common
+            },
             ..AgentConfig::default()
         };
         let mut agent = Agent::new_seeded(cfg, 52).unwrap();
@@ -620,11 +629,14 @@ fn bf16_and_fp32_losses_of_one_update_agree() {
         )
         .unwrap();
         let cfg = AgentConfig {
-            feature_size: 12,
-            action_size: ACTIONS,
-            units: 16,
-            horizon: 3,
-            precision,
+            common: ActorCriticConfig {
+                feature_size: 12,
+                action_size: ACTIONS,
+                units: 16,
+                horizon: 3,
+                precision,
+                ..AgentConfig::default().common
+            },
             ..AgentConfig::default()
         };
         let mut agent = Agent::new_seeded(cfg, 3).unwrap();

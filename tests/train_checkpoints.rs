@@ -174,7 +174,7 @@ fn same(a: &[(String, tch::Tensor)], b: &[(String, tch::Tensor)]) -> bool {
 /// exactly as it was.
 #[test]
 fn failed_loads_leave_the_models_untouched() {
-    use drive::agent::{Agent, AgentConfig};
+    use drive::agent::{ActorCriticConfig, Agent, AgentConfig};
     use drive::nn::MlpConfig;
     use drive::world_model::{ObservationConfig, WorldModel, WorldModelConfig};
     let dir = scratch("transactional");
@@ -217,10 +217,13 @@ fn failed_loads_leave_the_models_untouched() {
     wm.load(&dir.join("wm.ckpt")).unwrap();
 
     let agent_cfg = AgentConfig {
-        feature_size: 12,
-        action_size: 2,
-        units: 8,
-        layers: 1,
+        common: ActorCriticConfig {
+            feature_size: 12,
+            action_size: 2,
+            units: 8,
+            layers: 1,
+            ..AgentConfig::default().common
+        },
         ..AgentConfig::default()
     };
     let saved = Agent::new_seeded(agent_cfg.clone(), 1).unwrap();

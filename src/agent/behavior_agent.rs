@@ -104,8 +104,8 @@ impl BehaviorAgent {
     /// The imagination horizon H.
     pub fn horizon(&self) -> i64 {
         match self {
-            BehaviorAgent::Drive(agent) => agent.cfg.horizon,
-            BehaviorAgent::Dreamer(agent) => agent.cfg.horizon,
+            BehaviorAgent::Drive(agent) => agent.cfg.common.horizon,
+            BehaviorAgent::Dreamer(agent) => agent.cfg.common.horizon,
         }
     }
 
@@ -122,8 +122,8 @@ impl BehaviorAgent {
             );
         }
         match self {
-            BehaviorAgent::Drive(agent) => agent.cfg.horizon = horizon,
-            BehaviorAgent::Dreamer(agent) => agent.cfg.horizon = horizon,
+            BehaviorAgent::Drive(agent) => agent.cfg.common.horizon = horizon,
+            BehaviorAgent::Dreamer(agent) => agent.cfg.common.horizon = horizon,
         }
         Ok(())
     }
@@ -131,8 +131,8 @@ impl BehaviorAgent {
     /// The discount gamma.
     pub fn gamma(&self) -> f64 {
         match self {
-            BehaviorAgent::Drive(agent) => agent.cfg.gamma,
-            BehaviorAgent::Dreamer(agent) => agent.cfg.gamma,
+            BehaviorAgent::Drive(agent) => agent.cfg.common.gamma,
+            BehaviorAgent::Dreamer(agent) => agent.cfg.common.gamma,
         }
     }
 }

@@ -18,13 +18,12 @@ pub enum ValueLoss {
     Sample,
 }
 
-/// Everything that shapes a DRIVE agent. Defaults are the paper's (Table 2,
-/// App. B.1), written here only: a script's `agent(wm, #{..})` map has the
-/// serde names of these fields as keys, and `agent_defaults()` shows them.
-/// The feature and action widths come from the world model.
+/// What the DRIVE agent and the Dreamer control share: the sizes of their
+/// actor and value networks and the optimisation of both (Table 2, App.
+/// B.1). Both configs flatten it (`#[serde(flatten)]`), so a script's map
+/// has these keys at its top level, as before.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AgentConfig {
+pub struct ActorCriticConfig {
     /// Width of the latent features `x = [h, s]` the heads read.
     #[serde(skip)]
     pub feature_size: i64,
@@ -37,21 +36,104 @@ pub struct AgentConfig {
     pub units: i64,
     /// Imagination horizon H (15).
     pub horizon: i64,
-    /// Trajectories per start state N (1).
-    #[serde(rename = "n")]
-    pub trajectories: i64,
     /// Discount gamma (0.99).
     pub gamma: f64,
-    /// Learning rate of the posterior and the policy (8e-5).
+    /// Learning rate of the actor (DRIVE: the posterior and the policy) (8e-5).
     pub actor_lr: f64,
-    /// Learning rate of the value distribution (8e-5).
+    /// Learning rate of the value (distribution) (8e-5).
     pub value_lr: f64,
-    /// Gradient-norm clip of the posterior and policy (100).
+    /// Gradient-norm clip of the actor (100).
     pub actor_clip: f64,
-    /// Gradient-norm clip of the value distribution (100).
+    /// Gradient-norm clip of the value (100).
     pub value_clip: f64,
     /// Adam epsilon (1e-7).
     pub adam_eps: f64,
+    /// Where the networks live.
+    #[serde(skip, default = "cpu")]
+    pub device: Device,
+    /// Number format of the behavior update's matmuls and those of the
+    /// dynamics it imagines through (a script's `precision` key, resolved
+    /// against the hardware).
+    #[serde(skip)]
+    pub precision: Precision,
+}
+
+impl Default for ActorCriticConfig {
+    fn default() -> Self {
+        ActorCriticConfig {
+            feature_size: 230,
+            action_size: 6,
+            layers: 3,
+            units: 300,
+            horizon: 15,
+            gamma: 0.99,
+            actor_lr: 8e-5,
+            value_lr: 8e-5,
+            actor_clip: 100.0,
+            value_clip: 100.0,
+            adam_eps: 1e-7,
+            device: Device::Cpu,
+            precision: Precision::Fp32,
+        }
+    }
+}
+
+impl ActorCriticConfig {
+    /// Rejects shared settings that cannot work, naming the key; `what`
+    /// names the config, `min_horizon` is the agent's shortest horizon.
+    pub fn validate(&self, what: &str, min_horizon: i64) -> Result<()> {
+        for (key, v) in [
+            ("feature_size", self.feature_size),
+            ("action_size", self.action_size),
+            ("units", self.units),
+        ] {
+            if v < 1 {
+                bail!("{what}: {key} must be at least 1, got {v}");
+            }
+        }
+        if self.layers < 1 {
+            bail!("{what}: layers must be at least 1, got {}", self.layers);
+        }
+        if self.horizon < min_horizon {
+            let why = if min_horizon > 1 {
+                " (the last imagined state only bootstraps)"
+            } else {
+                ""
+            };
+            bail!(
+                "{what}: horizon must be at least {min_horizon}{why}, got {}",
+                self.horizon
+            );
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            bail!("{what}: gamma must be in (0, 1], got {}", self.gamma);
+        }
+        super::actor_critic::check_positive_finite(
+            what,
+            &[
+                ("actor_lr", self.actor_lr),
+                ("value_lr", self.value_lr),
+                ("actor_clip", self.actor_clip),
+                ("value_clip", self.value_clip),
+                ("adam_eps", self.adam_eps),
+            ],
+        )
+    }
+}
+
+/// Everything that shapes a DRIVE agent. Defaults are the paper's (Table 2,
+/// App. B.1), written here only: a script's `agent(wm, #{..})` map has the
+/// serde names of these fields as keys, and `agent_defaults()` shows them.
+/// The feature and action widths come from the world model. (Unknown keys
+/// are refused by the script layer's reader, which lists the valid ones.)
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentConfig {
+    /// The sizes and optimisation shared with the Dreamer control.
+    #[serde(flatten)]
+    pub common: ActorCriticConfig,
+    /// Trajectories per start state N (1).
+    #[serde(rename = "n")]
+    pub trajectories: i64,
     /// Added to softplus of the value head's std output (1e-3).
     pub value_min_std: f64,
     /// Branching (true): the first action of each imagined trajectory is
@@ -67,14 +149,6 @@ pub struct AgentConfig {
     pub sample_rewards: bool,
     /// How the value distribution is fitted.
     pub value_loss: ValueLoss,
-    /// Where the networks live.
-    #[serde(skip, default = "cpu")]
-    pub device: Device,
-    /// Number format of the behavior update's matmuls and those of the
-    /// dynamics it imagines through (a script's `precision` key, resolved
-    /// against the hardware).
-    #[serde(skip)]
-    pub precision: Precision,
 }
 
 /// The device a deserialised config starts on (the caller sets the run's).
@@ -85,25 +159,13 @@ pub(crate) fn cpu() -> Device {
 impl Default for AgentConfig {
     fn default() -> Self {
         AgentConfig {
-            feature_size: 230,
-            action_size: 6,
-            layers: 3,
-            units: 300,
-            horizon: 15,
+            common: ActorCriticConfig::default(),
             trajectories: 1,
-            gamma: 0.99,
-            actor_lr: 8e-5,
-            value_lr: 8e-5,
-            actor_clip: 100.0,
-            value_clip: 100.0,
-            adam_eps: 1e-7,
             value_min_std: 1e-3,
             branching: true,
             regularizer: true,
             sample_rewards: true,
             value_loss: ValueLoss::ClosedForm,
-            device: Device::Cpu,
-            precision: Precision::Fp32,
         }
     }
 }
@@ -111,36 +173,14 @@ impl Default for AgentConfig {
 impl AgentConfig {
     /// Rejects settings that cannot work, naming the key.
     pub fn validate(&self) -> Result<()> {
-        let positive_int = |key: &str, v: i64| -> Result<()> {
-            if v < 1 {
-                bail!("agent config: {key} must be at least 1, got {v}");
-            }
-            Ok(())
-        };
-        positive_int("feature_size", self.feature_size)?;
-        positive_int("action_size", self.action_size)?;
-        positive_int("units", self.units)?;
-        positive_int("horizon", self.horizon)?;
-        positive_int("trajectories", self.trajectories)?;
-        if self.layers < 1 {
+        const WHAT: &str = "agent config";
+        self.common.validate(WHAT, 1)?;
+        if self.trajectories < 1 {
             bail!(
-                "agent config: layers must be at least 1, got {}",
-                self.layers
+                "{WHAT}: trajectories must be at least 1, got {}",
+                self.trajectories
             );
         }
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            bail!("agent config: gamma must be in (0, 1], got {}", self.gamma);
-        }
-        super::actor_critic::check_positive_finite(
-            "agent config",
-            &[
-                ("actor_lr", self.actor_lr),
-                ("value_lr", self.value_lr),
-                ("actor_clip", self.actor_clip),
-                ("value_clip", self.value_clip),
-                ("adam_eps", self.adam_eps),
-                ("value_min_std", self.value_min_std),
-            ],
-        )
+        super::actor_critic::check_positive_finite(WHAT, &[("value_min_std", self.value_min_std)])
     }
 }

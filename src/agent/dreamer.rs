@@ -25,53 +25,32 @@
 //! (λ-return backpropagated through the dynamics, as DreamerV2 does on DMC).
 
 use super::actor_critic::{check_features, check_positive_finite, ActorCritic, Optimisers};
-use super::config::{cpu, AgentConfig};
+use super::config::ActorCriticConfig;
 use super::ActMode;
 use crate::behavior::dreamer::{
     self as terms, mean_value, ActorDist, ActorDistKind, TanhNormal, TruncNormal,
 };
 use crate::behavior::dynamics::{FrozenParameters, Latent, LatentDynamics};
-use crate::nn::{LayerNormAt, Mlp, MlpConfig, Precision, StepCounters};
+use crate::nn::{LayerNormAt, Mlp, MlpConfig, StepCounters};
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use tch::nn::Module;
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
 /// Everything that shapes a Dreamer agent. Defaults are Dreamer v1's
 /// (its `define_config`), with the network sizes of this project's DRIVE
-/// agent ([`AgentConfig`]'s `layers` x `units`) so both behaviors get the
-/// same capacity. A script's `dreamer_agent(wm, #{..})` map has these
+/// agent (the shared [`ActorCriticConfig`]'s `layers` x `units`) so both
+/// behaviors get the same capacity. A script's `dreamer_agent(wm, #{..})` map has these
 /// fields' names as keys; `dreamer_defaults()` shows them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct DreamerConfig {
-    /// Width of the latent features `x = [h, s]` the networks read.
-    #[serde(skip)]
-    pub feature_size: i64,
-    /// Width of the action.
-    #[serde(skip)]
-    pub action_size: i64,
-    /// Hidden ELU layers of the actor and of the value (AgentConfig's, 3).
-    pub layers: usize,
-    /// Units of each hidden layer (AgentConfig's, 300).
-    pub units: i64,
-    /// Imagination horizon H (15); at least 2, as H - 1 states get a target.
-    pub horizon: i64,
-    /// Discount gamma (0.99).
-    pub gamma: f64,
+    /// The sizes and optimisation shared with the DRIVE agent (its
+    /// defaults: 3 x 300 ELU, H 15, gamma 0.99, lrs 8e-5, clips 100).
+    #[serde(flatten)]
+    pub common: ActorCriticConfig,
     /// λ of the λ-return (0.95, `disclam`).
     pub lambda: f64,
-    /// Learning rate of the actor (8e-5).
-    pub actor_lr: f64,
-    /// Learning rate of the value (8e-5).
-    pub value_lr: f64,
-    /// Gradient-norm clip of the actor (100, `grad_clip`).
-    pub actor_clip: f64,
-    /// Gradient-norm clip of the value (100).
-    pub value_clip: f64,
-    /// Adam epsilon (1e-7).
-    pub adam_eps: f64,
     /// The actor's action distribution: `"tanh_normal"`, Dreamer v1's
     /// (the default), or `"trunc_normal"`, DreamerV2's Normal truncated to
     /// [-1, 1] (location `tanh(raw)`, scale `2 sigmoid((raw + init_std) / 2)
@@ -94,13 +73,6 @@ pub struct DreamerConfig {
     /// deterministic rule as DRIVE's policy mean), or `"sample_mode"`,
     /// Dreamer v1's `mode()` of its tanh-Normal: the most likely of 100 draws.
     pub eval_action: EvalAction,
-    /// Where the networks live.
-    #[serde(skip, default = "cpu")]
-    pub device: Device,
-    /// Number format of the behavior update's matmuls (a script's
-    /// `precision` key, resolved against the hardware).
-    #[serde(skip)]
-    pub precision: Precision,
 }
 
 /// How the Dreamer control picks its evaluation action.
@@ -120,28 +92,15 @@ pub const MODE_SAMPLES: i64 = 100;
 
 impl Default for DreamerConfig {
     fn default() -> Self {
-        let sizes = AgentConfig::default();
         DreamerConfig {
-            feature_size: sizes.feature_size,
-            action_size: sizes.action_size,
-            layers: sizes.layers,
-            units: sizes.units,
-            horizon: 15,
-            gamma: 0.99,
+            common: ActorCriticConfig::default(),
             lambda: 0.95,
-            actor_lr: 8e-5,
-            value_lr: 8e-5,
-            actor_clip: 100.0,
-            value_clip: 100.0,
-            adam_eps: 1e-7,
             actor_dist: ActorDistKind::default(),
             actor_entropy: 0.0,
             init_std: None,
             min_std: None,
             mean_scale: 5.0,
             eval_action: EvalAction::default(),
-            device: Device::Cpu,
-            precision: Precision::Fp32,
         }
     }
 }
@@ -165,33 +124,8 @@ impl DreamerConfig {
 
     /// Rejects settings that cannot work, naming the key.
     pub fn validate(&self) -> Result<()> {
-        for (key, v) in [
-            ("feature_size", self.feature_size),
-            ("action_size", self.action_size),
-            ("units", self.units),
-        ] {
-            if v < 1 {
-                bail!("dreamer agent config: {key} must be at least 1, got {v}");
-            }
-        }
-        if self.layers < 1 {
-            bail!(
-                "dreamer agent config: layers must be at least 1, got {}",
-                self.layers
-            );
-        }
-        if self.horizon < 2 {
-            bail!(
-                "dreamer agent config: horizon must be at least 2 (the last imagined state only bootstraps), got {}",
-                self.horizon
-            );
-        }
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            bail!(
-                "dreamer agent config: gamma must be in (0, 1], got {}",
-                self.gamma
-            );
-        }
+        // At least 2, as H - 1 states get a target.
+        self.common.validate("dreamer agent config", 2)?;
         if !(0.0..=1.0).contains(&self.lambda) {
             bail!(
                 "dreamer agent config: lambda must be in [0, 1], got {}",
@@ -200,15 +134,7 @@ impl DreamerConfig {
         }
         check_positive_finite(
             "dreamer agent config",
-            &[
-                ("actor_lr", self.actor_lr),
-                ("value_lr", self.value_lr),
-                ("actor_clip", self.actor_clip),
-                ("value_clip", self.value_clip),
-                ("adam_eps", self.adam_eps),
-                ("min_std", self.min_std()),
-                ("mean_scale", self.mean_scale),
-            ],
+            &[("min_std", self.min_std()), ("mean_scale", self.mean_scale)],
         )?;
         // The tanh-Normal's init_std is a std (softplus inverse), the
         // truncated Normal's an offset inside a sigmoid.
@@ -319,18 +245,18 @@ impl DreamerAgent {
     fn build(cfg: DreamerConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let mlp = MlpConfig {
-            layers: cfg.layers,
-            units: cfg.units,
+            layers: cfg.common.layers,
+            units: cfg.common.units,
             layer_norm: LayerNormAt::None,
         };
-        let (features, actions) = (cfg.feature_size, cfg.action_size);
+        let (features, actions) = (cfg.common.feature_size, cfg.common.action_size);
         let optimisers = Optimisers {
-            actor: (cfg.actor_lr, cfg.actor_clip),
-            value: (cfg.value_lr, cfg.value_clip),
-            eps: cfg.adam_eps,
+            actor: (cfg.common.actor_lr, cfg.common.actor_clip),
+            value: (cfg.common.value_lr, cfg.common.value_clip),
+            eps: cfg.common.adam_eps,
         };
         let (params, (actor, value)) =
-            ActorCritic::build(cfg.device, optimisers, seed, |actor, value| {
+            ActorCritic::build(cfg.common.device, optimisers, seed, |actor, value| {
                 (
                     Mlp::new(actor / "actor", features, 2 * actions, &mlp),
                     Mlp::new(value / "value", features, 1, &mlp),
@@ -367,7 +293,12 @@ impl DreamerAgent {
     }
 
     fn check_features(&self, features: &Tensor, what: &str) -> Result<()> {
-        check_features(features, self.cfg.feature_size, self.cfg.device, what)
+        check_features(
+            features,
+            self.cfg.common.feature_size,
+            self.cfg.common.device,
+            what,
+        )
     }
 
     /// An action for each row of `features`, in [-1, 1], without gradients:
@@ -408,7 +339,7 @@ impl DreamerAgent {
         world: &dyn LatentDynamics,
         starts: &Latent,
     ) -> Result<DreamerStats> {
-        let precision = self.cfg.precision;
+        let precision = self.cfg.common.precision;
         let stats = crate::nn::precision::with(precision, || {
             self.behavior_step_in_precision(world, starts)
         });
@@ -424,20 +355,22 @@ impl DreamerAgent {
     ) -> Result<DreamerStats> {
         let cfg = self.cfg.clone();
         cfg.validate()?;
-        if world.feature_size() != cfg.feature_size || world.action_size() != cfg.action_size {
+        if world.feature_size() != cfg.common.feature_size
+            || world.action_size() != cfg.common.action_size
+        {
             bail!(
                 "dreamer agent: the agent expects features {} and actions {}, the world model has {} and {}",
-                cfg.feature_size,
-                cfg.action_size,
+                cfg.common.feature_size,
+                cfg.common.action_size,
                 world.feature_size(),
                 world.action_size()
             );
         }
-        if world.device() != cfg.device {
+        if world.device() != cfg.common.device {
             bail!(
                 "dreamer agent: the world model is on {:?}, the agent on {:?}",
                 world.device(),
-                cfg.device
+                cfg.common.device
             );
         }
         let starts = starts.detach();
@@ -445,7 +378,7 @@ impl DreamerAgent {
         self.params.counters.seed_next("behavior");
         let frozen_world = FrozenParameters::new(world.parameters());
 
-        let horizon = cfg.horizon;
+        let horizon = cfg.common.horizon;
         let mut state = starts;
         let mut features = Vec::with_capacity(horizon as usize);
         let mut rewards = Vec::with_capacity(horizon as usize);
@@ -477,10 +410,10 @@ impl DreamerAgent {
         let returns = terms::lambda_return(
             &rewards.narrow(0, 0, targets),
             &values.narrow(0, 1, targets),
-            cfg.gamma,
+            cfg.common.gamma,
             cfg.lambda,
         ); // eq. 6
-        let weights = terms::discount_weights(targets, cfg.gamma, &returns);
+        let weights = terms::discount_weights(targets, cfg.common.gamma, &returns);
         let entropy = Tensor::stack(&entropies, 0); // [H, B]: of a_t..a_{t+H-1}
         let mut policy_loss = terms::actor_loss(&returns, &weights); // eq. 7
         if with_bonus {
@@ -528,8 +461,12 @@ impl DreamerAgent {
     /// sizes; a DRIVE agent's file is an error naming both kinds, and a
     /// failed load leaves the agent as it was.
     pub fn load(&mut self, path: &Path) -> Result<()> {
-        self.params
-            .load(path, CHECKPOINT_WHAT, "Dreamer agent", self.cfg.device)
+        self.params.load(
+            path,
+            CHECKPOINT_WHAT,
+            "Dreamer agent",
+            self.cfg.common.device,
+        )
     }
 
     /// The trainable parameters of the actor (`actor.*`) and the value (`value.*`).

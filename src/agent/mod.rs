@@ -8,7 +8,7 @@ pub mod config;
 pub mod dreamer;
 
 pub use behavior_agent::BehaviorAgent;
-pub use config::{AgentConfig, ValueLoss};
+pub use config::{ActorCriticConfig, AgentConfig, ValueLoss};
 pub use dreamer::{DreamerAgent, DreamerConfig, DreamerStats, EvalAction};
 
 use crate::behavior::distributions::{Beta, Normal};
@@ -200,23 +200,23 @@ impl Agent {
     fn build(cfg: AgentConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let beta_head = MlpConfig {
-            layers: cfg.layers,
-            units: cfg.units,
+            layers: cfg.common.layers,
+            units: cfg.common.units,
             layer_norm: LayerNormAt::All,
         };
         let value_head = MlpConfig {
-            layers: cfg.layers,
-            units: cfg.units,
+            layers: cfg.common.layers,
+            units: cfg.common.units,
             layer_norm: LayerNormAt::First,
         };
-        let (features, actions) = (cfg.feature_size, cfg.action_size);
+        let (features, actions) = (cfg.common.feature_size, cfg.common.action_size);
         let optimisers = Optimisers {
-            actor: (cfg.actor_lr, cfg.actor_clip),
-            value: (cfg.value_lr, cfg.value_clip),
-            eps: cfg.adam_eps,
+            actor: (cfg.common.actor_lr, cfg.common.actor_clip),
+            value: (cfg.common.value_lr, cfg.common.value_clip),
+            eps: cfg.common.adam_eps,
         };
         let (params, (policy, posterior, value)) =
-            ActorCritic::build(cfg.device, optimisers, seed, |actor, value| {
+            ActorCritic::build(cfg.common.device, optimisers, seed, |actor, value| {
                 (
                     Mlp::new(&actor / "policy", features, 2 * actions, &beta_head),
                     Mlp::new(&actor / "posterior", features, 2 * actions, &beta_head),
@@ -250,13 +250,18 @@ impl Agent {
     }
 
     fn check_features(&self, features: &Tensor, what: &str) -> Result<()> {
-        check_features(features, self.cfg.feature_size, self.cfg.device, what)
+        check_features(
+            features,
+            self.cfg.common.feature_size,
+            self.cfg.common.device,
+            what,
+        )
     }
 
     fn check_action(&self, action: &Tensor, features: &Tensor, what: &str) -> Result<()> {
         let mut expect = features.size();
         let last = expect.len() - 1;
-        expect[last] = self.cfg.action_size;
+        expect[last] = self.cfg.common.action_size;
         if action.size() != expect {
             bail!(
                 "{what}: expected actions of shape {expect:?}, got {:?}",
@@ -311,26 +316,28 @@ impl Agent {
     pub fn imagine(&self, world: &dyn LatentDynamics, starts: &Latent) -> Result<Imagination> {
         let cfg = &self.cfg;
         cfg.validate()?;
-        if world.feature_size() != cfg.feature_size || world.action_size() != cfg.action_size {
+        if world.feature_size() != cfg.common.feature_size
+            || world.action_size() != cfg.common.action_size
+        {
             bail!(
                 "agent: the agent expects features {} and actions {}, the world model has {} and {}",
-                cfg.feature_size,
-                cfg.action_size,
+                cfg.common.feature_size,
+                cfg.common.action_size,
                 world.feature_size(),
                 world.action_size()
             );
         }
-        if world.device() != cfg.device {
+        if world.device() != cfg.common.device {
             bail!(
                 "agent: the world model is on {:?}, the agent on {:?}",
                 world.device(),
-                cfg.device
+                cfg.common.device
             );
         }
         let starts = starts.detach();
         let start_features = starts.features();
         self.check_features(&start_features, "agent: start states")?;
-        let (batch, n, horizon) = (starts.batch_size(), cfg.trajectories, cfg.horizon);
+        let (batch, n, horizon) = (starts.batch_size(), cfg.trajectories, cfg.common.horizon);
 
         let first_policy = self.policy_dist(&start_features);
         let (first_action, kl1, first_entropy) = if !cfg.branching {
@@ -384,7 +391,8 @@ impl Agent {
         } else {
             reward_mean
         };
-        let reward_sum = objective::discounted_reward_sum(&rewards, cfg.gamma).reshape([n, batch]);
+        let reward_sum =
+            objective::discounted_reward_sum(&rewards, cfg.common.gamma).reshape([n, batch]);
         let policy_entropy = summed_entropy(&Beta::new(
             Tensor::stack(&alphas, 0),
             Tensor::stack(&betas, 0),
@@ -415,7 +423,11 @@ impl Agent {
         utility: &dyn LogUtility,
     ) -> Result<BehaviorTerms> {
         let rollout = self.imagine(world, starts)?;
-        let (gamma, horizon, n) = (self.cfg.gamma, self.cfg.horizon, self.cfg.trajectories);
+        let (gamma, horizon, n) = (
+            self.cfg.common.gamma,
+            self.cfg.common.horizon,
+            self.cfg.trajectories,
+        );
         let batch = rollout.start_features.size()[0];
         let end = self.value_dist(&rollout.last_features, &rollout.last_action);
         let end_value = Normal::new(end.mean.reshape([n, batch]), end.std.reshape([n, batch]));
@@ -477,7 +489,7 @@ impl Agent {
         starts: &Latent,
         utility: &dyn LogUtility,
     ) -> Result<BehaviorStats> {
-        let precision = self.cfg.precision;
+        let precision = self.cfg.common.precision;
         let stats = crate::nn::precision::with(precision, || {
             self.behavior_step_in_precision(world, starts, utility)
         });
@@ -558,7 +570,7 @@ impl Agent {
     /// for an agent of the same sizes; a failed load leaves it as it was.
     pub fn load(&mut self, path: &Path) -> Result<()> {
         self.params
-            .load(path, CHECKPOINT_WHAT, "agent", self.cfg.device)
+            .load(path, CHECKPOINT_WHAT, "agent", self.cfg.common.device)
     }
 
     /// The trainable parameters of posterior and policy (names `policy.*`,

@@ -32,7 +32,7 @@
 //! (a tiny B=2 step took 8 s at 2 threads against 0.55 s at 1 thread here):
 //! run with `OMP_WAIT_POLICY=PASSIVE`, which the reference inherits too.
 
-use crate::agent::{Agent, AgentConfig};
+use crate::agent::{ActorCriticConfig, Agent, AgentConfig};
 use crate::nn::Precision;
 use crate::world_model::{Batch, ObservationConfig, WorldModel, WorldModelSettings};
 use anyhow::{bail, Context, Result};
@@ -248,12 +248,15 @@ fn bench_drive(a: &Args, precision: Precision) -> Result<Timings> {
     wm_cfg.precision = precision;
     let mut wm = WorldModel::new_seeded(wm_cfg, a.device, 0)?;
     let agent_cfg = AgentConfig {
-        feature_size: wm.feature_size(),
-        action_size: 6,
-        device: a.device,
-        precision,
-        layers: z.layers,
-        units: z.units,
+        common: ActorCriticConfig {
+            feature_size: wm.feature_size(),
+            action_size: 6,
+            device: a.device,
+            precision,
+            layers: z.layers,
+            units: z.units,
+            ..AgentConfig::default().common
+        },
         ..AgentConfig::default()
     };
     let mut agent = Agent::new_seeded(agent_cfg, 0)?;

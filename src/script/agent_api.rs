@@ -126,9 +126,9 @@ fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> 
     check_layers(&o)?;
     let mut dreamer: DreamerConfig =
         settings_from_map(cfg, WHAT, &DreamerConfig::default(), &DREAMER_OTHER_KEYS)?;
-    (dreamer.feature_size, dreamer.action_size) = world_sizes(wm, &o, WHAT)?;
-    dreamer.device = crate::device::default_device();
-    dreamer.precision = precision_option(&o)?;
+    (dreamer.common.feature_size, dreamer.common.action_size) = world_sizes(wm, &o, WHAT)?;
+    dreamer.common.device = crate::device::default_device();
+    dreamer.common.precision = precision_option(&o)?;
     let seed = o.int("seed", crate::device::seed() as i64)? as u64;
     let agent = DreamerAgent::new_seeded(dreamer, seed).map_err(anyhow_err)?;
     Ok(AgentHandle::new(
@@ -184,12 +184,17 @@ fn check_imagination(
     // (H, N, units, feature width) of either kind; Dreamer imagines one trajectory per start.
     let (cfg_h, cfg_n, units, features) = match &*agent {
         BehaviorAgent::Drive(d) => (
-            d.cfg.horizon,
+            d.cfg.common.horizon,
             d.cfg.trajectories,
-            d.cfg.units,
-            d.cfg.feature_size,
+            d.cfg.common.units,
+            d.cfg.common.feature_size,
         ),
-        BehaviorAgent::Dreamer(d) => (d.cfg.horizon, 1, d.cfg.units, d.cfg.feature_size),
+        BehaviorAgent::Dreamer(d) => (
+            d.cfg.common.horizon,
+            1,
+            d.cfg.common.units,
+            d.cfg.common.feature_size,
+        ),
     };
     let (h, n) = match horizon {
         Some(h) => (h, 1),
@@ -261,9 +266,9 @@ pub mod agent_module {
         check_layers(&o)?;
         let mut drive: AgentConfig =
             settings_from_map(&cfg, "agent", &AgentConfig::default(), &DRIVE_OTHER_KEYS)?;
-        (drive.feature_size, drive.action_size) = world_sizes(&wm, &o, "agent")?;
-        drive.device = crate::device::default_device();
-        drive.precision = precision_option(&o)?;
+        (drive.common.feature_size, drive.common.action_size) = world_sizes(&wm, &o, "agent")?;
+        drive.common.device = crate::device::default_device();
+        drive.common.precision = precision_option(&o)?;
         let utility = match o.get("utility") {
             Some(v) => utility_arg(v)?,
             None => UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
@@ -281,11 +286,11 @@ pub mod agent_module {
         crate::script::sizes::check_network(
             "agent",
             &[
-                ("feature_size", drive.feature_size),
-                ("action_size", drive.action_size),
-                ("units", drive.units),
+                ("feature_size", drive.common.feature_size),
+                ("action_size", drive.common.action_size),
+                ("units", drive.common.units),
             ],
-            drive.layers as i64,
+            drive.common.layers as i64,
         )?;
         let agent = Agent::new_seeded(drive, seed).map_err(anyhow_err)?;
         Ok(AgentHandle::new(BehaviorAgent::Drive(agent), utility))
@@ -528,8 +533,8 @@ pub mod agent_module {
     #[rhai_fn(get = "precision", pure, return_raw)]
     pub fn precision(ag: &mut AgentHandle) -> ApiResult<String> {
         let precision = match &*ag.borrow()? {
-            BehaviorAgent::Drive(d) => d.cfg.precision,
-            BehaviorAgent::Dreamer(d) => d.cfg.precision,
+            BehaviorAgent::Drive(d) => d.cfg.common.precision,
+            BehaviorAgent::Dreamer(d) => d.cfg.common.precision,
         };
         Ok(precision.name().to_string())
     }
