@@ -144,7 +144,16 @@ fn a_forged_manifest_cannot_read_outside() {
     assert!(!stdout.contains("hunter2"), "{stdout}");
     assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
     assert!(stderr.contains("must be a relative path"), "{stderr}");
-    assert!(!stderr.contains(&bytes.len().to_string()), "{stderr}");
+    // Neither the outside file's size nor its CRC appears as a number of
+    // its own (a bare substring check would match digits of the temp
+    // folder's process id).
+    let numbers: Vec<&str> = stderr
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|t| !t.is_empty())
+        .collect();
+    for secret in [bytes.len().to_string(), crc32fast::hash(&bytes).to_string()] {
+        assert!(!numbers.contains(&secret.as_str()), "{secret} in {stderr}");
+    }
 }
 
 /// Item 3: a child of `sweep()` gets at most its parent's permissions,
