@@ -319,7 +319,7 @@ impl DreamerAgent {
         Ok(tch::no_grad(|| {
             let dist = self.actor_dist(&features);
             match (mode, self.cfg.eval_action) {
-                (ActMode::Sample, _) => dist.rsample_with_entropy().0,
+                (ActMode::Sample, _) => dist.rsample(),
                 (ActMode::Mean, EvalAction::TanhMean) => dist.mean_action(),
                 (ActMode::Mean, EvalAction::SampleMode) => dist.sample_mode(MODE_SAMPLES),
             }

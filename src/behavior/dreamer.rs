@@ -70,14 +70,9 @@ impl TanhNormal {
     /// of highest log density (`[.., A]` like the mean; the density is of
     /// the whole action, summed over its dimensions).
     pub fn sample_mode(&self, n: i64) -> Tensor {
-        let expand = |t: &Tensor| t.unsqueeze(0).expand([&[n], &t.size()[..]].concat(), false);
-        let draws = TanhNormal::new(expand(&self.mean), expand(&self.std));
+        let draws = TanhNormal::new(repeat_draws(&self.mean, n), repeat_draws(&self.std, n));
         let (pre, action) = draws.rsample();
-        let log_prob = draws
-            .log_prob_pre(&pre)
-            .sum_dim_intlist(-1, true, Kind::Float); // [n, .., 1]
-        let best = log_prob.argmax(0, true).expand_as(&action.narrow(0, 0, 1)); // [1, .., A]
-        action.gather(0, &best, false).squeeze_dim(0)
+        most_likely(&action, &draws.log_prob_pre(&pre))
     }
 
     /// Log density of the action `tanh(u)`, given the pre-squash value `u`,
@@ -89,6 +84,20 @@ impl TanhNormal {
         let log_jacobian = (-pre - (pre * -2.0).softplus() + std::f64::consts::LN_2) * 2.0;
         normal - log_jacobian
     }
+}
+
+/// A distribution parameter `[.., A]` repeated along a new leading
+/// dimension of `n` draws.
+fn repeat_draws(t: &Tensor, n: i64) -> Tensor {
+    t.unsqueeze(0).expand([&[n], &t.size()[..]].concat(), false)
+}
+
+/// Of `n` draws `[n, .., A]` with elementwise log densities, the draw of
+/// highest density of the whole action (summed over its dimensions), `[.., A]`.
+fn most_likely(action: &Tensor, log_prob: &Tensor) -> Tensor {
+    let log_prob = log_prob.sum_dim_intlist(-1, true, Kind::Float); // [n, .., 1]
+    let best = log_prob.argmax(0, true).expand_as(&action.narrow(0, 0, 1)); // [1, .., A]
+    action.gather(0, &best, false).squeeze_dim(0)
 }
 
 /// DreamerV2's continuous action distribution (its `trunc_normal` actor,
@@ -206,6 +215,14 @@ pub enum ActorDist {
 }
 
 impl ActorDist {
+    /// A reparameterised action in [-1, 1] alone (acting needs no entropy).
+    pub fn rsample(&self) -> Tensor {
+        match self {
+            ActorDist::TanhNormal(d) => d.rsample().1,
+            ActorDist::TruncNormal(d) => d.rsample(),
+        }
+    }
+
     /// A reparameterised action in [-1, 1] and the entropy of the
     /// distribution it came from, summed over the action dimensions (both
     /// with their graphs): analytic for the truncated Normal, the
@@ -241,15 +258,9 @@ impl ActorDist {
         match self {
             ActorDist::TanhNormal(d) => d.sample_mode(n),
             ActorDist::TruncNormal(d) => {
-                let expand =
-                    |t: &Tensor| t.unsqueeze(0).expand([&[n], &t.size()[..]].concat(), false);
-                let draws = TruncNormal::new(expand(&d.loc), expand(&d.scale));
+                let draws = TruncNormal::new(repeat_draws(&d.loc, n), repeat_draws(&d.scale, n));
                 let action = draws.rsample();
-                let log_prob = draws
-                    .log_prob(&action)
-                    .sum_dim_intlist(-1, true, Kind::Float);
-                let best = log_prob.argmax(0, true).expand_as(&action.narrow(0, 0, 1));
-                action.gather(0, &best, false).squeeze_dim(0)
+                most_likely(&action, &draws.log_prob(&action))
             }
         }
     }
