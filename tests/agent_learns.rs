@@ -104,19 +104,24 @@ fn learns_to_return_to_the_origin(cfg: AgentConfig) {
     );
 }
 
+/// The small sizes and learning rates every agent of these tests gets.
+fn small_common(base: ActorCriticConfig) -> ActorCriticConfig {
+    ActorCriticConfig {
+        feature_size: 2,
+        action_size: 1,
+        units: 32,
+        layers: 2,
+        horizon: 8,
+        gamma: 0.95,
+        actor_lr: 1e-3,
+        value_lr: 1e-3,
+        ..base
+    }
+}
+
 fn small(cfg: AgentConfig) -> AgentConfig {
     AgentConfig {
-        common: ActorCriticConfig {
-            feature_size: 2,
-            action_size: 1,
-            units: 32,
-            layers: 2,
-            horizon: 8,
-            gamma: 0.95,
-            actor_lr: 1e-3,
-            value_lr: 1e-3,
-            ..cfg.common
-        },
+        common: small_common(cfg.common),
         ..cfg
     }
 }
@@ -143,17 +148,7 @@ fn dreamer_learns_a_known_optimum() {
     tch::manual_seed(7);
     let world = PointOnALine;
     let cfg = DreamerConfig {
-        common: ActorCriticConfig {
-            feature_size: 2,
-            action_size: 1,
-            units: 32,
-            layers: 2,
-            horizon: 8,
-            gamma: 0.95,
-            actor_lr: 1e-3,
-            value_lr: 1e-3,
-            ..DreamerConfig::default().common
-        },
+        common: small_common(DreamerConfig::default().common),
         ..DreamerConfig::default()
     };
     let mut agent = DreamerAgent::new_seeded(cfg, 7).unwrap();

@@ -125,10 +125,20 @@ pub fn write_panels_gif(path: &Path, panels: &[Frames<'_>], fps: u32, scale: u32
 #[cfg(test)]
 mod tests {
     use super::*;
+    use image::AnimationDecoder;
+
+    /// The frames of the GIF at `path`.
+    fn decode_gif(path: &Path) -> Vec<Frame> {
+        let file = std::io::BufReader::new(File::open(path).unwrap());
+        image::codecs::gif::GifDecoder::new(file)
+            .unwrap()
+            .into_frames()
+            .collect_frames()
+            .unwrap()
+    }
 
     #[test]
     fn gif_holds_both_panels_for_every_frame() {
-        use image::AnimationDecoder;
         let (t, h, w) = (3, 4, 5);
         let env: Vec<u8> = (0..t * h * w * 3)
             .map(|i| if i % 3 == 0 { 250 } else { 0 })
@@ -150,12 +160,7 @@ mod tests {
             width: w,
         };
         write_comparison_gif(&path, env_f, recon_f, 10, 2).unwrap();
-        let file = std::io::BufReader::new(File::open(&path).unwrap());
-        let decoded = image::codecs::gif::GifDecoder::new(file)
-            .unwrap()
-            .into_frames()
-            .collect_frames()
-            .unwrap();
+        let decoded = decode_gif(&path);
         assert_eq!(decoded.len(), t);
         let img = decoded[0].buffer();
         assert_eq!(
@@ -184,7 +189,6 @@ mod tests {
 
     #[test]
     fn three_panels_sit_left_to_right_with_gaps() {
-        use image::AnimationDecoder;
         let (t, h, w) = (2, 3, 4);
         let colour = |c: usize| -> Vec<u8> {
             (0..t * h * w * 3)
@@ -209,12 +213,7 @@ mod tests {
             1,
         )
         .unwrap();
-        let file = std::io::BufReader::new(File::open(&path).unwrap());
-        let decoded = image::codecs::gif::GifDecoder::new(file)
-            .unwrap()
-            .into_frames()
-            .collect_frames()
-            .unwrap();
+        let decoded = decode_gif(&path);
         assert_eq!(decoded.len(), t);
         let img = decoded[1].buffer();
         assert_eq!(img.dimensions(), ((3 * w + 2 * GAP) as u32, h as u32));

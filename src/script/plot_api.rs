@@ -17,17 +17,11 @@ use tch::Kind;
 use crate::plot::{self, hist};
 use crate::run::{curves, video};
 use crate::script::args::{ctx_err, err, ApiResult};
-use crate::script::tensor::{from_dynamic, torch_error};
+use crate::script::tensor::{flat_values, from_dynamic, torch_error};
 
 /// A tensor or array of numbers as f64s.
 fn f64_values(v: &Dynamic, what: &str) -> ApiResult<Vec<f64>> {
-    let t = from_dynamic(v)?;
-    let flat = t
-        .f_to_device(tch::Device::Cpu)
-        .and_then(|t| t.f_to_kind(Kind::Double))
-        .and_then(|t| t.f_reshape([-1]))
-        .map_err(torch_error(what))?;
-    Vec::<f64>::try_from(&flat).map_err(torch_error(what))
+    flat_values(&from_dynamic(v)?, what)
 }
 
 /// `(mean, std)` of a return distribution map `#{mean, std}`.

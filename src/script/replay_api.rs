@@ -24,7 +24,7 @@ use crate::replay::Batch;
 use crate::replay::{Pixels, ReplayBuffer, Step, DEFAULT_CAPACITY};
 use crate::script::args::{err, settings_from_map, settings_map, ApiResult};
 use crate::script::handles::{BatchHandle, Replay};
-use crate::script::tensor::{from_dynamic, torch_error, Tensor};
+use crate::script::tensor::{flat_values, from_dynamic, torch_error, Tensor};
 use serde::{Deserialize, Serialize};
 
 fn number(v: &Dynamic, what: &str) -> ApiResult<f64> {
@@ -67,16 +67,6 @@ fn flag(step: &Map, key: &str) -> ApiResult<bool> {
     }
 }
 
-/// The values of a tensor as f32 on the CPU, flattened.
-fn f32_values(t: &tch::Tensor, what: &str) -> ApiResult<Vec<f32>> {
-    let flat = t
-        .f_to_device(tch::Device::Cpu)
-        .and_then(|c| c.f_to_kind(Kind::Float))
-        .and_then(|c| c.f_reshape([-1]))
-        .map_err(torch_error(what))?;
-    Vec::<f32>::try_from(&flat).map_err(torch_error(what))
-}
-
 /// Adds one environment step to the buffer.
 fn add_step(rb: &Replay, step: &Map, action: &Dynamic) -> ApiResult<()> {
     let obs = step
@@ -111,7 +101,7 @@ fn add_step(rb: &Replay, step: &Map, action: &Dynamic) -> ApiResult<()> {
             None,
         )
     } else if obs.is_floating_point() {
-        (None, Some(f32_values(&obs, "rb.add")?))
+        (None, Some(flat_values::<f32>(&obs, "rb.add")?))
     } else {
         return Err(err(format!(
             "rb.add: obs must be uint8 pixels or floats, got {:?}",
@@ -129,7 +119,7 @@ fn add_step(rb: &Replay, step: &Map, action: &Dynamic) -> ApiResult<()> {
         }
     } else {
         let t = from_dynamic(action)?;
-        f32_values(&t, "rb.add action")?
+        flat_values::<f32>(&t, "rb.add action")?
     };
     if first {
         action.iter_mut().for_each(|a| *a = 0.0);

@@ -6,10 +6,9 @@
 use rhai::{Array, Dynamic, Map};
 
 use super::args::{err, ApiResult};
-use super::tensor::{torch_error, Tensor};
+use super::tensor::{flat_values, torch_error, Tensor};
 use crate::env::dmc;
 use crate::env::{Frame, Observation, TimeStep};
-use tch::Kind;
 
 /// HWC RGB bytes as a uint8 tensor `[H, W, 3]`.
 pub(crate) fn frame_hwc(frame: &Frame) -> ApiResult<tch::Tensor> {
@@ -87,7 +86,7 @@ pub(crate) fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResu
                 t.0.numel()
             )));
         }
-        tensor_values(&t.0, what)?
+        flat_values::<f64>(&t.0, what)?
     } else if let Some(items) = action.clone().try_cast::<Array>() {
         items
             .iter()
@@ -117,17 +116,6 @@ pub(crate) fn action_values(action: &Dynamic, dim: usize, what: &str) -> ApiResu
     Ok(values)
 }
 
-/// Every value of a tensor, row-major, as f64 on the CPU.
-pub(crate) fn tensor_values(t: &tch::Tensor, what: &str) -> ApiResult<Vec<f64>> {
-    let flat = t
-        .f_detach()
-        .and_then(|x| x.f_to_device(tch::Device::Cpu))
-        .and_then(|x| x.f_to_kind(Kind::Double))
-        .and_then(|x| x.f_reshape([-1]))
-        .map_err(torch_error(what))?;
-    Vec::<f64>::try_from(&flat).map_err(torch_error(what))
-}
-
 /// `n` actions of `dim` values: a Tensor `[n, A]` or an array of `n` actions.
 pub(crate) fn action_rows(
     actions: &Dynamic,
@@ -142,7 +130,7 @@ pub(crate) fn action_rows(
                 "{what}: actions have shape {size:?}, expected [{n}, {dim}] (n, action_dim)"
             )));
         }
-        let flat = tensor_values(&t.0, what)?;
+        let flat = flat_values::<f64>(&t.0, what)?;
         return Ok(flat.chunks(dim).map(<[f64]>::to_vec).collect());
     }
     if let Some(items) = actions.clone().try_cast::<Array>() {

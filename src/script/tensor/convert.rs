@@ -124,6 +124,22 @@ pub(super) fn check_total(op: &str, parts: &[tch::Tensor]) -> ApiResult<()> {
         .map(|_| ())
 }
 
+/// Every value of a tensor, row-major, detached and on the CPU, as `T`
+/// (`f32` or `f64`); a torch error names `what`.
+pub fn flat_values<T>(t: &tch::Tensor, what: &str) -> ApiResult<Vec<T>>
+where
+    T: tch::kind::Element,
+    for<'a> Vec<T>: TryFrom<&'a tch::Tensor, Error = tch::TchError>,
+{
+    let flat = t
+        .f_detach()
+        .and_then(|x| x.f_to_device(tch::Device::Cpu))
+        .and_then(|x| x.f_to_kind(T::KIND))
+        .and_then(|x| x.f_reshape([-1]))
+        .map_err(torch_error(what))?;
+    Vec::<T>::try_from(&flat).map_err(torch_error(what))
+}
+
 /// Builds a tensor from a number, a bool or (nested) arrays of them. As in
 /// PyTorch, ints give int64, any float gives float32, bools give bool; an
 /// array of tensors is stacked.

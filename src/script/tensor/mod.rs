@@ -15,7 +15,9 @@ mod handle;
 mod ops;
 mod rng;
 
-pub use convert::{display, from_dynamic, from_dynamic_as, new_shape, shape_arg, to_dynamic};
+pub use convert::{
+    display, flat_values, from_dynamic, from_dynamic_as, new_shape, shape_arg, to_dynamic,
+};
 pub use handle::{dtype_name, parse_dtype, torch_error, Tensor};
 pub use rng::Rng;
 
