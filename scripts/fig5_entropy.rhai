@@ -101,7 +101,7 @@ plot_figure(png, #{
 });
 let md = `${out}/fig5_entropy.md`;
 write_text(md, `# Fig. 5 on ${p.task} (preset ${preset}; mean [95% CI] over seeds ${p.seeds})`
-    + `\n\n## (a) DRIVE against the ${control_name}\n\n` + rows
+    + "\n\n## (a) DRIVE against the " + control_name + "\n\n" + rows
     + "\nPolicy entropy in action space, nats, summed over the action's dimensions (a uniform action on [-1, 1]: ln 2 = 0.693 per dimension).\n"
     + "\n## (b) the horizon H\n\n" + rows_b);
 print(`fig5: ${png}, ${md}`);
