@@ -18,6 +18,7 @@ use super::tensor::{from_dynamic, Tensor};
 use crate::agent::{ActMode, Agent, AgentConfig, BehaviorAgent, DreamerAgent, DreamerConfig};
 use rhai::plugin::*;
 use rhai::{CustomType, Dynamic, Map, NativeCallContext};
+use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
@@ -210,6 +211,39 @@ fn check_imagination(
     .map(|_| ())
 }
 
+/// The options of `ag.act(latent, opts)`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct ActOptions {
+    /// "sample" (collection, the default) or "mean" (evaluation).
+    mode: String,
+    /// The std of Normal exploration noise added to a draw (0).
+    noise: f64,
+}
+
+impl Default for ActOptions {
+    fn default() -> Self {
+        ActOptions {
+            mode: "sample".into(),
+            noise: 0.0,
+        }
+    }
+}
+
+/// The options of `ag.imagine(wm, starts, horizon, opts)`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct ImagineOptions {
+    /// "mean" (the default) or "sample": how each imagined action is chosen.
+    mode: String,
+}
+
+impl Default for ImagineOptions {
+    fn default() -> Self {
+        ImagineOptions {
+            mode: "mean".into(),
+        }
+    }
+}
+
 fn features_of(x: &Dynamic, what: &str) -> ApiResult<tch::Tensor> {
     if let Some(l) = x.clone().try_cast::<LatentHandle>() {
         return Ok(l.0.features());
@@ -400,8 +434,9 @@ pub mod agent_module {
         horizon: INT,
         opts: Map,
     ) -> ApiResult<Map> {
-        let o = Options::new(&opts, "agent.imagine", &["mode"])?;
-        let mode = ActMode::parse(&o.string("mode", "mean")?).map_err(anyhow_err)?;
+        let o: ImagineOptions =
+            settings_from_map(&opts, "agent.imagine", &ImagineOptions::default(), &[])?;
+        let mode = ActMode::parse(&o.mode).map_err(anyhow_err)?;
         let model = wm.borrow()?;
         model.check_latent(&starts.0).map_err(anyhow_err)?;
         check_imagination(ag, "agent.imagine", &starts.0, Some(horizon))?;
@@ -448,9 +483,9 @@ pub mod agent_module {
     /// [-1, 1], as Dreamer v1 collects (s = 0.3); it is seeded with the draw, so reproducible.
     #[rhai_fn(return_raw)]
     pub fn act(ag: &mut AgentHandle, latent: Dynamic, opts: Map) -> ApiResult<Tensor> {
-        let o = Options::new(&opts, "agent.act", &["mode", "noise"])?;
-        let mode = ActMode::parse(&o.string("mode", "sample")?).map_err(anyhow_err)?;
-        let noise = o.float("noise", 0.0)?;
+        let o: ActOptions = settings_from_map(&opts, "agent.act", &ActOptions::default(), &[])?;
+        let mode = ActMode::parse(&o.mode).map_err(anyhow_err)?;
+        let noise = o.noise;
         let features = features_of(&latent, "agent.act")?;
         ag.borrow_mut()?
             .act(&features, mode, noise)

@@ -8,7 +8,7 @@ use std::rc::Rc;
 
 use rhai::{CustomType, Dynamic, FnPtr, Map, NativeCallContext, TypeBuilder};
 
-use super::args::{bare_message, check_keys, err, ApiResult};
+use super::args::{bare_message, err, settings_from_map, ApiResult};
 use super::tensor::Tensor;
 use crate::behavior::utility::{LogUtility, Utility};
 use crate::behavior::Latent;
@@ -132,35 +132,45 @@ impl LogUtility for BoundUtility<'_> {
     }
 }
 
-fn number(map: &Map, key: &str, default: Option<f64>, what: &str) -> ApiResult<f64> {
-    match map.get(key) {
-        None => default.ok_or_else(|| err(format!("{what}: the option `{key}` is required"))),
-        Some(v) => v
-            .as_float()
-            .or_else(|_| v.as_int().map(|i| i as f64))
-            .map_err(|t| err(format!("{what}: `{key}` must be a number, got {t}"))),
+/// The options of the built-in utilities `logistic` and `softplus`:
+/// `u(U) = f(k (U - c))`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct ShapeOptions {
+    /// Slope k (1).
+    k: f64,
+    /// Centre c (0).
+    c: f64,
+}
+
+impl Default for ShapeOptions {
+    fn default() -> Self {
+        ShapeOptions { k: 1.0, c: 0.0 }
     }
+}
+
+/// The options of the built-in `exp`: `exp(U / temperature)` when given.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct ExpOptions {
+    /// A temperature; `()`: the paper's `exp(U)`.
+    temperature: Option<f64>,
 }
 
 /// Parses a built-in by name and options (the script's `utility(name, opts)`).
 pub fn builtin(name: &str, opts: &Map) -> ApiResult<Utility> {
     let what = format!("utility(\"{name}\")");
+    let shape = || settings_from_map(opts, &what, &ShapeOptions::default(), &[]);
     let u = match name {
-        "exp" if opts.contains_key("temperature") => {
-            check_keys(opts, &what, &["temperature"])?;
-            Utility::ExpTemperature { temperature: number(opts, "temperature", None, &what)? }
-        }
-        "exp" => {
-            check_keys(opts, &what, &[])?;
-            Utility::Exp
-        }
+        "exp" => match settings_from_map(opts, &what, &ExpOptions::default(), &[])?.temperature {
+            Some(temperature) => Utility::ExpTemperature { temperature },
+            None => Utility::Exp,
+        },
         "logistic" => {
-            check_keys(opts, &what, &["k", "c"])?;
-            Utility::Logistic { k: number(opts, "k", Some(1.0), &what)?, c: number(opts, "c", Some(0.0), &what)? }
+            let ShapeOptions { k, c } = shape()?;
+            Utility::Logistic { k, c }
         }
         "softplus" => {
-            check_keys(opts, &what, &["k", "c"])?;
-            Utility::Softplus { k: number(opts, "k", Some(1.0), &what)?, c: number(opts, "c", Some(0.0), &what)? }
+            let ShapeOptions { k, c } = shape()?;
+            Utility::Softplus { k, c }
         }
         other => {
             return Err(err(format!(

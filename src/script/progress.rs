@@ -177,6 +177,20 @@ impl State {
     }
 }
 
+/// The options of `progress(total, label, opts)`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct ProgressOptions {
+    /// Show the position, the rate and the ETA (true); false leaves the bar,
+    /// the elapsed time and the message.
+    counts: bool,
+}
+
+impl Default for ProgressOptions {
+    fn default() -> Self {
+        ProgressOptions { counts: true }
+    }
+}
+
 #[export_module]
 pub mod progress_module {
     use super::Progress;
@@ -195,12 +209,13 @@ pub mod progress_module {
         label: &str,
         opts: rhai::Map,
     ) -> Result<Progress, Box<rhai::EvalAltResult>> {
-        let o = crate::script::args::Options::new(&opts, "progress", &["counts"])?;
-        Ok(Progress::with_counts(
-            total.max(0) as u64,
-            label,
-            o.bool("counts", true)?,
-        ))
+        let o: ProgressOptions = crate::script::args::settings_from_map(
+            &opts,
+            "progress",
+            &ProgressOptions::default(),
+            &[],
+        )?;
+        Ok(Progress::with_counts(total.max(0) as u64, label, o.counts))
     }
     /// Advances by `n` steps.
     #[rhai_fn(pure)]

@@ -20,7 +20,7 @@ use rhai::{Array, Dynamic, Map, FLOAT, INT};
 use crate::sweep::local::{self, LocalOptions};
 use crate::sweep::{self as sweeps, Bound, Request, SettingsProbe};
 
-use super::args::{check_keys, err, ApiResult};
+use super::args::{err, settings_from_map, ApiResult};
 use super::permissions::{Permissions, PARENT_ENV};
 
 /// Makes the settings probe of a `sweep()` from the most its runs may do.
@@ -48,11 +48,46 @@ fn setting_text(v: &Dynamic, what: &str) -> ApiResult<String> {
     }
 }
 
-const SWEEP_KEYS: [&str; 6] = ["dir", "grid", "seeds", "set", "jobs", "threads"];
+/// The options of `sweep(script, opts)`, checked by serde: a key of no
+/// field is an error listing them. The grid, settings and seeds are read
+/// value by value below (each error names its key).
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct SweepOptions {
+    /// The sweep's folder (required).
+    dir: Option<String>,
+    /// Key to array of values: one run per combination.
+    grid: Option<Dynamic>,
+    /// Seeds of each grid point (`[0]`).
+    seeds: Option<Dynamic>,
+    /// `--set` values of every run.
+    set: Option<Dynamic>,
+    /// Runs side by side (1).
+    jobs: Option<Dynamic>,
+    /// libtorch threads of each run.
+    threads: Option<Dynamic>,
+}
+
+/// The options of `bootstrap_ci(values, opts)`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct BootstrapOptions {
+    /// Bootstrap resamples (10000).
+    resamples: INT,
+    /// The resampling seed (0).
+    seed: INT,
+}
+
+impl Default for BootstrapOptions {
+    fn default() -> Self {
+        BootstrapOptions {
+            resamples: 10_000,
+            seed: 0,
+        }
+    }
+}
 
 /// Turns a `sweep(...)` option map into the request `drive sweep` builds from its flags.
 fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions, Box<dyn SettingsProbe>)> {
-    check_keys(opts, "sweep", &SWEEP_KEYS)?;
+    settings_from_map(opts, "sweep", &SweepOptions::default(), &[])?;
     let dir = opts
         .get("dir")
         .and_then(|d| d.clone().into_string().ok())
@@ -240,7 +275,8 @@ pub mod sweep_module {
     /// the statistics `drive report` uses.
     #[rhai_fn(return_raw)]
     pub fn bootstrap_ci(values: Array, opts: Map) -> ApiResult<Map> {
-        check_keys(&opts, "bootstrap_ci", &["resamples", "seed"])?;
+        let o: BootstrapOptions =
+            settings_from_map(&opts, "bootstrap_ci", &BootstrapOptions::default(), &[])?;
         let xs = values
             .iter()
             .map(|v| {
@@ -254,16 +290,14 @@ pub mod sweep_module {
                     })
             })
             .collect::<ApiResult<Vec<f64>>>()?;
-        let int =
-            |k: &str, d: INT| -> ApiResult<INT> {
-                match opts.get(k) {
-                    None => Ok(d),
-                    Some(v) => v.as_int().ok().filter(|i| *i >= 0).ok_or_else(|| {
-                        err(format!("bootstrap_ci: `{k}` must be a non-negative int"))
-                    }),
-                }
-            };
-        let (resamples, seed) = (int("resamples", 10_000)?, int("seed", 0)?);
+        for (key, v) in [("resamples", o.resamples), ("seed", o.seed)] {
+            if v < 0 {
+                return Err(err(format!(
+                    "bootstrap_ci: `{key}` must be a non-negative int, got {v}"
+                )));
+            }
+        }
+        let (resamples, seed) = (o.resamples, o.seed);
         let e = crate::report::stats::bootstrap(
             &xs,
             crate::report::stats::mean,
