@@ -365,6 +365,7 @@ impl Runtime {
             &stem,
         ));
         crate::script::context::register(&mut engine, context.clone());
+        crate::script::train_config::register(&mut engine, context.clone());
         crate::script::permissions::install(options.permissions, context.clone());
         Runtime {
             engine,

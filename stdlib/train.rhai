@@ -62,56 +62,17 @@ fn timing_keys() {
     ["wall_s", "spi", "env_sps", "update_s", "rss_mib", "peak_mib", "eval_s"]
 }
 
-/// The defaults: the paper's configuration (Table 2) and schedule. The
-/// environment's and the replay's are theirs (`env_defaults()`,
-/// `replay_defaults()`), written once in Rust.
+/// The defaults: the paper's configuration (Table 2) and schedule, each
+/// written once in Rust (`train_defaults()`, which `drive doc` lists with
+/// every key): the loop's own keys (task, environment, replay, schedule,
+/// `quiet`, `threads`, `precision`), `wm` (`world_model_defaults()`) and
+/// `agent` (`agent_defaults()`), the utility "exp" and no behavior closure.
+/// kappa () takes Table 2's reward noise for the task (`task_kappa(task)`:
+/// 0.3 sparse, 0.1 walker-stand, 0 dense); obs_std () is the decoder's sigma
+/// by observation (`default_obs_std(pixels)`, the world model's own rule);
+/// `config()` writes the resolved numbers, so config.json shows them.
 fn defaults() {
-    let e = env_defaults();
-    #{
-        task: "walker-walk",      // any `tasks()` name
-        pixels: e.pixels,         // 64x64 camera images (true), else the state vector
-        size: e.size,             // 64
-        camera: e.camera,         // -1: the task's default camera
-        render: e.render,         // "exact": dm_control's pixels; "fast": no shadows or multisampling, ~10x faster on a CPU renderer (`drive bench render`)
-        action_repeat: e.action_repeat, // 2 (Table 2)
-        seed: seed(),             // `--seed`
-        steps: 1000000,           // env steps to train for
-        episode_steps: 1000,      // env steps per episode (DMC's time limit)
-        prefill: 5000,            // random env steps before the first update
-        pretrain: 0,              // world-model-only updates after the prefill, before behavior learning starts
-        train_every: 1000,        // env steps between training phases ...
-        train_steps: 100,         // ... of this many updates
-        batch: 50,                // B sequences ...
-        length: 50,               // ... of L steps per update
-        capacity: replay_defaults().capacity, // replay steps (FIFO, 1e6)
-        replay_disk: false,       // keep replay pixels in files under the run folder
-        eval_every: 10000,        // env steps between evaluations ...
-        eval_episodes: 10,        // ... of this many episodes with the policy mean
-        video: true,              // an eval GIF of pixels beside the reconstruction
-        video_frames: 100,
-        openl_windows: 4,         // replay windows of the open-loop video and image error at each eval (pixels)
-        dist_states: 16,          // states of an eval episode whose return distribution is plotted
-        checkpoint_every: 10000,  // env steps between checkpoints
-        utility: "exp",           // the paper's u = exp
-        utility_opts: #{},
-        behavior: (),             // () uses ag.behavior_step
-        after_phase: (),          // a closure |wm, ag, starts| -> map, run after each training phase; its map is logged (kind "analysis")
-        // The model's and the behavior's settings, each default written once in Rust:
-        // `world_model_defaults()` and `agent_defaults()`. Behavior "dreamer" takes the
-        // keys of `agent` that `dreamer_defaults()` has (the others at their defaults),
-        // and `config()` adds its own (`lambda`, ...) so that `--set` reaches them.
-        // kappa () takes Table 2's reward noise for the task (`task_kappa(task)`: 0.3 sparse,
-        // 0.1 walker-stand, 0 dense); a number given by the script or --set wins.
-        // obs_std () is the decoder's sigma by observation (`default_obs_std(pixels)`, the
-        // world model's own rule): 1 on pixels (the base code's, Dreamer's), 0.1 on state
-        // vectors, where sigma 1 lets the KL outweigh the few values of the state (DESIGN.md,
-        // decision 6). config() writes the resolved number, so config.json shows it.
-        wm: world_model_defaults() + #{ kappa: () },
-        agent: agent_defaults(),
-        quiet: false,             // no per-episode lines
-        threads: 0,               // libtorch CPU threads (0: libtorch's default)
-        precision: "fp32",        // "bf16": the updates' matmuls and convolutions in bfloat16 (fp32 weights); fp32, with a warning, without bf16 units; "bf16_emulated": bf16 on any CPU (slow)
-    }
+    train_defaults()
 }
 
 /// Is `v` a plain value that `--set` can give?
@@ -120,65 +81,14 @@ private fn is_plain(v) {
     t == "i64" || t == "f64" || t == "bool" || t == "string" || t == "char"
 }
 
-/// `defaults()`, then the script's `overrides`, then `--set`.
+/// `defaults()`, then the script's `overrides` (a map merges into the map
+/// it replaces), then `--set`; what is left open is resolved there, and a
+/// key or type no part takes is an error naming it (`train_config`).
+/// With `behavior: "dreamer"` (or `--set behavior=dreamer`), `agent` holds
+/// the control's keys (`dreamer_defaults()`), so `--set agent.lambda=...`
+/// reaches them.
 fn config(overrides) {
-    let cfg = defaults();
-    for k in overrides.keys() {
-        if k in cfg && type_of(cfg[k]) == "map" && type_of(overrides[k]) == "map" {
-            let sub = cfg[k];
-            sub.mixin(overrides[k]);
-            cfg[k] = sub;
-        } else {
-            cfg[k] = overrides[k];
-        }
-    }
-    // `behavior` defaults to (), which the plain-value loop below skips.
-    if has_setting("behavior") { cfg.behavior = setting("behavior", "drive"); }
-    let kind = behavior_kind(cfg);
-    if !("expl_noise" in cfg) { cfg.expl_noise = if kind == "dreamer" { 0.3 } else { 0.0 }; }
-    if kind == "dreamer" {
-        // The control's own keys (`lambda`, `init_std`, ...) join `agent` at their
-        // defaults, so that `--set agent.lambda=...` reaches them like any other.
-        let own = dreamer_defaults();
-        for k in own.keys() {
-            if !(k in cfg.agent) { cfg.agent[k] = own[k]; }
-        }
-    }
-    for k in cfg.keys() {
-        let v = cfg[k];
-        if type_of(v) == "map" {
-            let sub = v;
-            for j in v.keys() {
-                if is_plain(v[j]) {
-                    sub[j] = setting(k + "." + j, v[j]);
-                } else if type_of(v[j]) == "()" && has_setting(k + "." + j) {
-                    sub[j] = setting(k + "." + j);   // a default left open takes --set as given
-                }
-            }
-            cfg[k] = sub;
-        } else if is_plain(v) {
-            cfg[k] = setting(k, v);
-        } else if k == "utility" && has_setting("utility") {
-            // A script's closure or handle, replaced from the command line by a name.
-            cfg[k] = setting("utility", "exp");
-        }
-    }
-    // () left open: Table 2's kappa for the task, and the decoder's sigma by observation.
-    cfg.wm.kappa = if type_of(cfg.wm.kappa) == "()" { task_kappa(cfg.task) } else { as_number(cfg.wm.kappa) };
-    cfg.wm.obs_std = if type_of(cfg.wm.obs_std) == "()" { default_obs_std(cfg.pixels) } else { as_number(cfg.wm.obs_std) };
-    // The control's actor std left open: its distribution's (v1's 5 and 1e-4 for the tanh-Normal).
-    if kind == "dreamer" {
-        let d = dreamer_actor_std(cfg.agent.actor_dist);
-        for k in ["init_std", "min_std"] {
-            cfg.agent[k] = if type_of(cfg.agent[k]) == "()" { d[k] } else { as_number(cfg.agent[k]) };
-        }
-    }
-    cfg
-}
-
-/// An int given for a number (`--set wm.kappa=0`) as a float; anything else as it is.
-private fn as_number(v) {
-    if type_of(v) == "i64" { v.to_float() } else { v }
+    train_config(overrides)
 }
 
 /// The settings as plain values, for config.json and checkpoint checks.
@@ -203,68 +113,18 @@ fn resolved(cfg) {
     out
 }
 
-/// Refuses a schedule the loop cannot follow, before anything is written:
-/// sizes and periods of 0 that would hang it or fail later with an unrelated
-/// message. `eval_every` and `checkpoint_every` may be 0: never.
+/// Refuses a schedule the loop cannot follow, before anything is written
+/// (`check_schedule`, in Rust): sizes and periods of 0 that would hang it or
+/// fail later with an unrelated message. `eval_every` and `checkpoint_every`
+/// may be 0: never.
 fn check_schedule(cfg) {
-    let at_least_one = ["train_every", "eval_episodes", "dist_states", "batch", "length", "action_repeat", "episode_steps"];
-    for k in at_least_one {
-        let v = cfg[k];
-        if type_of(v) != "i64" || v < 1 {
-            throw `train: "${k}" must be an int of at least 1, got ${v}` +
-                if k == "eval_episodes" { " (eval_every = 0 turns evaluation off)" } else { "" };
-        }
-    }
-    for k in ["steps", "prefill", "pretrain", "train_steps", "eval_every", "checkpoint_every"] {
-        let v = cfg[k];
-        if type_of(v) != "i64" || v < 0 {
-            throw `train: "${k}" must be an int of at least 0, got ${v}`;
-        }
-    }
+    check_train_schedule(cfg)
 }
 
 /// The behavior learner `cfg.behavior` selects: "drive" (for `()`,
 /// `"drive"` and a closure, which replaces DRIVE's update) or "dreamer".
 fn behavior_kind(cfg) {
-    let b = cfg.behavior;
-    switch type_of(b) {
-        "()" => "drive",
-        "Fn" => "drive",
-        "string" => {
-            if b != "drive" && b != "dreamer" {
-                throw `train: behavior "${b}" is neither "drive" nor "dreamer" (nor () or a closure |wm, ag, starts|)`;
-            }
-            b
-        }
-        _ => {
-            throw `train: behavior must be (), "drive", "dreamer" or a closure |wm, ag, starts|, got ${type_of(b)}`;
-        }
-    }
-}
-
-/// The options of `dreamer_agent` from `cfg.agent`: the Dreamer keys pass;
-/// DRIVE's own settings (`n`, `branching`, ...) are dropped at their
-/// defaults and an error otherwise, as is a utility other than "exp".
-private fn dreamer_options(cfg) {
-    let d = defaults().agent;
-    let opts = #{};
-    let known = dreamer_defaults().keys();
-    for k in cfg.agent.keys() {
-        let v = cfg.agent[k];
-        if k in known {
-            opts[k] = v;
-        } else if !(k in d) || v != d[k] {
-            let names = "";
-            for n in known { names += if names == "" { n } else { ", " + n }; }
-            throw `train: agent.${k} = ${v} is not a setting of behavior "dreamer" (DRIVE's, or unknown); it takes ${names}`;
-        }
-    }
-    if type_of(cfg.utility) != "string" || cfg.utility != "exp" {
-        throw `train: utility is DRIVE's likelihood model; behavior "dreamer" maximises the λ-return (leave utility at "exp")`;
-    }
-    opts.seed = cfg.seed;
-    opts.precision = cfg.precision;
-    opts
+    behavior_name(cfg.behavior)
 }
 
 /// An environment of the run's task (training and evaluation each get one).
@@ -314,7 +174,11 @@ fn make_models(cfg, e) {
     }
     let wm = world_model(wm_opts);
     if behavior_kind(cfg) == "dreamer" {
-        return #{ wm: wm, ag: dreamer_agent(wm, dreamer_options(cfg)) };
+        let opts = #{};
+        opts.mixin(cfg.agent);
+        opts.seed = cfg.seed;
+        opts.precision = cfg.precision;
+        return #{ wm: wm, ag: dreamer_agent(wm, opts) };
     }
     let ag_opts = #{};
     ag_opts.mixin(cfg.agent);

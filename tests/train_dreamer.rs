@@ -157,6 +157,14 @@ fn set_behavior_selects_the_control_and_drive_settings_are_refused() {
     ] {
         agent.remove(dreamer_only);
     }
+    // ... and DRIVE's own agent settings at their defaults.
+    for (key, value) in serde_json::json!({ "n": 1, "value_min_std": 0.001, "branching": true,
+        "regularizer": true, "sample_rewards": true, "value_loss": "closed_form" })
+    .as_object()
+    .unwrap()
+    {
+        agent.insert(key.clone(), value.clone());
+    }
     std::fs::write(&config_path, serde_json::to_vec(&config).unwrap()).unwrap();
     let err = run_with(
         &quick,

@@ -59,6 +59,20 @@ pub const ADDED_SETTINGS: &[(&str, &str)] = &[
     ("agent.actor_dist", "\"tanh_normal\""),
     ("agent.actor_entropy", "0.0"),
 ];
+/// Settings that older runs' `config.json` holds and a new run of the same
+/// settings no longer writes, each with the one value it had there (as
+/// JSON): a run folder with the key at that value still resumes. Before the
+/// typed training config, the Dreamer control's `agent` also carried DRIVE's
+/// keys at their defaults (any other value was refused), which the control
+/// never read.
+pub const DROPPED_SETTINGS: &[(&str, &str)] = &[
+    ("agent.n", "1"),
+    ("agent.value_min_std", "0.001"),
+    ("agent.branching", "true"),
+    ("agent.regularizer", "true"),
+    ("agent.sample_rewards", "true"),
+    ("agent.value_loss", "\"closed_form\""),
+];
 /// The key under which checkpoints written through a [`RunDir`] record the
 /// length of `metrics.jsonl`.
 pub const METRICS_BYTES: &str = "metrics_bytes";
@@ -449,13 +463,18 @@ fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<Str
             continue;
         }
         let (a, b) = (old.get(k), new.get(k));
-        if a.is_none() && b.is_some_and(|b| is_added_default(&format!("{prefix}{k}"), b)) {
+        let key = format!("{prefix}{k}");
+        if a.is_none() && b.is_some_and(|b| listed(ADDED_SETTINGS, &key, b)) {
+            continue;
+        }
+        if b.is_none() && a.is_some_and(|a| listed(DROPPED_SETTINGS, &key, a)) {
             continue;
         }
         match (a, b) {
             (Some(a @ Value::Object(_)), Some(b @ Value::Object(_))) => {
                 collect_differences(&format!("{prefix}{k}."), a, b, out)
             }
+            (Some(a), Some(b)) if same_value(a, b) => {}
             _ if a != b => {
                 let show = |v: Option<&Value>| v.map_or("unset".to_string(), Value::to_string);
                 out.push(format!("{prefix}{k}: {} -> {}", show(a), show(b)));
@@ -465,16 +484,21 @@ fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<Str
     }
 }
 
-/// Whether `value` of `key` is the [`ADDED_SETTINGS`] value that keeps an
-/// older run's computation.
-fn is_added_default(key: &str, value: &Value) -> bool {
-    ADDED_SETTINGS.iter().any(|(k, v)| {
-        *k == key
-            && serde_json::from_str::<Value>(v).is_ok_and(|v| match (v.as_f64(), value.as_f64()) {
-                (Some(x), Some(y)) => x == y,
-                _ => v == *value,
-            })
+/// Whether `value` of `key` is the value `table` lists for it
+/// ([`ADDED_SETTINGS`], [`DROPPED_SETTINGS`]).
+fn listed(table: &[(&str, &str)], key: &str, value: &Value) -> bool {
+    table.iter().any(|(k, v)| {
+        *k == key && serde_json::from_str::<Value>(v).is_ok_and(|v| same_value(&v, value))
     })
+}
+
+/// Equal values, a number by its value (`1` and `1.0` are one setting: a
+/// typed config writes the float that an older one wrote as the int given).
+fn same_value(a: &Value, b: &Value) -> bool {
+    match (a.as_f64(), b.as_f64()) {
+        (Some(x), Some(y)) => x == y,
+        _ => a == b,
+    }
 }
 
 #[cfg(test)]

@@ -398,3 +398,30 @@ fn settings_added_later_resume_at_their_old_behaviour() {
     let had = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "init_std": 5.0, "actor_entropy": 1e-4 } });
     assert_eq!(differing_settings(&had, &same).len(), 1);
 }
+
+/// A Dreamer control run made when its `agent` also carried DRIVE's keys at
+/// their defaults resumes under the typed config, which no longer writes
+/// them (`DROPPED_SETTINGS`); one that had another value is refused. A
+/// number written as an int matches the same number as a float.
+#[test]
+fn settings_dropped_later_resume_at_the_value_they_had() {
+    let new = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "gamma": 1.0 } });
+    let old = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "gamma": 1,
+        "n": 1, "value_min_std": 0.001, "branching": true, "regularizer": true,
+        "sample_rewards": true, "value_loss": "closed_form" } });
+    assert!(
+        differing_settings(&old, &new).is_empty(),
+        "{:?}",
+        differing_settings(&old, &new)
+    );
+    let other = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "gamma": 1, "n": 4 } });
+    assert_eq!(
+        differing_settings(&other, &new),
+        vec!["agent.n: 4 -> unset"]
+    );
+    let gamma = json!({ "task": "walker-walk", "agent": { "lambda": 0.95, "gamma": 0.9 } });
+    assert_eq!(
+        differing_settings(&gamma, &new),
+        vec!["agent.gamma: 0.9 -> 1.0"]
+    );
+}

@@ -79,6 +79,17 @@ impl RunContext {
         &self.settings
     }
 
+    /// Whether `--set key=...` was given (and records that `key` is read).
+    pub fn has_setting(&self, key: &str) -> bool {
+        self.mark_read(key);
+        self.settings.get(key).is_some()
+    }
+
+    /// The run's seed (`--seed`).
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
     /// Records that the script uses `key` (directly as a constant).
     pub fn mark_read(&self, key: &str) {
         self.read.borrow_mut().insert(key.to_string());
@@ -96,7 +107,7 @@ impl RunContext {
 
     /// The setting `key` typed like `default` (an int given for a float
     /// default widens; a mismatch is an error naming the key).
-    fn setting(&self, key: &str, default: Dynamic) -> ApiResult<Dynamic> {
+    pub fn setting(&self, key: &str, default: Dynamic) -> ApiResult<Dynamic> {
         self.read.borrow_mut().insert(key.to_string());
         let Some(given) = self.settings.get(key) else {
             return Ok(default);
@@ -200,10 +211,7 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
     FuncRegistration::new("has_setting")
         .with_params_info(["key: &str", "bool"])
         .with_comments(["/// Whether `--set key=...` was given."])
-        .register_into_engine(engine, move |key: &str| {
-            c.read.borrow_mut().insert(key.to_string());
-            c.settings.get(key).is_some()
-        });
+        .register_into_engine(engine, move |key: &str| c.has_setting(key));
     let c = ctx.clone();
     FuncRegistration::new("settings")
         .with_params_info(["Map"])

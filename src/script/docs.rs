@@ -260,13 +260,24 @@ pub fn markdown(engine: &Engine, filter: Option<&str>) -> String {
     out
 }
 
-/// The defaults of the option maps of `world_model`, `agent` and
+/// The defaults of the option maps of the training loop (`train::config`,
+/// besides its `wm` and `agent` maps), `env`, `world_model`, `agent` and
 /// `dreamer_agent`, from the settings structs themselves (their `Default`
 /// is the one place each default is written).
 fn option_maps_markdown() -> String {
     use crate::agent::{AgentConfig, DreamerConfig};
     use crate::world_model::WorldModelSettings;
     let maps = [
+        (
+            "train::config",
+            "train_defaults()",
+            super::args::settings_map(&super::train_config::LoopSettings::default()),
+        ),
+        (
+            "env",
+            "env_defaults()",
+            super::args::settings_map(&super::env_api::EnvSettings::default()),
+        ),
         (
             "world_model",
             "world_model_defaults()",
@@ -285,7 +296,9 @@ fn option_maps_markdown() -> String {
     ];
     let mut out = String::from("\n## Option maps\n\n");
     out += "The hyperparameter keys of these functions and their defaults, as the functions\n";
-    out += "in the second column return them (`train::defaults()` uses them).\n";
+    out += "in the second column return them (`train::defaults()` uses them; its `wm` and\n";
+    out += "`agent` are `world_model`'s and `agent`'s, and with behavior \"dreamer\" `agent` is\n";
+    out += "`dreamer_agent`'s; `seed` there is the run's, `expl_noise` () the behavior's own).\n";
     for (function, defaults, map) in maps {
         out += &format!("\n### `{function}` (`{defaults}`)\n\n");
         match map {

@@ -20,6 +20,7 @@ pub mod sweep_api;
 pub mod system_api;
 pub mod tensor;
 pub mod testing;
+pub mod train_config;
 pub mod utility_api;
 pub mod world_model_api;
 

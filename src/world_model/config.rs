@@ -174,9 +174,11 @@ pub struct WorldModelSettings {
     pub reward_min_std: f64,
     /// Free nats: the mean KL is clamped below at this value (3).
     pub free_nats: f64,
-    /// Std kappa of the reward-target noise (App. B.1; 0 here, Table 2's
-    /// value by task in `train::config`).
-    pub kappa: f64,
+    /// Std kappa of the reward-target noise (App. B.1). `None` (a script's
+    /// `()`): Table 2's value for the task where the task is known
+    /// (`train::config`, [`crate::env::dmc::sparsity::table2_kappa`]), and
+    /// no noise for a model built without one (`world_model()`).
+    pub kappa: Option<f64>,
     /// Adam's learning rate (6e-4).
     pub lr: f64,
     /// Adam's epsilon (1e-7).
@@ -208,7 +210,7 @@ impl Default for WorldModelSettings {
             min_std: 0.1,
             reward_min_std: 0.1,
             free_nats: 3.0,
-            kappa: 0.0,
+            kappa: None,
             lr: 6e-4,
             eps: 1e-7,
             clip: 150.0,
@@ -252,7 +254,7 @@ impl WorldModelSettings {
             reward_min_std: self.reward_min_std,
             reward_mlp: mlp,
             free_nats: self.free_nats,
-            kappa: self.kappa,
+            kappa: self.kappa.unwrap_or(0.0),
             reconstruction: self.reconstruction,
             obs_std,
             optimizer: AdamConfig {
