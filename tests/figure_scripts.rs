@@ -232,7 +232,11 @@ fn fig5_compares_drive_with_dreamerv2s_actor_and_the_horizon() {
     // Markdown with its headings on lines of their own (a backtick string
     // in Rhai keeps `\n` as two characters).
     assert!(!table.contains("\\n"), "a literal \\n in\n{table}");
-    for heading in ["# Fig. 5 on ", "## (a) DRIVE against the ", "## (b) the horizon H"] {
+    for heading in [
+        "# Fig. 5 on ",
+        "## (a) DRIVE against the ",
+        "## (b) the horizon H",
+    ] {
         assert!(
             table.lines().any(|l| l.starts_with(heading)),
             "no line starts with {heading:?} in\n{table}"

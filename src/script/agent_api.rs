@@ -11,7 +11,7 @@
 //! ```
 
 use super::args::{
-    anyhow_err, err, precision_option, settings_from_map, settings_map, ApiResult, Options,
+    anyhow_err, err, precision_named, settings_from_map, settings_map, ApiResult, Options,
 };
 use super::handles::{builtin, LatentHandle, UtilityHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
@@ -65,35 +65,85 @@ impl AgentHandle {
     }
 }
 
-/// The keys of `agent` read here rather than from [`AgentConfig`]: the kind,
-/// the likelihood model, kappa (the world model's), the seed and the sizes
-/// that must match the world model's.
-const DRIVE_OTHER_KEYS: [&str; 7] = [
-    "kind",
-    "utility",
-    "kappa",
-    "seed",
-    "feature_size",
-    "action_size",
-    "precision",
-];
+/// The keys of `agent` and `dreamer_agent` that bind an agent to its world
+/// model and run rather than shape its behavior, read by serde beside the
+/// behavior's settings.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct BindingKeys {
+    /// The agent's seed; () is the run's.
+    seed: Option<i64>,
+    /// Must match the world model's feature width when given.
+    feature_size: Option<i64>,
+    /// Must match the world model's action width when given.
+    action_size: Option<i64>,
+    /// "fp32", "bf16" or "bf16_emulated" (as `world_model`'s).
+    precision: String,
+}
 
-/// The keys of `dreamer_agent` besides [`DreamerConfig`]'s.
-const DREAMER_OTHER_KEYS: [&str; 4] = ["seed", "feature_size", "action_size", "precision"];
+impl Default for BindingKeys {
+    fn default() -> Self {
+        BindingKeys {
+            seed: None,
+            feature_size: None,
+            action_size: None,
+            precision: "fp32".into(),
+        }
+    }
+}
+
+/// `agent`'s keys besides [`AgentConfig`]'s: the binding, the kind, and
+/// kappa's deprecated place (the world model's). `utility`, a handle or a
+/// closure that serde cannot carry, is the one key read by hand.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct DriveKeys {
+    #[serde(flatten)]
+    binding: BindingKeys,
+    /// "drive" (or "dreamer", which hands the map to `dreamer_agent`).
+    kind: String,
+    /// Deprecated: the world model's reward-noise std.
+    kappa: Option<f64>,
+}
+
+impl Default for DriveKeys {
+    fn default() -> Self {
+        DriveKeys {
+            binding: BindingKeys::default(),
+            kind: "drive".into(),
+            kappa: None,
+        }
+    }
+}
+
+/// The key of `agent` outside every struct (see [`DriveKeys`]).
+const UTILITY_KEY: &str = "utility";
+
+/// The keys of a settings struct's map, with `extra`.
+fn keys_of<T: Serialize>(settings: &T, extra: &[&str]) -> ApiResult<Vec<String>> {
+    let mut keys: Vec<String> = settings_map(settings)?
+        .keys()
+        .map(|k| k.to_string())
+        .collect();
+    keys.extend(extra.iter().map(|k| k.to_string()));
+    Ok(keys)
+}
+
+fn as_strs(keys: &[String]) -> Vec<&str> {
+    keys.iter().map(String::as_str).collect()
+}
 
 /// The feature and action sizes of `wm`, checked against `feature_size` and
 /// `action_size` when the options give them.
-fn world_sizes(wm: &WorldModelHandle, o: &Options, what: &str) -> ApiResult<(i64, i64)> {
+fn world_sizes(wm: &WorldModelHandle, b: &BindingKeys, what: &str) -> ApiResult<(i64, i64)> {
     let (features, actions) = {
         let model = wm.borrow()?;
         (model.feature_size(), model.config().action_dim)
     };
-    if o.has("feature_size") && o.int("feature_size", 0)? != features {
+    if b.feature_size.is_some_and(|f| f != features) {
         return Err(err(format!(
             "{what}: feature_size must match the world model's {features}"
         )));
     }
-    if o.has("action_size") && o.int("action_size", 0)? != actions {
+    if b.action_size.is_some_and(|a| a != actions) {
         return Err(err(format!(
             "{what}: action_size must match the world model's {actions}"
         )));
@@ -105,32 +155,36 @@ fn world_sizes(wm: &WorldModelHandle, o: &Options, what: &str) -> ApiResult<(i64
 /// key is an error saying so.
 fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> {
     const WHAT: &str = "dreamer_agent";
-    let dreamer_keys = settings_map(&DreamerConfig::default())?;
-    let drive_keys = settings_map(&AgentConfig::default())?;
+    let dreamer_keys = keys_of(&DreamerConfig::default(), &[])?;
+    let binding_keys = keys_of(&BindingKeys::default(), &[])?;
+    let drive_keys = keys_of(&AgentConfig::default(), &[UTILITY_KEY])?;
+    let drive_other = keys_of(&DriveKeys::default(), &[])?;
     for key in cfg.keys() {
         let key = key.as_str();
-        let drives = drive_keys.contains_key(key) || DRIVE_OTHER_KEYS.contains(&key);
-        if drives
-            && !dreamer_keys.contains_key(key)
-            && !DREAMER_OTHER_KEYS.contains(&key)
-            && key != "kind"
-        {
-            let mut takes: Vec<&str> = dreamer_keys.keys().map(|k| k.as_str()).collect();
-            takes.extend_from_slice(&DREAMER_OTHER_KEYS);
+        let is = |keys: &[String]| keys.iter().any(|k| k == key);
+        let drives = is(&drive_keys) || is(&drive_other);
+        if drives && !is(&dreamer_keys) && !is(&binding_keys) && key != "kind" {
+            let mut takes = dreamer_keys.clone();
+            takes.extend(binding_keys.iter().cloned());
             return Err(err(format!(
                 "{WHAT}: `{key}` is a DRIVE setting; the Dreamer agent takes {}",
                 takes.join(", ")
             )));
         }
     }
-    let o = Options::checked(cfg, WHAT);
-    check_layers(&o)?;
-    let mut dreamer: DreamerConfig =
-        settings_from_map(cfg, WHAT, &DreamerConfig::default(), &DREAMER_OTHER_KEYS)?;
-    (dreamer.common.feature_size, dreamer.common.action_size) = world_sizes(wm, &o, WHAT)?;
+    check_layers(&Options::checked(cfg, WHAT))?;
+    let mut dreamer: DreamerConfig = settings_from_map(
+        cfg,
+        WHAT,
+        &DreamerConfig::default(),
+        &as_strs(&binding_keys),
+    )?;
+    let binding: BindingKeys =
+        settings_from_map(cfg, WHAT, &BindingKeys::default(), &as_strs(&dreamer_keys))?;
+    (dreamer.common.feature_size, dreamer.common.action_size) = world_sizes(wm, &binding, WHAT)?;
     dreamer.common.device = crate::device::default_device();
-    dreamer.common.precision = precision_option(&o)?;
-    let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+    dreamer.common.precision = precision_named(WHAT, &binding.precision)?;
+    let seed = binding.seed.unwrap_or(crate::device::seed() as i64) as u64;
     let agent = DreamerAgent::new_seeded(dreamer, seed).map_err(anyhow_err)?;
     Ok(AgentHandle::new(
         BehaviorAgent::Dreamer(agent),
@@ -296,27 +350,29 @@ pub mod agent_module {
                 )))
             }
         }
-        let o = Options::checked(&cfg, "agent");
-        check_layers(&o)?;
+        check_layers(&Options::checked(&cfg, "agent"))?;
+        let other = keys_of(&DriveKeys::default(), &[UTILITY_KEY])?;
         let mut drive: AgentConfig =
-            settings_from_map(&cfg, "agent", &AgentConfig::default(), &DRIVE_OTHER_KEYS)?;
-        (drive.common.feature_size, drive.common.action_size) = world_sizes(&wm, &o, "agent")?;
+            settings_from_map(&cfg, "agent", &AgentConfig::default(), &as_strs(&other))?;
+        let own = keys_of(&AgentConfig::default(), &[UTILITY_KEY])?;
+        let keys: DriveKeys =
+            settings_from_map(&cfg, "agent", &DriveKeys::default(), &as_strs(&own))?;
+        (drive.common.feature_size, drive.common.action_size) =
+            world_sizes(&wm, &keys.binding, "agent")?;
         drive.common.device = crate::device::default_device();
-        drive.common.precision = precision_option(&o)?;
-        let utility = match o.get("utility") {
+        drive.common.precision = precision_named("agent", &keys.binding.precision)?;
+        let utility = match cfg.get(UTILITY_KEY) {
             Some(v) => utility_arg(v)?,
             None => UtilityHandle::Builtin(crate::behavior::utility::Utility::Exp),
         };
-        if o.has("kappa") {
+        if let Some(kappa) = keys.kappa {
             // The world model's setting, still reached from here for old scripts.
             tracing::warn!(
                 "agent: `kappa` is the world model's setting (world_model(#{{kappa: ..}}) or `wm.kappa = ..`); giving it to agent() is deprecated"
             );
-            wm.borrow_mut()?
-                .set_kappa(o.float("kappa", 0.0)?)
-                .map_err(anyhow_err)?;
+            wm.borrow_mut()?.set_kappa(kappa).map_err(anyhow_err)?;
         }
-        let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+        let seed = keys.binding.seed.unwrap_or(crate::device::seed() as i64) as u64;
         crate::script::sizes::check_network(
             "agent",
             &[

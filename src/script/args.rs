@@ -162,27 +162,24 @@ pub fn settings_from_map<T: Serialize + DeserializeOwned>(
     })
 }
 
-/// The `precision` option of a model's map ("fp32", the default, or
-/// "bf16"), resolved against the hardware of the default device: bf16
-/// without bf16 units falls back to fp32 with a warning that says so.
-/// "bf16_emulated" runs the bf16 kernels anyway (slowly, in libtorch's
-/// emulation), to check on any CPU what bf16 does to learning.
-pub fn precision_option(o: &Options) -> ApiResult<crate::nn::Precision> {
+/// The `precision` option `requested` of the function `what` ("fp32", the
+/// default, or "bf16"), resolved against the hardware of the default
+/// device: bf16 without bf16 units falls back to fp32 with a warning that
+/// says so. "bf16_emulated" runs the bf16 kernels anyway (slowly, in
+/// libtorch's emulation), to check on any CPU what bf16 does to learning.
+pub fn precision_named(what: &str, requested: &str) -> ApiResult<crate::nn::Precision> {
     use crate::nn::{precision, Precision};
-    let requested = match o.string("precision", "fp32")?.as_str() {
+    let requested = match requested {
         "fp32" => Precision::Fp32,
         "bf16" => Precision::Bf16,
         "bf16_emulated" => return Ok(Precision::Bf16),
-        other => {
-            return Err(err(format!(
-                "{}: `precision` must be \"fp32\", \"bf16\" or \"bf16_emulated\", got \"{other}\"",
-                o.what()
-            )))
-        }
+        other => return Err(err(format!(
+            "{what}: `precision` must be \"fp32\", \"bf16\" or \"bf16_emulated\", got \"{other}\""
+        ))),
     };
     let (effective, note) = precision::resolve(requested, crate::device::default_device());
     if let Some(note) = note {
-        tracing::warn!("{}: {note}", o.what());
+        tracing::warn!("{what}: {note}");
     }
     Ok(effective)
 }

@@ -14,9 +14,7 @@
 //! action that led to `obs[t]`); pixels are uint8 as replay gives them, or
 //! floats already mapped to `x / 255 - 0.5`.
 
-use super::args::{
-    anyhow_err, err, precision_option, settings_from_map, settings_map, ApiResult, Options,
-};
+use super::args::{anyhow_err, err, precision_named, settings_from_map, settings_map, ApiResult};
 use super::handles::{BatchHandle, LatentHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
@@ -24,21 +22,54 @@ use crate::nn::MlpConfig;
 use crate::world_model::{ObservationConfig, WorldModel, WorldModelConfig, WorldModelSettings};
 use rhai::plugin::*;
 use rhai::{Dynamic, Map};
+use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
 
-/// The keys of `world_model` that describe the environment rather than the
-/// model (the rest are [`WorldModelSettings`]'s), and kappa's deprecated spelling.
-const SHAPE_KEYS: [&str; 7] = [
-    "obs",
-    "obs_dim",
-    "size",
-    "action_dim",
-    "seed",
-    "reward_noise",
-    "precision",
-];
+/// The keys of `world_model` that describe the environment and the run
+/// rather than the model (the rest are [`WorldModelSettings`]'s): read by
+/// serde like the model's, each struct's keys the other's "other keys".
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct EnvironmentKeys {
+    /// "pixels" (64x64 images) or "vector" (state vectors).
+    obs: String,
+    /// Width of a state vector (required for "vector").
+    obs_dim: Option<i64>,
+    /// Image width and height (64).
+    size: i64,
+    /// Width of the action (required).
+    action_dim: Option<i64>,
+    /// The model's seed; () is the run's.
+    seed: Option<i64>,
+    /// "fp32", "bf16" or "bf16_emulated".
+    precision: String,
+}
+
+impl Default for EnvironmentKeys {
+    fn default() -> Self {
+        EnvironmentKeys {
+            obs: "pixels".into(),
+            obs_dim: None,
+            size: 64,
+            action_dim: None,
+            seed: None,
+            precision: "fp32".into(),
+        }
+    }
+}
+
+/// The keys of a settings struct's map.
+fn keys_of<T: Serialize>(settings: &T) -> ApiResult<Vec<String>> {
+    Ok(settings_map(settings)?
+        .keys()
+        .map(|k| k.to_string())
+        .collect())
+}
+
+fn as_strs(keys: &[String]) -> Vec<&str> {
+    keys.iter().map(String::as_str).collect()
+}
 
 /// The world-model config of a script map (paper sizes by default).
 pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
@@ -53,48 +84,54 @@ pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
         tracing::warn!("world_model: `reward_noise` is a deprecated spelling of `kappa`");
         map.insert("kappa".into(), noise);
     }
-    let settings: WorldModelSettings =
-        settings_from_map(&map, WHAT, &WorldModelSettings::default(), &SHAPE_KEYS)?;
+    let env_keys = keys_of(&EnvironmentKeys::default())?;
+    let model_keys = keys_of(&WorldModelSettings::default())?;
+    let settings: WorldModelSettings = settings_from_map(
+        &map,
+        WHAT,
+        &WorldModelSettings::default(),
+        &as_strs(&env_keys),
+    )?;
+    let env: EnvironmentKeys = settings_from_map(
+        &map,
+        WHAT,
+        &EnvironmentKeys::default(),
+        &as_strs(&model_keys),
+    )?;
     if settings.layers == 0 {
         return Err(err("world_model: `layers` must be at least 1"));
     }
-    let o = Options::checked(&map, WHAT);
-    let observation = match o.string("obs", "pixels")?.as_str() {
+    let observation = match env.obs.as_str() {
         "pixels" => {
-            if o.has("obs_dim") || settings.embed.is_some() {
+            if env.obs_dim.is_some() || settings.embed.is_some() {
                 return Err(err(
                     "world_model: `obs_dim` and `embed` are for obs: \"vector\"; pixels are [3, 64, 64]",
                 ));
             }
             ObservationConfig::Pixels {
-                size: o.int("size", 64)?,
+                size: env.size,
                 depth: settings.cnn_depth, // `settings.config` sets it again
             }
         }
-        "vector" | "proprio" => {
-            if !o.has("obs_dim") {
-                return Err(err(
-                    "world_model: `obs_dim` is required for obs: \"vector\"",
-                ));
-            }
-            ObservationConfig::Proprio {
-                dim: o.int("obs_dim", 0)?,
-                embed: 0, // `settings.config` fills in `embed`
-                mlp: MlpConfig::default(),
-            }
-        }
+        "vector" | "proprio" => ObservationConfig::Proprio {
+            dim: env
+                .obs_dim
+                .ok_or_else(|| err("world_model: `obs_dim` is required for obs: \"vector\""))?,
+            embed: 0, // `settings.config` fills in `embed`
+            mlp: MlpConfig::default(),
+        },
         other => {
             return Err(err(format!(
                 "world_model: `obs` must be \"pixels\" or \"vector\", got \"{other}\""
             )))
         }
     };
-    if !o.has("action_dim") {
-        return Err(err("world_model: `action_dim` is required"));
-    }
-    let mut cfg = settings.config(observation, o.int("action_dim", 0)?);
-    cfg.precision = precision_option(&o)?;
-    let seed = o.int("seed", crate::device::seed() as i64)? as u64;
+    let action_dim = env
+        .action_dim
+        .ok_or_else(|| err("world_model: `action_dim` is required"))?;
+    let mut cfg = settings.config(observation, action_dim);
+    cfg.precision = precision_named(WHAT, &env.precision)?;
+    let seed = env.seed.unwrap_or(crate::device::seed() as i64) as u64;
     let mut widths = vec![
         ("action_dim", cfg.action_dim),
         ("stoch", cfg.stoch),
