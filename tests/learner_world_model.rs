@@ -370,6 +370,68 @@ fn symlog_mse_is_the_squared_error_in_symlog_space() {
     assert!(format!("{err:#}").contains("symlog_mse"), "{err:#}");
 }
 
+/// `symlog_normal_log_lik` is `normal_log_lik` in symlog space: on
+/// `symexp(X)` it scores exactly what `normal_log_lik` scores on `X`, at
+/// every sigma, so `obs_std` weighs it; pixels refuse it.
+#[test]
+fn symlog_normal_log_lik_is_the_normal_log_lik_of_symlog_x() {
+    use drive::world_model::config::symexp;
+    let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let batch = proprio_batch(6, 3);
+    let wide = Batch::new(
+        symexp(&(&batch.obs * 4.0)),
+        batch.action.shallow_clone(),
+        batch.reward.shallow_clone(),
+    );
+    let plain = Batch::new(
+        &batch.obs * 4.0,
+        batch.action.shallow_clone(),
+        batch.reward.shallow_clone(),
+    );
+    for sigma in [0.1, 0.3, 1.0] {
+        let model = |reconstruction| {
+            let cfg = WorldModelConfig {
+                reconstruction,
+                obs_std: sigma,
+                ..proprio_config()
+            };
+            WorldModel::new_seeded(cfg, Device::Cpu, 62).unwrap()
+        };
+        let symlog_terms = model(ReconstructionLoss::SymlogNormalLogLik)
+            .evaluate(&wide)
+            .unwrap();
+        let normal_terms = model(ReconstructionLoss::NormalLogLik)
+            .evaluate(&plain)
+            .unwrap();
+        let (a, b) = (symlog_terms.recon_log_lik, normal_terms.recon_log_lik);
+        assert!(
+            (a - b).abs() < 1e-4 * b.abs(),
+            "sigma {sigma}: symlog_normal_log_lik on symexp(X) {a} is not normal_log_lik on X {b}"
+        );
+    }
+    // Decoded values come back in the observation's units.
+    let cfg = WorldModelConfig {
+        reconstruction: ReconstructionLoss::SymlogNormalLogLik,
+        obs_std: 0.3,
+        ..proprio_config()
+    };
+    let mut m = WorldModel::new_seeded(cfg, Device::Cpu, 62).unwrap();
+    let ol = m.open_loop(&wide, 2).unwrap();
+    let target = wide.obs.narrow(1, 2, 4);
+    assert!((&ol.obs - &target).abs().max().double_value(&[]) < 1e-3);
+    let cfg = WorldModelConfig {
+        reconstruction: ReconstructionLoss::SymlogNormalLogLik,
+        ..pixel_config()
+    };
+    let Err(err) = WorldModel::new_seeded(cfg, Device::Cpu, 1) else {
+        panic!("symlog_normal_log_lik on pixels is refused");
+    };
+    assert!(
+        format!("{err:#}").contains("symlog_normal_log_lik"),
+        "{err:#}"
+    );
+}
+
 #[test]
 fn rssm_overfits_a_fixed_tiny_batch() {
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());

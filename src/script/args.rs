@@ -173,9 +173,11 @@ pub fn precision_named(what: &str, requested: &str) -> ApiResult<crate::nn::Prec
         "fp32" => Precision::Fp32,
         "bf16" => Precision::Bf16,
         "bf16_emulated" => return Ok(Precision::Bf16),
-        other => return Err(err(format!(
+        other => {
+            return Err(err(format!(
             "{what}: `precision` must be \"fp32\", \"bf16\" or \"bf16_emulated\", got \"{other}\""
-        ))),
+        )))
+        }
     };
     let (effective, note) = precision::resolve(requested, crate::device::default_device());
     if let Some(note) = note {

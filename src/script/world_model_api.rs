@@ -203,7 +203,8 @@ pub mod world_model_module {
     /// disables), `reconstruction` ("normal_log_lik", the Normal log-likelihood with sigma `obs_std`, as
     /// the base code and Dreamer; "squared_error", `-sum (x - mu)^2 / sigma^2`, twice it; or
     /// "symlog_mse", DreamerV3's `-sum (mu - symlog x)^2`, whose decoded values are mapped
-    /// back with symexp), `obs_std` (the decoder Normal's sigma; () takes
+    /// back with symexp; or "symlog_normal_log_lik", the Normal log-likelihood of `symlog x`
+    /// with sigma `obs_std`), `obs_std` (the decoder Normal's sigma; () takes
     /// `default_obs_std(pixels)`: 1 on pixels, 0.1 on state vectors, where the term, which
     /// scales as 1/sigma^2, must outweigh the KL), `cnn_depth` (the pixel encoder's and
     /// decoder's convolution depth d: channels d, 2d, 4d, 8d, embedding 32d; 32, the paper's). Every

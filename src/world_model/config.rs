@@ -70,6 +70,23 @@ pub enum ReconstructionLoss {
     /// `symexp`, so they are in the observation's own units. (DreamerV3
     /// scores images with the plain squared error, so pixels refuse it.)
     SymlogMse,
+    /// The Normal log-likelihood of `normal_log_lik` in symlog space:
+    /// `sum log N(symlog(x); mu, sigma)` with sigma = `obs_std`, the encoder
+    /// and decoder in symlog space as under `symlog_mse`. It keeps symlog's
+    /// compression of large entries and lets `obs_std` weigh the term
+    /// against the KL (`symlog_mse` is it at sigma = 1/sqrt(2), without the
+    /// constant). State vectors only.
+    SymlogNormalLogLik,
+}
+
+impl ReconstructionLoss {
+    /// Whether the encoder reads, and the decoder predicts, `symlog(x)`.
+    pub fn in_symlog_space(self) -> bool {
+        matches!(
+            self,
+            ReconstructionLoss::SymlogMse | ReconstructionLoss::SymlogNormalLogLik
+        )
+    }
 }
 
 /// `sign(x) ln(1 + |x|)` (DreamerV3, eq. 1).
@@ -287,8 +304,8 @@ impl WorldModelConfig {
         match &self.observation {
             ObservationConfig::Pixels { size, depth } => {
                 anyhow::ensure!(
-                    self.reconstruction != ReconstructionLoss::SymlogMse,
-                    "world model config: reconstruction \"symlog_mse\" is for state vectors (DreamerV3 scores images with the squared error); use \"normal_log_lik\" on pixels"
+                    !self.reconstruction.in_symlog_space(),
+                    "world model config: reconstruction \"symlog_mse\" and \"symlog_normal_log_lik\" are for state vectors (DreamerV3 scores images with the squared error); use \"normal_log_lik\" on pixels"
                 );
                 anyhow::ensure!(
                     *size == 64,

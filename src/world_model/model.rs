@@ -262,9 +262,10 @@ impl WorldModel {
                 );
                 let x = obs.to_device(self.device).to_kind(Kind::Float);
                 // DreamerV3: the encoder reads and the decoder predicts symlog(x).
-                Ok(match self.cfg.reconstruction {
-                    ReconstructionLoss::SymlogMse => symlog(&x),
-                    _ => x,
+                Ok(if self.cfg.reconstruction.in_symlog_space() {
+                    symlog(&x)
+                } else {
+                    x
                 })
             }
         }
@@ -306,11 +307,13 @@ impl WorldModel {
     }
 
     /// The decoder's mean in the observation's units: `symexp` of it under
-    /// `reconstruction: "symlog_mse"`, whose decoder predicts `symlog(x)`.
+    /// `reconstruction: "symlog_mse"` or `"symlog_normal_log_lik"`, whose
+    /// decoder predicts `symlog(x)`.
     fn to_observation_space(&self, decoded: Tensor) -> Tensor {
-        match self.cfg.reconstruction {
-            ReconstructionLoss::SymlogMse => symexp(&decoded),
-            _ => decoded,
+        if self.cfg.reconstruction.in_symlog_space() {
+            symexp(&decoded)
+        } else {
+            decoded
         }
     }
 
@@ -722,7 +725,8 @@ impl LatentDynamics for WorldModel {
 ///   `-0.5 SSE / sigma^2 - (0.5 ln 2 pi + ln sigma) D` (the base code, Dreamer);
 /// - `squared_error`: `-SSE / sigma^2`, twice the first without its constant;
 /// - `symlog_mse`: `-sum (mu - symlog(x))^2` (DreamerV3; `x` arrives as
-///   `symlog(x)` from `preprocess`).
+///   `symlog(x)` from `preprocess`);
+/// - `symlog_normal_log_lik`: the first with `symlog(x)` for `x`.
 fn reconstruction_log_lik(
     cfg: &WorldModelConfig,
     decoded: &Tensor,
@@ -734,7 +738,8 @@ fn reconstruction_log_lik(
         ReconstructionLoss::SquaredError => {
             -(decoded.mse_loss(x, Reduction::Sum) * (per_step / variance))
         }
-        ReconstructionLoss::NormalLogLik => {
+        // Under symlog_normal_log_lik `x` is symlog(observation), as below.
+        ReconstructionLoss::NormalLogLik | ReconstructionLoss::SymlogNormalLogLik => {
             let squared = decoded.mse_loss(x, Reduction::Sum) * (per_step / variance);
             let dims = x.numel() as f64 * per_step;
             -(squared * 0.5) - (HALF_LOG_2PI + cfg.obs_std.ln()) * dims
