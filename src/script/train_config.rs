@@ -266,6 +266,7 @@ fn apply_settings(ctx: &RunContext, cfg: &mut Map) -> ApiResult<()> {
             continue;
         };
         if (part == "wm" || part == "agent") && !map.contains_key(sub) {
+            ctx.mark_read(key); // answered here, not also as "never read"
             let whose = match cfg.get("behavior").map(BehaviorKind::of) {
                 Some(Ok(BehaviorKind::Dreamer)) if part == "agent" => "behavior \"dreamer\"'s ",
                 _ => "",
