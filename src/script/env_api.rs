@@ -301,38 +301,6 @@ impl ScriptVecEnv {
 pub mod env_module {
     use super::*;
 
-    /// The names of all available suite tasks, `"domain-task"`.
-    pub fn tasks() -> Array {
-        dmc::tasks()
-            .into_iter()
-            .map(|t| Dynamic::from(t.to_string()))
-            .collect()
-    }
-
-    /// The reward noise kappa that Table 2 of the paper gives `task`: 0.3 on
-    /// sparse-reward tasks, 0.1 on walker-stand, 0 on the other dense ones
-    /// (`reward_density(task)` says why). `train::config` uses it when the
-    /// script and `--set` leave `wm.kappa` unset.
-    #[rhai_fn(return_raw)]
-    pub fn task_kappa(task: &str) -> ApiResult<f64> {
-        dmc::sparsity::table2_kappa(task).map_err(anyhow_err)
-    }
-
-    /// How `task`'s reward covers the state space, read off dm_control's
-    /// reward definition: `#{sparse, kappa, reason}`.
-    #[rhai_fn(return_raw)]
-    pub fn reward_density(task: &str) -> ApiResult<Map> {
-        let row = dmc::sparsity::reward_density(task).map_err(anyhow_err)?;
-        let mut out = Map::new();
-        out.insert(
-            "sparse".into(),
-            Dynamic::from_bool(row.density == dmc::sparsity::RewardDensity::Sparse),
-        );
-        out.insert("kappa".into(), Dynamic::from_float(task_kappa(task)?));
-        out.insert("reason".into(), Dynamic::from(row.reason.to_string()));
-        Ok(out)
-    }
-
     /// A suite task with the default options (64x64 pixels, action repeat 2,
     /// the run's seed).
     #[rhai_fn(name = "env", return_raw)]

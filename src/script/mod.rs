@@ -18,6 +18,7 @@ pub mod sizes;
 pub mod steps;
 pub mod sweep_api;
 pub mod system_api;
+pub mod task_api;
 pub mod tensor;
 pub mod testing;
 pub mod train_config;
@@ -34,6 +35,7 @@ pub fn register_all(engine: &mut rhai::Engine) {
     plot_api::register(engine);
     system_api::register(engine);
     env_api::register(engine);
+    task_api::register(engine);
     utility_api::register(engine);
     world_model_api::register(engine);
     agent_api::register(engine);
