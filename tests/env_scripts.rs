@@ -9,8 +9,10 @@
 fn every_env_function_is_documented() {
     let mut engine = rhai::Engine::new_raw();
     drive::script::env_api::register(&mut engine);
-    // The bandit's environment handle sits with its experiment.
+    // The bandit's environment handle sits with its experiment, and the
+    // task table (`tasks`, `task_kappa`) in its own file.
     drive::script::bandit_api::register(&mut engine);
+    drive::script::task_api::register(&mut engine);
     let fns = drive::script::docs::functions(&engine);
     assert!(fns.len() > 30, "only {} functions registered", fns.len());
     for f in &fns {
