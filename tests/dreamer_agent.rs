@@ -95,6 +95,19 @@ impl LatentDynamics for Counter {
     }
 }
 
+/// The control's shared settings at a size a test trains in milliseconds:
+/// 2 features, 1 action, one 8-unit layer, H = 4.
+fn tiny_common() -> ActorCriticConfig {
+    ActorCriticConfig {
+        feature_size: 2,
+        action_size: 1,
+        units: 8,
+        layers: 1,
+        horizon: 4,
+        ..DreamerConfig::default().common
+    }
+}
+
 /// The update reads rewards and values at s_{t+1..t+H} (Dreamer v1's
 /// indexing), forms the λ-returns of s_{t+1..t+H-1} bootstrapped with
 /// v(s_{t+H}), and weights the actor loss by gamma^i.
@@ -103,13 +116,8 @@ fn the_update_reads_rewards_and_values_after_each_action() {
     let _lock = lock();
     let cfg = DreamerConfig {
         common: ActorCriticConfig {
-            feature_size: 2,
-            action_size: 1,
-            units: 8,
-            layers: 1,
-            horizon: 4,
             gamma: 0.9,
-            ..DreamerConfig::default().common
+            ..tiny_common()
         },
         lambda: 0.95,
         ..DreamerConfig::default()
@@ -401,13 +409,8 @@ fn the_entropy_bonus_is_the_actors_only_gradient_when_returns_ignore_actions() {
     let run = |dist: ActorDistKind, bonus: f64, init_std: Option<f64>| {
         let cfg = DreamerConfig {
             common: ActorCriticConfig {
-                feature_size: 2,
-                action_size: 1,
-                units: 8,
-                layers: 1,
-                horizon: 4,
                 actor_lr: 3e-2,
-                ..DreamerConfig::default().common
+                ..tiny_common()
             },
             actor_dist: dist,
             actor_entropy: bonus,

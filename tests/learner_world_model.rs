@@ -316,21 +316,25 @@ fn obs_std_scales_the_reconstruction_log_likelihood() {
 /// `-sum (mu - symlog x)^2`. So on observations `symexp(X)` it is exactly
 /// `squared_error` (sigma 1) on `X`, with the same weights and draws; the
 /// decoded values come back in the observation's units (symexp).
+/// A batch whose observations are `symexp(X)`, and the same batch with `X`
+/// (X = 4 x the batch's observations, so that symlog's compression matters).
+fn symexp_and_plain(batch: &Batch) -> (Batch, Batch) {
+    let x = &batch.obs * 4.0;
+    let with = |obs| {
+        Batch::new(
+            obs,
+            batch.action.shallow_clone(),
+            batch.reward.shallow_clone(),
+        )
+    };
+    (with(drive::world_model::config::symexp(&x)), with(x))
+}
+
 #[test]
 fn symlog_mse_is_the_squared_error_in_symlog_space() {
     use drive::world_model::config::{symexp, symlog};
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let batch = proprio_batch(6, 3);
-    let wide = Batch::new(
-        symexp(&(&batch.obs * 4.0)),
-        batch.action.shallow_clone(),
-        batch.reward.shallow_clone(),
-    );
-    let plain = Batch::new(
-        &batch.obs * 4.0,
-        batch.action.shallow_clone(),
-        batch.reward.shallow_clone(),
-    );
+    let (wide, plain) = symexp_and_plain(&proprio_batch(6, 3));
     let model = |reconstruction| {
         let cfg = WorldModelConfig {
             reconstruction,
@@ -375,19 +379,8 @@ fn symlog_mse_is_the_squared_error_in_symlog_space() {
 /// every sigma, so `obs_std` weighs it; pixels refuse it.
 #[test]
 fn symlog_normal_log_lik_is_the_normal_log_lik_of_symlog_x() {
-    use drive::world_model::config::symexp;
     let _lock = RNG.lock().unwrap_or_else(|e| e.into_inner());
-    let batch = proprio_batch(6, 3);
-    let wide = Batch::new(
-        symexp(&(&batch.obs * 4.0)),
-        batch.action.shallow_clone(),
-        batch.reward.shallow_clone(),
-    );
-    let plain = Batch::new(
-        &batch.obs * 4.0,
-        batch.action.shallow_clone(),
-        batch.reward.shallow_clone(),
-    );
+    let (wide, plain) = symexp_and_plain(&proprio_batch(6, 3));
     for sigma in [0.1, 0.3, 1.0] {
         let model = |reconstruction| {
             let cfg = WorldModelConfig {

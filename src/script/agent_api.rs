@@ -11,7 +11,8 @@
 //! ```
 
 use super::args::{
-    anyhow_err, err, precision_named, settings_from_map, settings_map, ApiResult, Options,
+    anyhow_err, err, precision_named, settings_beside, settings_from_map, settings_keys,
+    settings_map, ApiResult, Options,
 };
 use super::handles::{builtin, LatentHandle, UtilityHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
@@ -117,20 +118,6 @@ impl Default for DriveKeys {
 /// The key of `agent` outside every struct (see [`DriveKeys`]).
 const UTILITY_KEY: &str = "utility";
 
-/// The keys of a settings struct's map, with `extra`.
-fn keys_of<T: Serialize>(settings: &T, extra: &[&str]) -> ApiResult<Vec<String>> {
-    let mut keys: Vec<String> = settings_map(settings)?
-        .keys()
-        .map(|k| k.to_string())
-        .collect();
-    keys.extend(extra.iter().map(|k| k.to_string()));
-    Ok(keys)
-}
-
-fn as_strs(keys: &[String]) -> Vec<&str> {
-    keys.iter().map(String::as_str).collect()
-}
-
 /// The feature and action sizes of `wm`, checked against `feature_size` and
 /// `action_size` when the options give them.
 fn world_sizes(wm: &WorldModelHandle, b: &BindingKeys, what: &str) -> ApiResult<(i64, i64)> {
@@ -155,15 +142,15 @@ fn world_sizes(wm: &WorldModelHandle, b: &BindingKeys, what: &str) -> ApiResult<
 /// key is an error saying so.
 fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> {
     const WHAT: &str = "dreamer_agent";
-    let dreamer_keys = keys_of(&DreamerConfig::default(), &[])?;
-    let binding_keys = keys_of(&BindingKeys::default(), &[])?;
-    let drive_keys = keys_of(&AgentConfig::default(), &[UTILITY_KEY])?;
-    let drive_other = keys_of(&DriveKeys::default(), &[])?;
+    let dreamer_keys = settings_keys(&DreamerConfig::default())?;
+    let binding_keys = settings_keys(&BindingKeys::default())?;
+    let mut drive_keys = settings_keys(&AgentConfig::default())?;
+    drive_keys.extend(settings_keys(&DriveKeys::default())?);
+    drive_keys.push(UTILITY_KEY.into());
     for key in cfg.keys() {
         let key = key.as_str();
         let is = |keys: &[String]| keys.iter().any(|k| k == key);
-        let drives = is(&drive_keys) || is(&drive_other);
-        if drives && !is(&dreamer_keys) && !is(&binding_keys) && key != "kind" {
+        if is(&drive_keys) && !is(&dreamer_keys) && !is(&binding_keys) && key != "kind" {
             let mut takes = dreamer_keys.clone();
             takes.extend(binding_keys.iter().cloned());
             return Err(err(format!(
@@ -173,14 +160,9 @@ fn dreamer_from_map(wm: &WorldModelHandle, cfg: &Map) -> ApiResult<AgentHandle> 
         }
     }
     check_layers(&Options::checked(cfg, WHAT))?;
-    let mut dreamer: DreamerConfig = settings_from_map(
-        cfg,
-        WHAT,
-        &DreamerConfig::default(),
-        &as_strs(&binding_keys),
-    )?;
-    let binding: BindingKeys =
-        settings_from_map(cfg, WHAT, &BindingKeys::default(), &as_strs(&dreamer_keys))?;
+    let defaults = (DreamerConfig::default(), BindingKeys::default());
+    let mut dreamer = settings_beside(cfg, WHAT, &defaults.0, &defaults.1, &[])?;
+    let binding = settings_beside(cfg, WHAT, &defaults.1, &defaults.0, &[])?;
     (dreamer.common.feature_size, dreamer.common.action_size) = world_sizes(wm, &binding, WHAT)?;
     dreamer.common.device = crate::device::default_device();
     dreamer.common.precision = precision_named(WHAT, &binding.precision)?;
@@ -351,12 +333,9 @@ pub mod agent_module {
             }
         }
         check_layers(&Options::checked(&cfg, "agent"))?;
-        let other = keys_of(&DriveKeys::default(), &[UTILITY_KEY])?;
-        let mut drive: AgentConfig =
-            settings_from_map(&cfg, "agent", &AgentConfig::default(), &as_strs(&other))?;
-        let own = keys_of(&AgentConfig::default(), &[UTILITY_KEY])?;
-        let keys: DriveKeys =
-            settings_from_map(&cfg, "agent", &DriveKeys::default(), &as_strs(&own))?;
+        let defaults = (AgentConfig::default(), DriveKeys::default());
+        let mut drive = settings_beside(&cfg, "agent", &defaults.0, &defaults.1, &[UTILITY_KEY])?;
+        let keys = settings_beside(&cfg, "agent", &defaults.1, &defaults.0, &[UTILITY_KEY])?;
         (drive.common.feature_size, drive.common.action_size) =
             world_sizes(&wm, &keys.binding, "agent")?;
         drive.common.device = crate::device::default_device();

@@ -78,6 +78,50 @@ pub fn settings_map<T: Serialize>(settings: &T) -> ApiResult<Map> {
         .ok_or_else(|| err("settings do not serialise to a map"))
 }
 
+/// The keys of a settings struct's script map (its fields' serde names).
+pub fn settings_keys<T: Serialize>(settings: &T) -> ApiResult<Vec<String>> {
+    Ok(settings_map(settings)?
+        .keys()
+        .map(|k| k.to_string())
+        .collect())
+}
+
+/// [`settings_from_map`] for one of two settings structs that share a map
+/// (a model's settings and its environment keys): `T`'s fields, with the
+/// fields of `beside` and the keys `extra` read by the caller.
+pub fn settings_beside<T, U>(
+    map: &Map,
+    what: &str,
+    defaults: &T,
+    beside: &U,
+    extra: &[&str],
+) -> ApiResult<T>
+where
+    T: Serialize + DeserializeOwned,
+    U: Serialize,
+{
+    let other = settings_keys(beside)?;
+    let mut other: Vec<&str> = other.iter().map(String::as_str).collect();
+    other.extend_from_slice(extra);
+    settings_from_map(map, what, defaults, &other)
+}
+
+/// Takes the deprecated spelling `old` of the option `new` in `map` as
+/// `new`, with a warning; giving both is an error.
+pub fn take_deprecated(map: &mut Map, what: &str, old: &str, new: &str) -> ApiResult<()> {
+    let Some(value) = map.remove(old) else {
+        return Ok(());
+    };
+    if map.contains_key(new) {
+        return Err(err(format!(
+            "{what}: give `{new}` or its deprecated spelling `{old}`, not both"
+        )));
+    }
+    tracing::warn!("{what}: `{old}` is a deprecated spelling of `{new}`");
+    map.insert(new.into(), value);
+    Ok(())
+}
+
 /// What a script must give where `default` is: "a number", "an int", ...
 fn kind_of(default: &Dynamic) -> &'static str {
     if default.is::<FLOAT>() {

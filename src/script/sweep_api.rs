@@ -87,10 +87,9 @@ impl Default for BootstrapOptions {
 
 /// Turns a `sweep(...)` option map into the request `drive sweep` builds from its flags.
 fn request(script: &str, opts: &Map) -> ApiResult<(Request, LocalOptions, Box<dyn SettingsProbe>)> {
-    settings_from_map(opts, "sweep", &SweepOptions::default(), &[])?;
-    let dir = opts
-        .get("dir")
-        .and_then(|d| d.clone().into_string().ok())
+    let o: SweepOptions = settings_from_map(opts, "sweep", &SweepOptions::default(), &[])?;
+    let dir = o
+        .dir
         .ok_or_else(|| err("sweep: `dir` (the sweep's folder, a string) is required"))?;
     let dir = PathBuf::from(dir);
     let name = dir

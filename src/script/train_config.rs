@@ -10,7 +10,7 @@
 //! `after_phase` hook) travel in it untouched.
 
 use crate::agent::{AgentConfig, DreamerConfig};
-use crate::script::args::{err, settings_from_map, settings_map, ApiResult};
+use crate::script::args::{err, settings_from_map, settings_map, take_deprecated, ApiResult};
 use crate::script::context::RunContext;
 use crate::world_model::config::{default_obs_std, WorldModelSettings};
 use rhai::{Dynamic, Engine, FuncRegistration, Map, INT};
@@ -306,21 +306,16 @@ fn typed(mut cfg: Map, kind: BehaviorKind) -> ApiResult<Map> {
         plain.remove(key);
     }
     check_schedule(&plain)?;
-    let mut run: LoopSettings =
+    let run: LoopSettings =
         settings_from_map(&plain, "train::config", &LoopSettings::default(), &[])?;
-    run.expl_noise.get_or_insert(kind.expl_noise());
     let part = |key: &str| -> Map { cfg.get(key).and_then(as_map).unwrap_or_default() };
     let what = |key: &str| format!("train::config: {key}");
     let mut wm_map = part("wm");
-    if let Some(noise) = wm_map.remove("reward_noise") {
-        tracing::warn!("train::config: `wm.reward_noise` is a deprecated spelling of `wm.kappa`");
-        if wm_map.get("kappa").is_some_and(|k| !k.is_unit()) {
-            return Err(err(
-                "train::config: give `wm.kappa` or its deprecated spelling `wm.reward_noise`, not both",
-            ));
-        }
-        wm_map.insert("kappa".into(), noise);
+    // kappa left open is no kappa given: the deprecated spelling may fill it.
+    if wm_map.get("kappa").is_some_and(Dynamic::is_unit) {
+        wm_map.remove("kappa");
     }
+    take_deprecated(&mut wm_map, &what("wm"), "reward_noise", "kappa")?;
     let mut wm: WorldModelSettings =
         settings_from_map(&wm_map, &what("wm"), &WorldModelSettings::default(), &[])?;
     if wm.kappa.is_none() {

@@ -14,7 +14,9 @@
 //! action that led to `obs[t]`); pixels are uint8 as replay gives them, or
 //! floats already mapped to `x / 255 - 0.5`.
 
-use super::args::{anyhow_err, err, precision_named, settings_from_map, settings_map, ApiResult};
+use super::args::{
+    anyhow_err, err, precision_named, settings_beside, settings_map, take_deprecated, ApiResult,
+};
 use super::handles::{BatchHandle, LatentHandle, WorldModelHandle};
 use super::tensor::{from_dynamic, Tensor};
 use crate::behavior::Latent;
@@ -59,44 +61,24 @@ impl Default for EnvironmentKeys {
     }
 }
 
-/// The keys of a settings struct's map.
-fn keys_of<T: Serialize>(settings: &T) -> ApiResult<Vec<String>> {
-    Ok(settings_map(settings)?
-        .keys()
-        .map(|k| k.to_string())
-        .collect())
-}
-
-fn as_strs(keys: &[String]) -> Vec<&str> {
-    keys.iter().map(String::as_str).collect()
-}
-
 /// The world-model config of a script map (paper sizes by default).
 pub fn config_from_map(map: &Map) -> ApiResult<(WorldModelConfig, u64)> {
     const WHAT: &str = "world_model";
     let mut map = map.clone();
-    if let Some(noise) = map.remove("reward_noise") {
-        if map.contains_key("kappa") {
-            return Err(err(
-                "world_model: give `kappa` or its deprecated spelling `reward_noise`, not both",
-            ));
-        }
-        tracing::warn!("world_model: `reward_noise` is a deprecated spelling of `kappa`");
-        map.insert("kappa".into(), noise);
-    }
-    let env_keys = keys_of(&EnvironmentKeys::default())?;
-    let model_keys = keys_of(&WorldModelSettings::default())?;
-    let settings: WorldModelSettings = settings_from_map(
+    take_deprecated(&mut map, WHAT, "reward_noise", "kappa")?;
+    let settings: WorldModelSettings = settings_beside(
         &map,
         WHAT,
         &WorldModelSettings::default(),
-        &as_strs(&env_keys),
+        &EnvironmentKeys::default(),
+        &[],
     )?;
-    let env: EnvironmentKeys = settings_from_map(
+    let env: EnvironmentKeys = settings_beside(
         &map,
         WHAT,
         &EnvironmentKeys::default(),
-        &as_strs(&model_keys),
+        &WorldModelSettings::default(),
+        &[],
     )?;
     if settings.layers == 0 {
         return Err(err("world_model: `layers` must be at least 1"));
