@@ -16,15 +16,16 @@
 // - free nats 0.5 instead of 3: a low-dimensional state needs far fewer nats,
 //   and under 3 nats the clamp leaves the prior untrained (measured, see
 //   quick.rhai and `wm_openl_reward_mse` in the records);
-// - obs_std 0.1, the std of the decoder's Normal, instead of 1: the
-//   reconstruction term scales as 1/obs_std^2 against the KL. Summed over a
-//   64x64x3 image, sigma 1 weighs enough; over a state vector of 5-24
-//   values it does not, and the posterior then carries little more than the
-//   free nats. Measured on cartpole-balance, seed 0, 50k env steps: at
-//   sigma 1 the model blurs the pole (decoded state error 0.30 per step,
-//   KL at the 0.5 free nats), imagines it falling within 40-50 steps where
-//   it really stays up, and both methods plateau at 550-660; at sigma 0.1
-//   and 0.3 DRIVE reaches 937 and 931 (KL 1.6 and 0.8 nats);
+// - the state vector's reconstruction: the world model's default for state
+//   vectors, DreamerV3's symlog_mse, except on cartpole-balance, which keeps
+//   the Normal log-likelihood of the raw values at sigma 0.1 (DESIGN.md,
+//   decision 6). The paper scores pixels only. Measured at 50k env steps
+//   (mean of 10 eval episodes): on walker-walk the raw-value Normal stays
+//   at the random level at sigma 0.1 and 1 (33.5, 31.7) and symlog_mse
+//   learns (203.3 and 175.6, seeds 0 and 1); on cartpole-balance sigma 0.1
+//   reaches 982.3 and symlog_mse 724.2 (seed 0). At sigma 1 on balance the
+//   model blurs the pole (KL at the free nats) and both methods plateau at
+//   550-660;
 // - 1000 world-model-only updates after the prefill (`pretrain`), shared by
 //   both methods, so behavior learning starts on a model that predicts rewards;
 // - actor lr 3e-4 and value lr 1e-3 for both methods, not 8e-5: Adam's step
@@ -52,8 +53,9 @@ let cfg = train::config(#{
     checkpoint_every: 10000,
     video: false,
     threads: 1,
-    wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 0.5,
-           reconstruction: "normal_log_lik", obs_std: 0.1, kappa: () },
+    wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 0.5, kappa: (),
+           reconstruction: if task == "cartpole-balance" { "normal_log_lik" } else { () },
+           obs_std: 0.1 },
     agent: if behavior == "dreamer" {
         #{ units: 64, layers: 2, actor_lr: 3e-4, value_lr: 1e-3 }
     } else {

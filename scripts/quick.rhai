@@ -10,9 +10,12 @@
 //   image, and under 3 nats the clamp leaves the prior untrained, so
 //   imagination drifts (the open-loop reward error, `wm_openl_reward_mse` in
 //   metrics.jsonl, stays near the reward variance);
-// - the decoder's sigma 0.1 (`obs_std`, train::config's value for state
-//   vectors; pixels keep 1): over 5 values, sigma 1 lets the KL win and the
-//   model blurs the pole's angle (DESIGN.md, decision 6);
+// - the state scored by the Normal log-likelihood of its raw values at
+//   sigma 0.1 (`obs_std`, train::config's value for state vectors; pixels
+//   keep 1), not the state-vector default symlog_mse: on cartpole-balance
+//   it reached 982 at 50k env steps where symlog_mse reached 724, and over
+//   5 values sigma 1 lets the KL win and the model blurs the pole's angle
+//   (DESIGN.md, decision 6);
 // - pretrain 2000: world-model-only updates on the random prefill, so that
 //   behavior learning starts on a model that predicts rewards open loop;
 // - value_lr 1e-3, actor_lr 3e-4: with few updates, an 8e-5 Adam step moves
@@ -33,7 +36,8 @@ let cfg = train::config(#{
     eval_episodes: 3,
     checkpoint_every: 10000,
     threads: 1,               // small networks: one thread wastes less on synchronisation
-    wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 0.5 },
+    wm: #{ stoch: 16, belief: 64, hidden: 64, units: 64, layers: 2, free_nats: 0.5,
+           reconstruction: "normal_log_lik" },
     agent: #{ horizon: 15, units: 64, layers: 2, actor_lr: 3e-4, value_lr: 1e-3 },
 });
 let result = train::run(cfg);

@@ -286,12 +286,18 @@ impl RunDir {
             let old: Value = serde_json::from_slice(&fs::read(&config_path)?)
                 .with_context(|| format!("parsing {}", config_path.display()))?;
             let old_settings = old.get("settings").cloned().unwrap_or(Value::Null);
-            let differing = differing_settings(&old_settings, settings);
+            let changes = setting_changes(&old_settings, settings);
+            let flags: Vec<String> = changes.iter().filter_map(SettingChange::set_flag).collect();
+            let hint = if flags.is_empty() {
+                String::new()
+            } else {
+                format!(" (the folder's values: {})", flags.join(" "))
+            };
             ensure!(
-                differing.is_empty(),
-                "run folder {} was made with other settings ({}); resume with the same settings or pick another --run-dir",
+                changes.is_empty(),
+                "run folder {} was made with other settings ({}); resume with the same settings{hint} or pick another --run-dir",
                 root.display(),
-                differing.join("; ")
+                changes.iter().map(SettingChange::to_string).collect::<Vec<_>>().join("; ")
             );
         } else {
             let mut all_versions = json!({ "drive": env!("CARGO_PKG_VERSION") });
@@ -446,12 +452,60 @@ impl RunDir {
 /// ([`RESUME_MAY_CHANGE`]); nested maps are compared key by key
 /// (`agent.horizon: 3 -> 5`).
 pub fn differing_settings(old: &Value, new: &Value) -> Vec<String> {
+    setting_changes(old, new)
+        .iter()
+        .map(SettingChange::to_string)
+        .collect()
+}
+
+/// One setting that differs between a run folder and a resumed run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SettingChange {
+    /// The dotted key (`agent.horizon`).
+    pub key: String,
+    /// The folder's value (`None`: the folder lacks the key).
+    pub old: Option<Value>,
+    /// The resumed run's value (`None`: it lacks the key).
+    pub new: Option<Value>,
+}
+
+impl std::fmt::Display for SettingChange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let show = |v: &Option<Value>| v.as_ref().map_or("unset".to_string(), Value::to_string);
+        write!(
+            f,
+            "{}: {} -> {}",
+            self.key,
+            show(&self.old),
+            show(&self.new)
+        )
+    }
+}
+
+impl SettingChange {
+    /// `--set key=value` giving back the folder's value, where it is a
+    /// plain value a flag can spell (a default that changed since the
+    /// folder was made is the usual cause).
+    pub fn set_flag(&self) -> Option<String> {
+        let text = match self.old.as_ref()? {
+            Value::String(s) if !s.is_empty() && !s.contains(char::is_whitespace) => s.clone(),
+            v @ (Value::Number(_) | Value::Bool(_)) => v.to_string(),
+            _ => return None,
+        };
+        self.new
+            .is_some()
+            .then(|| format!("--set {}={text}", self.key))
+    }
+}
+
+/// The settings that differ ([`differing_settings`]), as changes.
+pub fn setting_changes(old: &Value, new: &Value) -> Vec<SettingChange> {
     let mut out = Vec::new();
     collect_differences("", old, new, &mut out);
     out
 }
 
-fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<String>) {
+fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<SettingChange>) {
     let empty = Map::new();
     let old = old.as_object().unwrap_or(&empty);
     let new = new.as_object().unwrap_or(&empty);
@@ -475,10 +529,11 @@ fn collect_differences(prefix: &str, old: &Value, new: &Value, out: &mut Vec<Str
                 collect_differences(&format!("{prefix}{k}."), a, b, out)
             }
             (Some(a), Some(b)) if same_value(a, b) => {}
-            _ if a != b => {
-                let show = |v: Option<&Value>| v.map_or("unset".to_string(), Value::to_string);
-                out.push(format!("{prefix}{k}: {} -> {}", show(a), show(b)));
-            }
+            _ if a != b => out.push(SettingChange {
+                key,
+                old: a.cloned(),
+                new: b.cloned(),
+            }),
             _ => {}
         }
     }

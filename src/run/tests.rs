@@ -167,6 +167,34 @@ fn run_dir_writes_config_and_refuses_other_settings() {
     let _ = fs::remove_dir_all(dir.parent().unwrap());
 }
 
+/// A folder made under an older default (the state vector's Normal before
+/// symlog_mse) is refused with the flags that give its values back.
+#[test]
+fn a_refused_resume_names_the_set_flags_of_the_folders_values() {
+    let dir = tempdir("hint").join("run");
+    let made = json!({ "wm": { "reconstruction": "normal_log_lik", "obs_std": 0.1, "units": 64 } });
+    drop(RunDir::open(&dir, &made, &json!({})).unwrap());
+    let now = json!({ "wm": { "reconstruction": "symlog_mse", "obs_std": 0.3, "units": 64 } });
+    let err = RunDir::open(&dir, &now, &json!({}))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("--set wm.obs_std=0.1 --set wm.reconstruction=normal_log_lik"),
+        "{err}"
+    );
+    let resumed = RunDir::open(&dir, &made, &json!({})).unwrap();
+    assert!(resumed.resumed());
+    drop(resumed);
+    // A value no flag spells (a map, a key the folder lacks) gets no flag.
+    let change = SettingChange {
+        key: "grid".into(),
+        old: None,
+        new: Some(json!(1)),
+    };
+    assert_eq!(change.set_flag(), None);
+    let _ = fs::remove_dir_all(dir.parent().unwrap());
+}
+
 #[test]
 fn resume_cuts_metrics_back_to_the_checkpoint() {
     let dir = tempdir("resume").join("run");

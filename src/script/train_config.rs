@@ -12,7 +12,7 @@
 use crate::agent::{AgentConfig, DreamerConfig};
 use crate::script::args::{err, settings_from_map, settings_map, take_deprecated, ApiResult};
 use crate::script::context::RunContext;
-use crate::world_model::config::{default_obs_std, WorldModelSettings};
+use crate::world_model::config::{default_obs_std, default_reconstruction, WorldModelSettings};
 use rhai::{Dynamic, Engine, FuncRegistration, Map, INT};
 use serde::{Deserialize, Serialize};
 use std::rc::Rc;
@@ -324,6 +324,8 @@ fn typed(mut cfg: Map, kind: BehaviorKind) -> ApiResult<Map> {
         wm.kappa = Some(kappa);
     }
     wm.obs_std.get_or_insert(default_obs_std(run.pixels));
+    wm.reconstruction
+        .get_or_insert(default_reconstruction(run.pixels));
     // A key of the other behavior's settings (a Dreamer script run with
     // `--set behavior=drive`) is carried as given: a resumed run's folder
     // then names the behavior that differs, and a new run's agent refuses it.
@@ -434,7 +436,8 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
         .with_comments([
             "/// The training loop's settings at their defaults (`train::defaults()`): the paper's",
             "/// configuration (Table 2) and schedule, `wm` as `world_model_defaults()`, `agent` as",
-            "/// `agent_defaults()`, `seed` the run's. kappa and obs_std left open (`()`) are resolved",
+            "/// `agent_defaults()`, `seed` the run's. kappa, obs_std and reconstruction left open (`()`)",
+            "/// are resolved",
             "/// by `train_config`.",
         ])
         .register_into_engine(engine, move || defaults(c.seed(), BehaviorKind::Drive));
@@ -463,7 +466,8 @@ pub fn register(engine: &mut Engine, ctx: Rc<RunContext>) {
             "/// The training loop's settings (`train::config`): `train_defaults()`, then `overrides`",
             "/// (a map merges into the map it replaces), then `--set key=value` (`--set wm.belief=100`).",
             "/// Then what is left open is resolved: `wm.kappa` by task (Table 2, `task_kappa`),",
-            "/// `wm.obs_std` by observation (`default_obs_std(pixels)`), `expl_noise` by behavior",
+            "/// `wm.obs_std` and `wm.reconstruction` by observation (`default_obs_std(pixels)`,",
+            "/// `default_reconstruction(pixels)`), `expl_noise` by behavior",
             "/// (0.3 for \"dreamer\", 0 for DRIVE) and the control's `init_std`/`min_std` by",
             "/// `actor_dist`. With `behavior: \"dreamer\"`, `agent` holds `dreamer_defaults()`'s keys.",
             "/// A key or a type that no part takes is an error naming it.",

@@ -170,6 +170,14 @@ pub mod world_model_module {
     pub fn default_obs_std(pixels: bool) -> f64 {
         crate::world_model::config::default_obs_std(pixels)
     }
+    /// How `world_model()` scores the reconstruction when `reconstruction` is left open
+    /// (`()`): "normal_log_lik" on pixels (the base code's, Dreamer's), "symlog_mse" on state
+    /// vectors (DreamerV3's; DESIGN.md, decision 6).
+    #[rhai_fn(return_raw)]
+    pub fn default_reconstruction(pixels: bool) -> ApiResult<Dynamic> {
+        let loss = crate::world_model::config::default_reconstruction(pixels);
+        rhai::serde::to_dynamic(loss)
+    }
     /// A world model (Dreamer's RSSM, eq. 16) with the paper's sizes unless given.
     /// Environment keys: `obs` ("pixels" for 64x64 images with the conv encoder / deconv
     /// decoder, or "vector" with MLPs; then `obs_dim` is required), `action_dim` (required),
@@ -182,13 +190,14 @@ pub mod world_model_module {
     /// floor of the reward head's learned std), `free_nats`, `kappa` (the std of
     /// the Normal noise added to the reward targets, App. B.1; `train::config` sets Table 2's
     /// value for the task, see `task_kappa`; `reward_noise` is its deprecated spelling), `lr`, `eps`, `clip` (0
-    /// disables), `reconstruction` ("normal_log_lik", the Normal log-likelihood with sigma `obs_std`, as
-    /// the base code and Dreamer; "squared_error", `-sum (x - mu)^2 / sigma^2`, twice it; or
+    /// disables), `reconstruction` (() takes `default_reconstruction(pixels)`: "normal_log_lik" on
+    /// pixels, "symlog_mse" on state vectors; "normal_log_lik", the Normal log-likelihood with
+    /// sigma `obs_std`, as the base code and Dreamer; "squared_error", `-sum (x - mu)^2 / sigma^2`, twice it; or
     /// "symlog_mse", DreamerV3's `-sum (mu - symlog x)^2`, whose decoded values are mapped
     /// back with symexp; or "symlog_normal_log_lik", the Normal log-likelihood of `symlog x`
     /// with sigma `obs_std`), `obs_std` (the decoder Normal's sigma; () takes
-    /// `default_obs_std(pixels)`: 1 on pixels, 0.1 on state vectors, where the term, which
-    /// scales as 1/sigma^2, must outweigh the KL), `cnn_depth` (the pixel encoder's and
+    /// `default_obs_std(pixels)`: 1 on pixels, 0.1 on state vectors, where a raw-value Normal's
+    /// term, which scales as 1/sigma^2, must outweigh the KL), `cnn_depth` (the pixel encoder's and
     /// decoder's convolution depth d: channels d, 2d, 4d, 8d, embedding 32d; 32, the paper's). Every
     /// sampling step reseeds from (seed, step counter), so runs are reproducible.
     #[rhai_fn(return_raw)]

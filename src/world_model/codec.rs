@@ -167,8 +167,9 @@ impl ProprioEncoder {
 }
 
 /// MLP decoder: features to the mean of the decoder's Normal over the state
-/// vector (sigma `obs_std`, 0.1 by default on state vectors; or `symlog(x)`
-/// under `reconstruction: "symlog_mse"`).
+/// vector: `symlog(x)` under the state vector's default, `reconstruction:
+/// "symlog_mse"`, or the raw values under `"normal_log_lik"` (sigma
+/// `obs_std`, 0.1 by default).
 #[derive(Debug)]
 pub struct ProprioDecoder(Mlp);
 

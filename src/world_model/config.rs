@@ -30,15 +30,29 @@ pub enum ObservationConfig {
 }
 
 /// The decoder's sigma when a script leaves `obs_std` open, by observation
-/// kind: 1 on pixels (the base code's and Dreamer's), 0.1 on state vectors
-/// (DESIGN.md, decision 6: over a few values sigma 1 lets the KL outweigh
-/// the observation). Every entry point resolves it here: `world_model()`,
+/// kind: 1 on pixels (the base code's and Dreamer's), 0.1 on state vectors,
+/// where it weighs the Normal scorings of a few values (DESIGN.md, decision
+/// 6: over 5 values sigma 1 lets the KL outweigh the observation). Every entry point resolves it here: `world_model()`,
 /// `train::config` and the settings structs.
 pub fn default_obs_std(pixels: bool) -> f64 {
     if pixels {
         1.0
     } else {
         0.1
+    }
+}
+
+/// How the reconstruction is scored when a script leaves `reconstruction`
+/// open, by observation kind: the Normal log-likelihood on pixels (the base
+/// code's and Dreamer's), DreamerV3's `symlog_mse` on state vectors
+/// (DESIGN.md, decision 6: on walker-walk every raw-value Normal stays at
+/// the random level, symlog learns). Resolved in the same places as
+/// [`default_obs_std`].
+pub fn default_reconstruction(pixels: bool) -> ReconstructionLoss {
+    if pixels {
+        ReconstructionLoss::NormalLogLik
+    } else {
+        ReconstructionLoss::SymlogMse
     }
 }
 
@@ -135,14 +149,17 @@ pub struct WorldModelConfig {
     /// `reward_noise` of older checkpoints too.)
     #[serde(alias = "reward_noise")]
     pub kappa: f64,
-    /// Scoring of the reconstruction term.
+    /// Scoring of the reconstruction term ([`default_reconstruction`]: the
+    /// Normal log-likelihood on pixels, `symlog_mse` on state vectors).
     pub reconstruction: ReconstructionLoss,
     /// Std sigma of the decoder's Normal ([`default_obs_std`]: 1 on pixels,
-    /// as the base code and Dreamer; 0.1 on state vectors). The reconstruction term scales as 1/sigma^2 against the KL: on a
-    /// 64x64x3 image the sum over 12288 values makes sigma 1 weigh enough,
-    /// while a state vector of 5-24 values needs a smaller sigma, or the
-    /// posterior carries little more than the free nats of information and
-    /// the model blurs the state (measured on cartpole-balance: see README).
+    /// as the base code and Dreamer; 0.1 on state vectors, where it applies
+    /// to the Normal scorings). The reconstruction term scales as 1/sigma^2
+    /// against the KL: on a 64x64x3 image the sum over 12288 values makes
+    /// sigma 1 weigh enough, while a state vector of 5-24 raw values needs a
+    /// smaller sigma, or the posterior carries little more than the free
+    /// nats of information and the model blurs the state (measured on
+    /// cartpole-balance: DESIGN.md, decision 6).
     pub obs_std: f64,
     /// Adam for all world-model parameters (lr 6e-4, eps 1e-7, clip 150).
     pub optimizer: AdamConfig,
@@ -202,8 +219,10 @@ pub struct WorldModelSettings {
     pub eps: f64,
     /// Gradient-norm clip (150; 0 turns clipping off).
     pub clip: f64,
-    /// Scoring of the reconstruction term (`"normal_log_lik"`).
-    pub reconstruction: ReconstructionLoss,
+    /// Scoring of the reconstruction term; `None` (a script's `()`) takes
+    /// the observation kind's default, [`default_reconstruction`]:
+    /// `"normal_log_lik"` on pixels, `"symlog_mse"` on state vectors.
+    pub reconstruction: Option<ReconstructionLoss>,
     /// Std of the decoder's Normal; `None` (a script's `()`) takes the
     /// observation kind's default, [`default_obs_std`]: 1 on pixels, 0.1 on
     /// state vectors (smaller weighs the observation more against the KL,
@@ -231,7 +250,7 @@ impl Default for WorldModelSettings {
             lr: 6e-4,
             eps: 1e-7,
             clip: 150.0,
-            reconstruction: ReconstructionLoss::default(),
+            reconstruction: None,
             obs_std: None,
             cnn_depth: paper_cnn_depth(),
         }
@@ -258,9 +277,11 @@ impl WorldModelSettings {
                 depth: self.cnn_depth,
             },
         };
-        let obs_std = self.obs_std.unwrap_or_else(|| {
-            default_obs_std(matches!(observation, ObservationConfig::Pixels { .. }))
-        });
+        let pixels = matches!(observation, ObservationConfig::Pixels { .. });
+        let obs_std = self.obs_std.unwrap_or_else(|| default_obs_std(pixels));
+        let reconstruction = self
+            .reconstruction
+            .unwrap_or_else(|| default_reconstruction(pixels));
         WorldModelConfig {
             observation,
             action_dim,
@@ -272,7 +293,7 @@ impl WorldModelSettings {
             reward_mlp: mlp,
             free_nats: self.free_nats,
             kappa: self.kappa.unwrap_or(0.0),
-            reconstruction: self.reconstruction,
+            reconstruction,
             obs_std,
             optimizer: AdamConfig {
                 lr: self.lr,

@@ -563,9 +563,9 @@ impl WorldModel {
         // The heads read [B, L, F], the batch's layout.
         let features = Tensor::cat(&[&obs.beliefs, &obs.stochs], -1);
         let per_step = 1.0 / (steps * size) as f64;
-        // Decoder: Normal with std `obs_std` (1 on pixels, 0.1 on state vectors, or
-        // DreamerV3's symlog error), summed over the observation, mean over steps
-        // (eq. 16): by default the exact log-likelihood, as the base code and Dreamer.
+        // Decoder: on pixels the Normal of std `obs_std` (1), the exact
+        // log-likelihood as the base code and Dreamer; on state vectors by default
+        // DreamerV3's symlog error. Summed over the observation, mean over steps (eq. 16).
         let decoded = profile::time("wm/decode", || self.decode_sequence_in_place(&features));
         let recon = reconstruction_log_lik(&self.cfg, &decoded, &x, per_step);
         // Reward head: Normal log-likelihood of the targets plus N(0, kappa^2) noise.

@@ -11,7 +11,7 @@ let wd = world_model_defaults();
 assert_eq(wd.belief, 200);
 assert_eq(wd.stoch, 30);
 assert_eq(wd.lr, 6e-4);
-assert_eq(wd.reconstruction, "normal_log_lik");
+assert_eq(wd.reconstruction, ()); // by observation: default_reconstruction(pixels)
 assert_eq(wd.obs_std, ());      // by observation: default_obs_std(pixels)
 assert_eq(wd.cnn_depth, 32);
 let ad = agent_defaults();
@@ -32,6 +32,10 @@ assert_eq(d.wm.obs_std, ()); // by observation, resolved in config() with the wo
 assert_eq(train::config(#{ pixels: true }).wm.obs_std, 1.0);
 assert_eq(train::config(#{ pixels: false }).wm.obs_std, 0.1);
 assert_eq(train::config(#{ pixels: false, wm: #{ obs_std: 1 } }).wm.obs_std, 1.0);
+assert_eq(d.wm.reconstruction, ()); // by observation too (DESIGN.md, decision 6)
+assert_eq(train::config(#{ pixels: true }).wm.reconstruction, "normal_log_lik");
+assert_eq(train::config(#{ pixels: false }).wm.reconstruction, "symlog_mse");
+assert_eq(train::config(#{ pixels: false, wm: #{ reconstruction: "normal_log_lik" } }).wm.reconstruction, "normal_log_lik");
 assert(!("lambda" in train::config(#{}).agent), "DRIVE's agent settings have no lambda");
 
 let base = #{obs: "vector", obs_dim: 3, action_dim: 1, stoch: 4, belief: 8, hidden: 8, units: 8, layers: 1};
@@ -43,6 +47,13 @@ assert_eq(world_model(base + #{obs_std: ()}).config.obs_std, 0.1);
 assert_eq(world_model(base + #{obs_std: 0.3}).config.obs_std, 0.3);
 let px = #{obs: "pixels", action_dim: 1, stoch: 4, belief: 8, hidden: 8, units: 8, layers: 1, cnn_depth: 4};
 assert_eq(world_model(px).config.obs_std, 1.0);
+// ... and an open reconstruction: symlog on state vectors, the Normal on pixels.
+assert_eq(default_reconstruction(true), "normal_log_lik");
+assert_eq(default_reconstruction(false), "symlog_mse");
+assert_eq(world_model(base).config.reconstruction, "symlog_mse");
+assert_eq(world_model(base + #{reconstruction: ()}).config.reconstruction, "symlog_mse");
+assert_eq(world_model(base + #{reconstruction: "normal_log_lik"}).config.reconstruction, "normal_log_lik");
+assert_eq(world_model(px).config.reconstruction, "normal_log_lik");
 assert_eq(world_model(px).config.observation.depth, 4);
 assert_eq(world_model(base + #{reconstruction: "symlog_mse"}).config.reconstruction, "symlog_mse");
 assert_err(|| world_model(px + #{cnn_depth: 0}), "'cnn_depth' must be in 1..=256, got 0");
