@@ -69,9 +69,26 @@ pub fn task_curves(
     })
 }
 
-/// Draws `panels` (one per task, in a grid) to the PNG `out`.
-pub fn plot_curves(out: &Path, panels: &[TaskCurves], metric: &str) -> Result<()> {
+/// Draws `panels` (one per task, in a grid) to the PNG `out`; `methods`
+/// (the report's order) gives each method one colour in every panel and
+/// every file, whichever methods a task has.
+pub fn plot_curves(
+    out: &Path,
+    panels: &[TaskCurves],
+    metric: &str,
+    methods: &[String],
+) -> Result<()> {
     ensure!(!panels.is_empty(), "no tasks to plot");
+    plot::draw(out, &curves_figure(panels, metric, methods))?;
+    Ok(())
+}
+
+/// The figure [`plot_curves`] draws.
+pub fn curves_figure(panels: &[TaskCurves], metric: &str, methods: &[String]) -> Figure {
+    let colour = |method: &str| {
+        let place = methods.iter().position(|m| m == method);
+        place.map(crate::plot::style::colour)
+    };
     let charts: Vec<Panel> = panels
         .iter()
         .map(|panel| {
@@ -88,6 +105,7 @@ pub fn plot_curves(out: &Path, panels: &[TaskCurves], metric: &str) -> Result<()
                         hi: column(|p| p.3),
                         stroke: Stroke {
                             markers: true,
+                            colour: colour(&curve.method),
                             ..Stroke::default()
                         },
                         ..Series::new(
@@ -106,6 +124,40 @@ pub fn plot_curves(out: &Path, panels: &[TaskCurves], metric: &str) -> Result<()
         .collect();
     let (columns, _) = Figure::square(charts.len());
     let size = if charts.len() == 1 { SIZE } else { (460, 340) };
-    plot::draw(out, &Figure::grid("", charts, columns, size))?;
-    Ok(())
+    Figure::grid("", charts, columns, size)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn curve(method: &str) -> MethodCurve {
+        MethodCurve {
+            method: method.into(),
+            points: vec![(1000.0, 1.0, 0.5, 1.5, 2)],
+        }
+    }
+
+    /// A method keeps its colour in a panel where another method is missing
+    /// (the palette used to follow the series' place in each panel).
+    #[test]
+    fn a_method_has_one_colour_in_every_panel() {
+        let methods: Vec<String> = ["a", "b"].map(String::from).to_vec();
+        let panels = [
+            TaskCurves {
+                task: "t1".into(),
+                curves: vec![curve("a"), curve("b")],
+            },
+            TaskCurves {
+                task: "t2".into(),
+                curves: vec![curve("b")],
+            },
+        ];
+        let figure = curves_figure(&panels, "eval_return", &methods);
+        let colour =
+            |panel: usize, series: usize| figure.panels[panel].series[series].stroke.colour;
+        assert_eq!(colour(0, 1), Some(crate::plot::style::colour(1)));
+        assert_eq!(colour(1, 0), colour(0, 1));
+        assert_ne!(colour(0, 0), colour(0, 1));
+    }
 }

@@ -460,11 +460,11 @@ pub fn run(opts: &ReportOptions) -> Result<ReportOutput> {
         .map(|task| curves::task_curves(&runs, task, &methods, curve_resamples, opts.seed))
         .collect::<Result<_>>()?;
     let all = out_dir.join("curves.png");
-    curves::plot_curves(&all, &panels, metric)?;
+    curves::plot_curves(&all, &panels, metric, &methods)?;
     files.push(all);
     for p in &panels {
         let path = out_dir.join(format!("curves-{}.png", file_safe(&p.task)));
-        curves::plot_curves(&path, std::slice::from_ref(p), metric)?;
+        curves::plot_curves(&path, std::slice::from_ref(p), metric, &methods)?;
         files.push(path);
     }
     Ok(ReportOutput {
