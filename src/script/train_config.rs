@@ -12,7 +12,7 @@
 use crate::agent::{AgentConfig, DreamerConfig};
 use crate::script::args::{err, settings_from_map, settings_map, take_deprecated, ApiResult};
 use crate::script::context::RunContext;
-use crate::world_model::config::{default_obs_std, default_reconstruction, WorldModelSettings};
+use crate::world_model::config::WorldModelSettings;
 use rhai::{Dynamic, Engine, FuncRegistration, Map, INT};
 use serde::{Deserialize, Serialize};
 use std::rc::Rc;
@@ -323,9 +323,9 @@ fn typed(mut cfg: Map, kind: BehaviorKind) -> ApiResult<Map> {
             .map_err(crate::script::args::anyhow_err)?;
         wm.kappa = Some(kappa);
     }
-    wm.obs_std.get_or_insert(default_obs_std(run.pixels));
-    wm.reconstruction
-        .get_or_insert(default_reconstruction(run.pixels));
+    let (reconstruction, obs_std) = wm.scoring(run.pixels);
+    wm.reconstruction = Some(reconstruction);
+    wm.obs_std = Some(obs_std);
     // A key of the other behavior's settings (a Dreamer script run with
     // `--set behavior=drive`) is carried as given: a resumed run's folder
     // then names the behavior that differs, and a new run's agent refuses it.

@@ -32,8 +32,9 @@ pub enum ObservationConfig {
 /// The decoder's sigma when a script leaves `obs_std` open, by observation
 /// kind: 1 on pixels (the base code's and Dreamer's), 0.1 on state vectors,
 /// where it weighs the Normal scorings of a few values (DESIGN.md, decision
-/// 6: over 5 values sigma 1 lets the KL outweigh the observation). Every entry point resolves it here: `world_model()`,
-/// `train::config` and the settings structs.
+/// 6: over 5 values sigma 1 lets the KL outweigh the observation). Every
+/// entry point resolves it through [`WorldModelSettings::scoring`]:
+/// `world_model()`, `train::config` and the settings structs.
 pub fn default_obs_std(pixels: bool) -> f64 {
     if pixels {
         1.0
@@ -62,7 +63,7 @@ fn paper_cnn_depth() -> i64 {
 
 /// How the reconstruction term of eq. 16 is scored (`obs_std` is the
 /// decoder Normal's sigma).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ReconstructionLoss {
     /// `-sum (x - mu)^2 / sigma^2`: twice the log-likelihood, without its
@@ -73,7 +74,6 @@ pub enum ReconstructionLoss {
     /// The exact `sum log N(x; mu, 1) = -0.5 sum (x - mu)^2 - 0.5 log(2 pi)`
     /// per dimension, as the base code (denoised_mdp's `ObservationLoss`,
     /// `Normal(mean, 1).log_prob(x)` summed over pixels) and Dreamer score it.
-    #[default]
     NormalLogLik,
     /// DreamerV3's `symlog_mse`, for state vectors: the encoder reads and
     /// the decoder predicts `symlog(x)`, and the term is
@@ -258,6 +258,17 @@ impl Default for WorldModelSettings {
 }
 
 impl WorldModelSettings {
+    /// The reconstruction scoring and the decoder's sigma, what is left open
+    /// taken by observation kind ([`default_reconstruction`],
+    /// [`default_obs_std`]): the one rule `config` and `train::config` use.
+    pub fn scoring(&self, pixels: bool) -> (ReconstructionLoss, f64) {
+        (
+            self.reconstruction
+                .unwrap_or_else(|| default_reconstruction(pixels)),
+            self.obs_std.unwrap_or_else(|| default_obs_std(pixels)),
+        )
+    }
+
     /// The full config for an observation space and an action width. A
     /// state vector's `Proprio` is rebuilt with these MLP sizes and `embed`.
     pub fn config(&self, observation: ObservationConfig, action_dim: i64) -> WorldModelConfig {
@@ -277,11 +288,8 @@ impl WorldModelSettings {
                 depth: self.cnn_depth,
             },
         };
-        let pixels = matches!(observation, ObservationConfig::Pixels { .. });
-        let obs_std = self.obs_std.unwrap_or_else(|| default_obs_std(pixels));
-        let reconstruction = self
-            .reconstruction
-            .unwrap_or_else(|| default_reconstruction(pixels));
+        let (reconstruction, obs_std) =
+            self.scoring(matches!(observation, ObservationConfig::Pixels { .. }));
         WorldModelConfig {
             observation,
             action_dim,
