@@ -384,7 +384,7 @@ private fn log_phase(kind, batch) {
     let mem = process_memory();
     rec.rss_mib = mem.rss_mib;
     rec.peak_mib = mem.peak_mib;
-    this.spi = rec.spi;
+    this.set_spi(kind, rec.spi);
     this.c.phase = ();
     this.run.log(rec);
 }
@@ -604,9 +604,17 @@ private fn short_time(secs) {
 /// so that long phases do not look hung.
 private fn show_updates(kind, left, t0) {
     let done = this.c.phase.done;
-    this.spi = (this.c.phase.secs + t0.elapsed) / done;
+    this.set_spi(kind, (this.c.phase.secs + t0.elapsed) / done);
     this.updating = `${if kind == "train" { "update" } else { kind }} ${done}/${done + left}`;
     this.show();
+}
+
+/// Records the seconds per update of a `kind` phase: `spi` for training
+/// updates (world model and behavior), `model_spi` for pretraining ones
+/// (the world model only, several times faster), so that the pretraining's
+/// rate never stands in for the training's in the ETA.
+private fn set_spi(kind, secs) {
+    if kind == "train" { this.spi = secs; } else { this.model_spi = secs; }
 }
 
 /// Updates still to come: the phase under way, the pretraining left, and
@@ -640,23 +648,29 @@ private fn collect_rate(policy) {
 /// The wall time still to come, from the schedule: the env steps left at
 /// the collection rate, the updates left at the SPI, and the evaluations
 /// left at the last one's time (or at the collection rate before the
-/// first): `#{total, collect, updates, evals}` in seconds, or () while the
-/// SPI is not known yet.
+/// first): `#{total, collect, updates, evals, lower}` in seconds, or ()
+/// while no SPI is known yet. Before the first training update only the
+/// pretraining's SPI is known; every update is then counted at it and
+/// `lower` is true: the total is a lower bound.
 fn eta_parts() {
     let cfg = this.cfg;
-    if this.spi == () { return (); }
+    if this.spi == () && this.model_spi == () { return (); }
     let rate = this.collect_rate(true);
     if rate == () { return (); }
     let env_left = if cfg.steps > this.c.env_steps { cfg.steps - this.c.env_steps } else { 0 };
     let prefill_left = if cfg.prefill > this.c.env_steps { cfg.prefill - this.c.env_steps } else { 0 };
     let prefill_rate = this.collect_rate(false);
     let collect = (env_left - prefill_left) * rate + prefill_left * prefill_rate;
-    let updates = this.updates_left() * this.spi;
+    let train_spi = if this.spi != () { this.spi } else { this.model_spi };
+    let pretrain_spi = if this.model_spi != () { this.model_spi } else { this.spi };
+    let pretrain_left = this.c.pretrain_left;
+    let updates = pretrain_left * pretrain_spi + (this.updates_left() - pretrain_left) * train_spi;
     let per_eval = if this.pace.eval_secs != () { this.pace.eval_secs } else {
         cfg.eval_episodes * cfg.episode_steps * rate
     };
     let evaluation = this.evals_left() * per_eval;
-    #{ total: collect + updates + evaluation, collect: collect, updates: updates, evals: evaluation }
+    #{ total: collect + updates + evaluation, collect: collect, updates: updates, evals: evaluation,
+       lower: this.spi == () }
 }
 
 /// The progress line, one of each: the phase under way (prefill, collect,
@@ -669,9 +683,12 @@ fn show() {
     let cfg = this.cfg;
     let c = this.c;
     let ev = if c.last_eval == () { "-" } else { `${c.last_eval.round()}` };
-    let spi = if this.spi == () { "-" } else { `${(this.spi * 1000.0).round() / 1000.0}s` };
+    let spi_now = if this.spi != () { this.spi } else { this.model_spi };
+    let spi = if spi_now == () { "-" } else { `${(spi_now * 1000.0).round() / 1000.0}s` };
     let eta = this.eta_parts();
-    let eta = if eta == () { "after the first updates" } else { short_time(eta.total) };
+    let eta = if eta == () { "after the first updates" }
+        else if eta.lower { `at least ${short_time(eta.total)}` }
+        else { short_time(eta.total) };
     let phase = if this.updating != () { this.updating }
         else if this.activity != () { this.activity }
         else if c.env_steps < cfg.prefill { "prefill" }
@@ -683,7 +700,7 @@ fn show() {
 /// whole run, and on a CPU-only machine where that is over a day, the
 /// CPU-sized scripts and `--device cuda`. It never stops the run.
 private fn announce_projection() {
-    if this.projected { return; }
+    if this.projected || this.spi == () { return; }
     let eta = this.eta_parts();
     if eta == () { return; }
     this.projected = true;
@@ -740,7 +757,7 @@ fn run(cfg) {
     check_schedule(cfg);
     handle_interrupts(true);
     if cfg.threads > 0 { set_torch_threads(cfg.threads); }
-    let s = #{ cfg: cfg, spi: (), updating: (), activity: (), projected: false,
+    let s = #{ cfg: cfg, spi: (), model_spi: (), updating: (), activity: (), projected: false,
                wall_before: 0.0, started: timestamp(), saved: (),
                // Collection and eval times measured in this process, for the ETA.
                pace: #{ prefill_secs: 0.0, prefill_steps: 0, policy_secs: 0.0, policy_steps: 0, eval_secs: () } };

@@ -636,6 +636,10 @@ fn progress_ticks_during_update_phases() {
             line.contains("ETA ") && !line.contains("ETA after"),
             "{line}"
         );
+        // Pretraining times the world model's updates only, so before the
+        // first training update the ETA is a lower bound and says so.
+        let lower = line.contains("ETA at least ");
+        assert_eq!(lower, phase.contains("pretrain"), "{line}");
     }
     // One step count and one ETA on every progress line (the plain lines
     // here; the terminal bar shows the same message), and none of the bar's
