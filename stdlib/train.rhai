@@ -617,6 +617,12 @@ private fn set_spi(kind, secs) {
     if kind == "train" { this.spi = secs; } else { this.model_spi = secs; }
 }
 
+/// The best SPI known for a training update: the training's, else the
+/// pretraining's (a lower bound), else ().
+private fn known_spi() {
+    if this.spi != () { this.spi } else { this.model_spi }
+}
+
 /// Updates still to come: the phase under way, the pretraining left, and
 /// `train_steps` per training phase due before `steps`.
 private fn updates_left() {
@@ -654,15 +660,15 @@ private fn collect_rate(policy) {
 /// `lower` is true: the total is a lower bound.
 fn eta_parts() {
     let cfg = this.cfg;
-    if this.spi == () && this.model_spi == () { return (); }
+    let train_spi = this.known_spi();
+    if train_spi == () { return (); }
     let rate = this.collect_rate(true);
     if rate == () { return (); }
     let env_left = if cfg.steps > this.c.env_steps { cfg.steps - this.c.env_steps } else { 0 };
     let prefill_left = if cfg.prefill > this.c.env_steps { cfg.prefill - this.c.env_steps } else { 0 };
     let prefill_rate = this.collect_rate(false);
     let collect = (env_left - prefill_left) * rate + prefill_left * prefill_rate;
-    let train_spi = if this.spi != () { this.spi } else { this.model_spi };
-    let pretrain_spi = if this.model_spi != () { this.model_spi } else { this.spi };
+    let pretrain_spi = if this.model_spi != () { this.model_spi } else { train_spi };
     let pretrain_left = this.c.pretrain_left;
     let updates = pretrain_left * pretrain_spi + (this.updates_left() - pretrain_left) * train_spi;
     let per_eval = if this.pace.eval_secs != () { this.pace.eval_secs } else {
@@ -683,7 +689,7 @@ fn show() {
     let cfg = this.cfg;
     let c = this.c;
     let ev = if c.last_eval == () { "-" } else { `${c.last_eval.round()}` };
-    let spi_now = if this.spi != () { this.spi } else { this.model_spi };
+    let spi_now = this.known_spi();
     let spi = if spi_now == () { "-" } else { `${(spi_now * 1000.0).round() / 1000.0}s` };
     let eta = this.eta_parts();
     let eta = if eta == () { "after the first updates" }
