@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Copy the records of every finished run under ROOT into the clone's
+# results/ folder, so that `drive report results/<sweep>` works from any
+# checkout after the machine that trained them is gone. A run counts as
+# finished when it has done.json; checkpoints, replay, plots and videos
+# stay behind (they are large and can be regrown from the same seed).
+#
+#   tools/archive_runs.sh /work/runs            # every sweep under it
+#   tools/archive_runs.sh /work/runs pixels-s1  # one sweep
+set -euo pipefail
+root="${1:?usage: tools/archive_runs.sh ROOT [SWEEP...]}"
+shift
+dest="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/results"
+if [ "$#" -gt 0 ]; then sweeps=("$@"); else
+  mapfile -t sweeps < <(find "$root" -mindepth 1 -maxdepth 1 -type d -printf '%f\n' | sort)
+fi
+n=0
+for sweep in "${sweeps[@]}"; do
+  while IFS= read -r done; do
+    run="$(dirname "$done")"
+    rel="${run#"$root"/}"
+    mkdir -p "$dest/$rel"
+    for f in config.json metrics.jsonl done.json sweep-run.json; do
+      [ -f "$run/$f" ] && cp -p "$run/$f" "$dest/$rel/$f"
+    done
+    n=$((n + 1))
+  done < <(find "$root/$sweep" -name done.json -type f | sort)
+done
+echo "archived $n finished runs into $dest"
