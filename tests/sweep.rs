@@ -264,6 +264,65 @@ fn a_local_sweep_runs_skips_and_reports() {
     );
     assert!(at.status.success(), "{}", text(&at.stderr));
     assert!(text(&at.stdout).contains("at 200 env steps"));
+
+    // tools/archive_runs.sh keeps the records of the finished runs (the
+    // machine that trained them may be gone next session): a report of the
+    // copies is the report of the originals; an unfinished run stays behind.
+    let unfinished = sweep.join("task=cartpole-balance,agent.branching=true/seed-9");
+    std::fs::create_dir_all(&unfinished).unwrap();
+    for f in ["config.json", "metrics.jsonl"] {
+        std::fs::copy(
+            sweep.join("task=cartpole-balance,agent.branching=true/seed-0").join(f),
+            unfinished.join(f),
+        )
+        .unwrap();
+    }
+    let results = dir.join("results");
+    let archive = Command::new("bash")
+        .arg(repo().join("tools/archive_runs.sh"))
+        .arg(dir.join("runs"))
+        .env("DRIVE_RESULTS_DIR", &results)
+        .output()
+        .unwrap();
+    assert!(archive.status.success(), "{}", text(&archive.stderr));
+    assert!(
+        text(&archive.stdout).contains("archived 8 finished runs"),
+        "{}",
+        text(&archive.stdout)
+    );
+    let copy = results.join("grid/task=cartpole-balance,agent.branching=false/seed-1");
+    for f in ["config.json", "metrics.jsonl", "done.json", "sweep-run.json"] {
+        assert!(copy.join(f).is_file(), "{f} not archived");
+    }
+    assert!(!copy.join("checkpoints").exists(), "checkpoints archived");
+    assert!(!results.join("grid/task=cartpole-balance,agent.branching=true/seed-9").exists());
+    let of_copies = drive(
+        &dir,
+        &[
+            "report".into(),
+            results.join("grid").display().to_string(),
+            "--by".into(),
+            "agent.branching".into(),
+            "--resamples".into(),
+            "2000".into(),
+            "--out".into(),
+            dir.join("archived").display().to_string(),
+        ],
+    );
+    assert!(of_copies.status.success(), "{}", text(&of_copies.stderr));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("archived/table.csv")).unwrap(),
+        table
+    );
+    let missing = Command::new("bash")
+        .arg(repo().join("tools/archive_runs.sh"))
+        .arg(dir.join("runs"))
+        .arg("no-such-sweep")
+        .env("DRIVE_RESULTS_DIR", &results)
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(text(&missing.stderr).contains("no sweep folder"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -7,15 +7,18 @@
 #
 #   tools/archive_runs.sh /work/runs            # every sweep under it
 #   tools/archive_runs.sh /work/runs pixels-s1  # one sweep
+#
+# DRIVE_RESULTS_DIR sets another destination (the tests use it).
 set -euo pipefail
 root="${1:?usage: tools/archive_runs.sh ROOT [SWEEP...]}"
 shift
-dest="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/results"
+dest="${DRIVE_RESULTS_DIR:-$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/results}"
 if [ "$#" -gt 0 ]; then sweeps=("$@"); else
   mapfile -t sweeps < <(find "$root" -mindepth 1 -maxdepth 1 -type d -printf '%f\n' | sort)
 fi
 n=0
 for sweep in "${sweeps[@]}"; do
+  [ -d "$root/$sweep" ] || { echo "archive_runs: no sweep folder $root/$sweep" >&2; exit 1; }
   while IFS= read -r done; do
     run="$(dirname "$done")"
     rel="${run#"$root"/}"
