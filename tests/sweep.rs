@@ -272,7 +272,9 @@ fn a_local_sweep_runs_skips_and_reports() {
     std::fs::create_dir_all(&unfinished).unwrap();
     for f in ["config.json", "metrics.jsonl"] {
         std::fs::copy(
-            sweep.join("task=cartpole-balance,agent.branching=true/seed-0").join(f),
+            sweep
+                .join("task=cartpole-balance,agent.branching=true/seed-0")
+                .join(f),
             unfinished.join(f),
         )
         .unwrap();
@@ -291,11 +293,20 @@ fn a_local_sweep_runs_skips_and_reports() {
         text(&archive.stdout)
     );
     let copy = results.join("grid/task=cartpole-balance,agent.branching=false/seed-1");
-    for f in ["config.json", "metrics.jsonl", "done.json", "sweep-run.json"] {
+    for f in [
+        "config.json",
+        "metrics.jsonl",
+        "done.json",
+        "sweep-run.json",
+    ] {
         assert!(copy.join(f).is_file(), "{f} not archived");
     }
+    let original = sweep.join("task=cartpole-balance,agent.branching=false/seed-1");
+    assert!(original.join("checkpoints").is_dir());
     assert!(!copy.join("checkpoints").exists(), "checkpoints archived");
-    assert!(!results.join("grid/task=cartpole-balance,agent.branching=true/seed-9").exists());
+    assert!(!results
+        .join("grid/task=cartpole-balance,agent.branching=true/seed-9")
+        .exists());
     let of_copies = drive(
         &dir,
         &[
