@@ -280,12 +280,16 @@ fn a_local_sweep_runs_skips_and_reports() {
         .unwrap();
     }
     let results = dir.join("results");
-    let archive = Command::new("bash")
-        .arg(repo().join("tools/archive_runs.sh"))
-        .arg(dir.join("runs"))
-        .env("DRIVE_RESULTS_DIR", &results)
-        .output()
-        .unwrap();
+    let archive_runs = |sweeps: &[&str]| {
+        Command::new("bash")
+            .arg(repo().join("tools/archive_runs.sh"))
+            .arg(dir.join("runs"))
+            .args(sweeps)
+            .env("DRIVE_RESULTS_DIR", &results)
+            .output()
+            .unwrap()
+    };
+    let archive = archive_runs(&[]);
     assert!(archive.status.success(), "{}", text(&archive.stderr));
     assert!(
         text(&archive.stdout).contains("archived 8 finished runs"),
@@ -325,15 +329,19 @@ fn a_local_sweep_runs_skips_and_reports() {
         std::fs::read_to_string(dir.join("archived/table.csv")).unwrap(),
         table
     );
-    let missing = Command::new("bash")
-        .arg(repo().join("tools/archive_runs.sh"))
-        .arg(dir.join("runs"))
-        .arg("no-such-sweep")
-        .env("DRIVE_RESULTS_DIR", &results)
-        .output()
-        .unwrap();
+    let missing = archive_runs(&["no-such-sweep"]);
     assert!(!missing.status.success());
     assert!(text(&missing.stderr).contains("no sweep folder"));
+    // A finished run without its metrics is an error, not a silent skip.
+    std::fs::copy(original.join("done.json"), unfinished.join("done.json")).unwrap();
+    std::fs::remove_file(unfinished.join("metrics.jsonl")).unwrap();
+    let broken = archive_runs(&["grid"]);
+    assert!(!broken.status.success());
+    assert!(
+        text(&broken.stderr).contains("metrics.jsonl"),
+        "{}",
+        text(&broken.stderr)
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

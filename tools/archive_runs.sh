@@ -23,9 +23,10 @@ for sweep in "${sweeps[@]}"; do
     run="$(dirname "$done")"
     rel="${run#"$root"/}"
     mkdir -p "$dest/$rel"
-    for f in config.json metrics.jsonl done.json sweep-run.json; do
-      [ -f "$run/$f" ] && cp -p "$run/$f" "$dest/$rel/$f"
-    done
+    # A finished run always has these; a run made by `drive run` outside a
+    # sweep has no sweep-run.json.
+    cp -p "$run/config.json" "$run/metrics.jsonl" "$run/done.json" "$dest/$rel/"
+    if [ -f "$run/sweep-run.json" ]; then cp -p "$run/sweep-run.json" "$dest/$rel/"; fi
     n=$((n + 1))
   done < <(find "$root/$sweep" -name done.json -type f | sort)
 done
