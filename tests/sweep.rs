@@ -332,6 +332,64 @@ fn a_local_sweep_runs_skips_and_reports() {
     let missing = archive_runs(&["no-such-sweep"]);
     assert!(!missing.status.success());
     assert!(text(&missing.stderr).contains("no sweep folder"));
+    // Copied back under another root (the next machine), the archive is
+    // adopted as the sweep's folder: the finished runs are skipped and only
+    // the missing one is trained, to the same records as the original.
+    let restored = dir.join("restored/grid");
+    std::fs::create_dir_all(restored.parent().unwrap()).unwrap();
+    let cp = Command::new("cp")
+        .arg("-r")
+        .arg(results.join("grid"))
+        .arg(&restored)
+        .status()
+        .unwrap();
+    assert!(cp.success());
+    let missing_run = "task=pendulum-swingup,agent.branching=false/seed-1";
+    std::fs::remove_dir_all(restored.join(missing_run)).unwrap();
+    let resume_args = |root: &Path| {
+        sweep_args(&[
+            "--name",
+            "grid",
+            "--root",
+            &root.display().to_string(),
+            "--grid",
+            "task=cartpole-balance,pendulum-swingup",
+            "--grid",
+            "agent.branching=true,false",
+            "--seeds",
+            "0..2",
+            "-j",
+            "1",
+            "--threads",
+            "1",
+        ])
+    };
+    // A file that is not in a run folder of this sweep: refused, untouched.
+    std::fs::write(restored.join("notes.txt"), "mine").unwrap();
+    let refused = drive(&dir, &resume_args(restored.parent().unwrap()));
+    assert!(!refused.status.success());
+    assert!(
+        text(&refused.stderr).contains("notes.txt is not in a run folder of this sweep"),
+        "{}",
+        text(&refused.stderr)
+    );
+    assert!(!restored.join("sweep.json").exists());
+    std::fs::remove_file(restored.join("notes.txt")).unwrap();
+    let resumed = drive(&dir, &resume_args(restored.parent().unwrap()));
+    let stdout = text(&resumed.stdout);
+    assert_eq!(
+        resumed.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        text(&resumed.stderr)
+    );
+    assert!(stdout.contains("8 runs, 7 finished, 1 to run"), "{stdout}");
+    assert_eq!(stdout.matches("] started").count(), 1, "{stdout}");
+    assert_eq!(manifest(&restored)["runs"][7]["state"], "finished");
+    assert_eq!(
+        reproducible(&metrics(&restored.join(missing_run))),
+        reproducible(&metrics(&sweep.join(missing_run)))
+    );
     // A finished run without its metrics is an error, not a silent skip.
     std::fs::copy(original.join("done.json"), unfinished.join("done.json")).unwrap();
     std::fs::remove_file(unfinished.join("metrics.jsonl")).unwrap();

@@ -308,6 +308,51 @@ pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Re
     Ok(())
 }
 
+/// The first file of `dir`, a sweep folder without its manifest, that is
+/// not inside one of `m`'s run folders, or `None` when there is none and at
+/// least one run folder has its marker. That is the shape
+/// `tools/archive_runs.sh` leaves in `results/<sweep>` (finished runs with
+/// their markers, no `sweep.json`): copied back under `--root`, the sweep
+/// adopts it and trains only what is missing. A link counts as a stray, so
+/// nothing outside is read; the markers are checked by [`check_run_folder`].
+pub fn stray_in_restored(m: &Manifest, dir: &Path) -> Result<Option<PathBuf>> {
+    fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
+        for entry in fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+            let path = entry?.path();
+            let kind = fs::symlink_metadata(&path)?.file_type();
+            if kind.is_dir() && depth < 8 {
+                walk(&path, depth + 1, out)?;
+            } else {
+                out.push(path);
+            }
+        }
+        Ok(())
+    }
+    let mut files = Vec::new();
+    walk(dir, 0, &mut files)?;
+    files.sort();
+    let mut markers = 0;
+    for file in files {
+        let rel = file.strip_prefix(dir).unwrap_or(&file);
+        let inside = fs::symlink_metadata(&file)?.is_file()
+            && m.runs.iter().any(|r| rel.starts_with(&r.dir));
+        if !inside {
+            return Ok(Some(file));
+        }
+        if m.runs
+            .iter()
+            .any(|r| rel == Path::new(&r.dir).join(RUN_MARKER))
+        {
+            markers += 1;
+        }
+    }
+    Ok(if markers == 0 {
+        Some(dir.to_path_buf())
+    } else {
+        None
+    })
+}
+
 /// Creates the run folder of `run` with its marker (kept when present).
 pub fn prepare_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Result<PathBuf> {
     let root = sweep_dir.join(&run.dir);

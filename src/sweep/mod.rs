@@ -14,7 +14,10 @@
 //! A run is finished when its folder holds `done.json` (train::run writes
 //! it when training completed, never after an interrupt). Rerunning a sweep
 //! skips finished runs; the others resume from their last checkpoint, as
-//! `drive run` on an existing run folder does.
+//! `drive run` on an existing run folder does. A sweep folder copied back
+//! from `results/` (`tools/archive_runs.sh` keeps the finished runs with
+//! their markers, not the manifest) is adopted the same way, so a sweep
+//! continues on a machine that has none of its checkpoints.
 
 pub mod local;
 pub mod manifest;
@@ -141,12 +144,17 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
             (existing, false)
         }
         None => {
+            // A folder restored from results/ (run folders with their
+            // markers, no manifest) is adopted; anything else is refused.
             if dir.is_dir() && std::fs::read_dir(&dir)?.next().is_some() {
-                bail!(
-                    "{} exists and is not a sweep folder (no {}); nothing was changed: give the sweep another --name",
-                    dir.display(),
-                    manifest::MANIFEST
-                );
+                if let Some(stray) = manifest::stray_in_restored(&planned, &dir)? {
+                    bail!(
+                        "{} exists and is not a sweep folder (no {}, and {} is not in a run folder of this sweep); nothing was changed: give the sweep another --name",
+                        dir.display(),
+                        manifest::MANIFEST,
+                        stray.display()
+                    );
+                }
             }
             (planned, true)
         }
