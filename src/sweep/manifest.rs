@@ -308,14 +308,14 @@ pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Re
     Ok(())
 }
 
-/// The first file of `dir`, a sweep folder without its manifest, that is
-/// not inside one of `m`'s run folders, or `None` when there is none and at
-/// least one run folder has its marker. That is the shape
+/// Why `dir`, a sweep folder without its manifest, is not a restored copy
+/// of `m` (its first file outside `m`'s run folders, or no run folder with
+/// its marker), or `None` when it is one. That is the shape
 /// `tools/archive_runs.sh` leaves in `results/<sweep>` (finished runs with
 /// their markers, no `sweep.json`): copied back under `--root`, the sweep
 /// adopts it and trains only what is missing. A link counts as a stray, so
 /// nothing outside is read; the markers are checked by [`check_run_folder`].
-pub fn stray_in_restored(m: &Manifest, dir: &Path) -> Result<Option<PathBuf>> {
+pub fn stray_in_restored(m: &Manifest, dir: &Path) -> Result<Option<String>> {
     fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
         for entry in fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
             let path = entry?.path();
@@ -337,7 +337,10 @@ pub fn stray_in_restored(m: &Manifest, dir: &Path) -> Result<Option<PathBuf>> {
         let inside = fs::symlink_metadata(&file)?.is_file()
             && m.runs.iter().any(|r| rel.starts_with(&r.dir));
         if !inside {
-            return Ok(Some(file));
+            let stray = file.display();
+            return Ok(Some(format!(
+                "{stray} is not in a run folder of this sweep"
+            )));
         }
         if m.runs
             .iter()
@@ -347,7 +350,9 @@ pub fn stray_in_restored(m: &Manifest, dir: &Path) -> Result<Option<PathBuf>> {
         }
     }
     Ok(if markers == 0 {
-        Some(dir.to_path_buf())
+        Some(format!(
+            "it holds no run folder of this sweep ({RUN_MARKER})"
+        ))
     } else {
         None
     })

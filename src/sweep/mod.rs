@@ -147,12 +147,11 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
             // A folder restored from results/ (run folders with their
             // markers, no manifest) is adopted; anything else is refused.
             if dir.is_dir() && std::fs::read_dir(&dir)?.next().is_some() {
-                if let Some(stray) = manifest::stray_in_restored(&planned, &dir)? {
+                if let Some(why) = manifest::stray_in_restored(&planned, &dir)? {
                     bail!(
-                        "{} exists and is not a sweep folder (no {}, and {} is not in a run folder of this sweep); nothing was changed: give the sweep another --name",
+                        "{} exists and is not a sweep folder (no {}): {why}; nothing was changed: give the sweep another --name",
                         dir.display(),
                         manifest::MANIFEST,
-                        stray.display()
                     );
                 }
             }
