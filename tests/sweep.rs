@@ -49,6 +49,19 @@ fn sweep_args(extra: &[&str]) -> Vec<String> {
     args
 }
 
+/// The stdout of a command that must have succeeded (exit 0); its stdout
+/// and stderr are the failure message.
+fn succeeded(out: &Output) -> String {
+    let stdout = text(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}\n{}",
+        text(&out.stderr)
+    );
+    stdout
+}
+
 fn manifest(dir: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(dir.join("sweep.json")).unwrap()).unwrap()
 }
@@ -63,9 +76,9 @@ fn reference_run(cwd: &Path, run: &serde_json::Value, out: &Path, extra: &[&str]
 #[test]
 fn a_local_sweep_runs_skips_and_reports() {
     let dir = scratch("local");
-    let out = drive(
-        &dir,
-        &sweep_args(&[
+    // This test's sweep (2 tasks x 2 branching values x 2 seeds), with `extra`.
+    let grid_sweep = |extra: &[&str]| {
+        let grid = [
             "--name",
             "grid",
             "--grid",
@@ -74,19 +87,11 @@ fn a_local_sweep_runs_skips_and_reports() {
             "agent.branching=true,false",
             "--seeds",
             "0..2",
-            "-j",
-            "2",
-            "--threads",
-            "1",
-        ]),
-    );
-    let stdout = text(&out.stdout);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{stdout}\n{}",
-        text(&out.stderr)
-    );
+        ];
+        sweep_args(&[&grid[..], extra].concat())
+    };
+    let out = drive(&dir, &grid_sweep(&["-j", "2", "--threads", "1"]));
+    let stdout = succeeded(&out);
     assert!(
         stdout.contains("8 runs, 0 finished, 8 to run (2 at a time, 1 thread each)"),
         "{stdout}"
@@ -136,23 +141,8 @@ fn a_local_sweep_runs_skips_and_reports() {
         sweep.join("task=pendulum-swingup,agent.branching=false/seed-1/metrics.jsonl"),
     )
     .unwrap();
-    let again = drive(
-        &dir,
-        &sweep_args(&[
-            "--name",
-            "grid",
-            "--grid",
-            "task=cartpole-balance,pendulum-swingup",
-            "--grid",
-            "agent.branching=true,false",
-            "--seeds",
-            "0..2",
-            "-j",
-            "2",
-        ]),
-    );
-    let stdout = text(&again.stdout);
-    assert_eq!(again.status.code(), Some(0), "{stdout}");
+    let again = drive(&dir, &grid_sweep(&["-j", "2"]));
+    let stdout = succeeded(&again);
     assert!(stdout.contains("8 runs, 8 finished, 0 to run"), "{stdout}");
     assert!(!stdout.contains("] started"), "{stdout}");
     assert_eq!(
@@ -347,17 +337,9 @@ fn a_local_sweep_runs_skips_and_reports() {
     let missing_run = "task=pendulum-swingup,agent.branching=false/seed-1";
     std::fs::remove_dir_all(restored.join(missing_run)).unwrap();
     let resume_args = |root: &Path| {
-        sweep_args(&[
-            "--name",
-            "grid",
+        grid_sweep(&[
             "--root",
             &root.display().to_string(),
-            "--grid",
-            "task=cartpole-balance,pendulum-swingup",
-            "--grid",
-            "agent.branching=true,false",
-            "--seeds",
-            "0..2",
             "-j",
             "1",
             "--threads",
@@ -376,13 +358,7 @@ fn a_local_sweep_runs_skips_and_reports() {
     assert!(!restored.join("sweep.json").exists());
     std::fs::remove_file(restored.join("notes.txt")).unwrap();
     let resumed = drive(&dir, &resume_args(restored.parent().unwrap()));
-    let stdout = text(&resumed.stdout);
-    assert_eq!(
-        resumed.status.code(),
-        Some(0),
-        "{stdout}\n{}",
-        text(&resumed.stderr)
-    );
+    let stdout = succeeded(&resumed);
     assert!(stdout.contains("8 runs, 7 finished, 1 to run"), "{stdout}");
     assert_eq!(stdout.matches("] started").count(), 1, "{stdout}");
     assert_eq!(manifest(&restored)["runs"][7]["state"], "finished");
@@ -479,13 +455,7 @@ fn ctrl_c_saves_every_run_and_a_rerun_resumes_them_bitwise() {
     }
     // The rerun resumes both; each ends as an uninterrupted run of its settings.
     let again = drive(&dir, &args);
-    let stdout = text(&again.stdout);
-    assert_eq!(
-        again.status.code(),
-        Some(0),
-        "{stdout}\n{}",
-        text(&again.stderr)
-    );
+    let stdout = succeeded(&again);
     assert!(stdout.contains("2 runs, 0 finished, 2 to run"), "{stdout}");
     assert!(
         stdout.contains("2 finished, 0 interrupted, 0 failed"),

@@ -316,46 +316,40 @@ pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Re
 /// adopts it and trains only what is missing. A link counts as a stray, so
 /// nothing outside is read; the markers are checked by [`check_run_folder`].
 pub fn stray_in_restored(m: &Manifest, dir: &Path) -> Result<Option<String>> {
-    fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
+    // Every entry below `dir` that is not a folder (a link is not followed),
+    // with whether it is a plain file.
+    fn walk(dir: &Path, depth: usize, out: &mut Vec<(PathBuf, bool)>) -> Result<()> {
         for entry in fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
             let path = entry?.path();
             let kind = fs::symlink_metadata(&path)?.file_type();
             if kind.is_dir() && depth < 8 {
                 walk(&path, depth + 1, out)?;
             } else {
-                out.push(path);
+                out.push((path, kind.is_file()));
             }
         }
         Ok(())
     }
-    let mut files = Vec::new();
-    walk(dir, 0, &mut files)?;
-    files.sort();
-    let mut markers = 0;
-    for file in files {
-        let rel = file.strip_prefix(dir).unwrap_or(&file);
-        let inside = fs::symlink_metadata(&file)?.is_file()
-            && m.runs.iter().any(|r| rel.starts_with(&r.dir));
-        if !inside {
-            let stray = file.display();
+    let mut entries = Vec::new();
+    walk(dir, 0, &mut entries)?;
+    entries.sort();
+    let mut has_marker = false;
+    for (path, is_file) in entries {
+        let rel = path.strip_prefix(dir).unwrap_or(&path);
+        let Some(run) = m
+            .runs
+            .iter()
+            .find(|r| rel.starts_with(&r.dir))
+            .filter(|_| is_file)
+        else {
+            let stray = path.display();
             return Ok(Some(format!(
                 "{stray} is not in a run folder of this sweep"
             )));
-        }
-        if m.runs
-            .iter()
-            .any(|r| rel == Path::new(&r.dir).join(RUN_MARKER))
-        {
-            markers += 1;
-        }
+        };
+        has_marker |= rel == Path::new(&run.dir).join(RUN_MARKER);
     }
-    Ok(if markers == 0 {
-        Some(format!(
-            "it holds no run folder of this sweep ({RUN_MARKER})"
-        ))
-    } else {
-        None
-    })
+    Ok((!has_marker).then(|| format!("it holds no run folder of this sweep ({RUN_MARKER})")))
 }
 
 /// Creates the run folder of `run` with its marker (kept when present).
