@@ -583,6 +583,7 @@ fn tiny_sweep(
         manifest: Manifest::new("fuzz", def, &runs, "cpu"),
         fresh: true,
         bound: None,
+        notes: Vec::new(),
     })
 }
 

@@ -366,6 +366,48 @@ fn a_local_sweep_runs_skips_and_reports() {
         reproducible(&metrics(&restored.join(missing_run))),
         reproducible(&metrics(&sweep.join(missing_run)))
     );
+    // From another checkout (the script at another path, as on a machine
+    // whose clone or binary copy lives elsewhere), the same sweep: the
+    // archive is adopted, and a sweep with its manifest goes on with the
+    // script where it is now.
+    let checkout = dir.join("checkout2/scripts");
+    std::fs::create_dir_all(&checkout).unwrap();
+    let moved_script = checkout.join("quick.rhai");
+    std::fs::copy(quick(), &moved_script).unwrap();
+    let from_checkout = |root: &Path| {
+        let mut args = resume_args(root);
+        assert_eq!(args[1], quick());
+        args[1] = moved_script.display().to_string();
+        args
+    };
+    let restored2 = dir.join("restored2/grid");
+    std::fs::create_dir_all(restored2.parent().unwrap()).unwrap();
+    let cp = Command::new("cp")
+        .arg("-r")
+        .arg(results.join("grid"))
+        .arg(&restored2)
+        .status()
+        .unwrap();
+    assert!(cp.success());
+    let adopted = drive(&dir, &from_checkout(restored2.parent().unwrap()));
+    let stdout = succeeded(&adopted);
+    assert!(stdout.contains("8 runs, 8 finished, 0 to run"), "{stdout}");
+    assert_eq!(
+        manifest(&restored2)["definition"]["script"],
+        moved_script.canonicalize().unwrap().display().to_string()
+    );
+    let rerun = drive(&dir, &from_checkout(restored.parent().unwrap()));
+    let stdout = succeeded(&rerun);
+    assert!(stdout.contains("8 runs, 8 finished, 0 to run"), "{stdout}");
+    assert!(
+        text(&rerun.stderr).contains("the script has moved since this sweep last ran"),
+        "{}",
+        text(&rerun.stderr)
+    );
+    assert_eq!(
+        manifest(&restored)["definition"]["script"],
+        moved_script.canonicalize().unwrap().display().to_string()
+    );
     // A finished run without its metrics is an error, not a silent skip.
     std::fs::copy(original.join("done.json"), unfinished.join("done.json")).unwrap();
     std::fs::remove_file(unfinished.join("metrics.jsonl")).unwrap();

@@ -69,6 +69,7 @@ pub fn run(sweep: &mut Sweep, opts: LocalOptions) -> Result<i32> {
     std::fs::create_dir_all(&sweep.dir)
         .with_context(|| format!("creating {}", sweep.dir.display()))?;
     let _lock = SweepLock::take(&sweep.dir)?;
+    sweep.print_notes();
     // Never two processes on one run folder: not while Slurm has its runs.
     if !sweep.manifest.slurm.is_empty() {
         match super::slurm::active_tasks(&sweep.manifest) {

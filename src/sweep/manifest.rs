@@ -143,11 +143,14 @@ impl Manifest {
     /// Reads `<dir>/sweep.json`; `None` when the folder has none.
     pub fn load(dir: &Path) -> Result<Option<Self>> {
         let path = dir.join(MANIFEST);
-        let Some(m) = durable::read_json_if_present::<Manifest>(&path)? else {
+        let Some(mut m) = durable::read_json_if_present::<Manifest>(&path)? else {
             return Ok(None);
         };
         m.check_runs()
             .with_context(|| format!("{} (edited by hand?)", path.display()))?;
+        // The id follows from the definition; one written before ids left
+        // out the script's folder is brought up to date.
+        m.id = m.definition.id();
         Ok(Some(m))
     }
 
@@ -204,7 +207,9 @@ impl Manifest {
     pub fn differences(&self, other: &Manifest) -> Vec<String> {
         let (a, b) = (&self.definition, &other.definition);
         let mut out = Vec::new();
-        if a.script != b.script {
+        // Only the file name: the same script from another checkout is the
+        // same sweep (plan() records where it is now).
+        if a.script_name() != b.script_name() {
             out.push(format!("script: {} -> {}", a.script, b.script));
         }
         if a.set != b.set {
@@ -246,6 +251,10 @@ pub struct RunMarker {
     pub index: usize,
     pub seed: u64,
     pub settings: Vec<String>,
+    /// The script's file name. Empty in markers written while the sweep id
+    /// hashed the script's full path (see [`check_run_folder`]).
+    #[serde(default)]
+    pub script: String,
 }
 
 impl RunMarker {
@@ -256,17 +265,38 @@ impl RunMarker {
             index: run.index,
             seed: run.seed,
             settings: run.settings.clone(),
+            script: m.definition.script_name(),
         }
     }
+
+    /// Written before the sweep id left out the script's folder: its id
+    /// cannot be recomputed once the script has moved.
+    pub fn is_legacy(&self) -> bool {
+        self.script.is_empty()
+    }
+}
+
+/// How an existing run folder's marker was recognised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recognised {
+    /// No folder yet, or an empty one.
+    New,
+    /// Its marker is this run's.
+    Marker,
+    /// A marker from before portable sweep ids, taken by the sweep's name,
+    /// the run's index, seed and settings (its id held a path).
+    LegacyMarker,
 }
 
 /// Checks that `root` (a run folder) is run `run` of sweep `m`, or does not
 /// exist yet. A folder from another sweep, or made by hand, is an error that
-/// names it; nothing is written.
-pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Result<()> {
+/// names it; nothing is written. A legacy marker (no script name) is
+/// recognised by everything but its id, which hashed the script's full path
+/// and so differs once the sweep is restored on another checkout.
+pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Result<Recognised> {
     let root = sweep_dir.join(&run.dir);
     if !root.exists() {
-        return Ok(());
+        return Ok(Recognised::New);
     }
     let path = root.join(RUN_MARKER);
     let want = RunMarker::of(m, run);
@@ -279,7 +309,7 @@ pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Re
                 .map(|mut d| d.next().is_none())
                 .unwrap_or(false);
             if empty {
-                return Ok(());
+                return Ok(Recognised::New);
             }
             bail!(
                 "run folder {} exists but is not from sweep {} (it has no {RUN_MARKER}); nothing was changed: move it away or give the sweep another --name",
@@ -289,23 +319,30 @@ pub fn check_run_folder(m: &Manifest, sweep_dir: &Path, run: &ManifestRun) -> Re
         }
         Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
-    if found != want {
-        bail!(
-            "run folder {} belongs to another sweep ({} {}, run {} with seed {} and {:?}; this is {} {}, run {} with seed {} and {:?}); nothing was changed",
-            root.display(),
-            found.sweep,
-            found.sweep_id,
-            found.index,
-            found.seed,
-            found.settings,
-            want.sweep,
-            want.sweep_id,
-            want.index,
-            want.seed,
-            want.settings
-        );
+    if found == want {
+        return Ok(Recognised::Marker);
     }
-    Ok(())
+    let same_run = found.sweep == want.sweep
+        && found.index == want.index
+        && found.seed == want.seed
+        && found.settings == want.settings;
+    if found.is_legacy() && same_run {
+        return Ok(Recognised::LegacyMarker);
+    }
+    bail!(
+        "run folder {} belongs to another sweep ({} {}, run {} with seed {} and {:?}; this is {} {}, run {} with seed {} and {:?}); nothing was changed",
+        root.display(),
+        found.sweep,
+        found.sweep_id,
+        found.index,
+        found.seed,
+        found.settings,
+        want.sweep,
+        want.sweep_id,
+        want.index,
+        want.seed,
+        want.settings
+    );
 }
 
 /// Why `dir`, a sweep folder without its manifest, is not a restored copy
@@ -498,6 +535,54 @@ mod tests {
             "{}\n"
         );
         assert!(root.join(RUN_MARKER).is_file());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_sweep_from_another_checkout_keeps_its_run_folders() {
+        let dir = scratch("moved");
+        let ours = manifest("a,b");
+        let run = &ours.runs[0];
+        prepare_run_folder(&ours, &dir, run).unwrap();
+        // The same sweep, its script now in another folder.
+        let mut moved = manifest("a,b");
+        moved.definition.script = "/elsewhere/scripts/quick.rhai".into();
+        moved.id = moved.definition.id();
+        assert!(ours.differences(&moved).is_empty());
+        assert_eq!(
+            check_run_folder(&moved, &dir, &moved.runs[0]).unwrap(),
+            Recognised::Marker
+        );
+        // A marker from before portable ids: no script name, an id that
+        // hashed a path this sweep cannot recompute.
+        let legacy = dir.join(&ours.runs[1].dir);
+        fs::create_dir_all(&legacy).unwrap();
+        let old_marker = |settings: &str| {
+            format!(
+                r#"{{"sweep": "s", "sweep_id": "0dfdbe8a", "index": 1, "seed": 1, "settings": [{settings}]}}"#
+            )
+        };
+        fs::write(legacy.join(RUN_MARKER), old_marker(r#""task=a""#)).unwrap();
+        assert_eq!(
+            check_run_folder(&moved, &dir, &moved.runs[1]).unwrap(),
+            Recognised::LegacyMarker
+        );
+        // ... but only for this very run: other settings are another sweep's.
+        fs::write(legacy.join(RUN_MARKER), old_marker(r#""task=b""#)).unwrap();
+        let err = check_run_folder(&moved, &dir, &moved.runs[1])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("belongs to another sweep"), "{err}");
+        // Another script of the same name elsewhere is the same sweep; a script
+        // of another name is not.
+        let mut renamed = manifest("a,b");
+        renamed.definition.script = "/x/mini.rhai".into();
+        renamed.id = renamed.definition.id();
+        assert_eq!(ours.differences(&renamed).len(), 1);
+        let err = check_run_folder(&renamed, &dir, &renamed.runs[0])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("belongs to another sweep"), "{err}");
         let _ = fs::remove_dir_all(&dir);
     }
 

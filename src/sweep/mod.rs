@@ -17,7 +17,9 @@
 //! `drive run` on an existing run folder does. A sweep folder copied back
 //! from `results/` (`tools/archive_runs.sh` keeps the finished runs with
 //! their markers, not the manifest) is adopted the same way, so a sweep
-//! continues on a machine that has none of its checkpoints.
+//! continues on a machine that has none of its checkpoints. The sweep's id
+//! holds the script's file name, not its folder, so that machine's checkout
+//! may be anywhere.
 
 pub mod local;
 pub mod manifest;
@@ -25,7 +27,9 @@ pub mod slurm;
 pub mod spec;
 
 use anyhow::{bail, ensure, Context as _, Result};
-use manifest::{check_run_folder, folder_state, prepare_run_folder, Manifest, ManifestRun};
+use manifest::{
+    check_run_folder, folder_state, prepare_run_folder, Manifest, ManifestRun, Recognised,
+};
 pub use spec::GridAxis;
 use spec::{parse_seeds, Definition};
 use std::path::{Path, PathBuf};
@@ -82,6 +86,9 @@ pub struct Sweep {
     /// What the runs may do at most (see [`Request::bound`]); handed to
     /// each local run process.
     pub bound: Option<Bound>,
+    /// What the planning adopted that a user should know (a moved script,
+    /// legacy run markers); the executors print them first.
+    pub notes: Vec<String>,
 }
 
 /// Checks a request and finds (or plans) its sweep folder, writing nothing:
@@ -129,6 +136,7 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
     };
     let dir = root.join(&name);
     let planned = Manifest::new(&name, def, &runs, &req.device);
+    let mut notes = Vec::new();
     let (manifest, fresh) = match Manifest::load(&dir)? {
         Some(mut existing) => {
             let diff = existing.differences(&planned);
@@ -141,6 +149,17 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
             }
             // Another device is allowed on a rerun, as on a resume.
             existing.device = req.device.clone();
+            // The same script elsewhere (another checkout, another copy of
+            // the binary): the runs go on with it, under the path-free id.
+            if existing.definition.script != planned.definition.script {
+                notes.push(format!(
+                    "the script has moved since this sweep last ran ({} -> {}); its runs go on with {}",
+                    existing.definition.script,
+                    planned.definition.script,
+                    planned.definition.script
+                ));
+                existing.definition.script = planned.definition.script.clone();
+            }
             (existing, false)
         }
         None => {
@@ -158,8 +177,17 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
             (planned, true)
         }
     };
+    let mut legacy = 0;
     for run in &manifest.runs {
-        check_run_folder(&manifest, &dir, run)?;
+        if check_run_folder(&manifest, &dir, run)? == Recognised::LegacyMarker {
+            legacy += 1;
+        }
+    }
+    if legacy > 0 {
+        notes.push(format!(
+            "{legacy} run folder{} recorded before sweep ids left out the script's folder; recognised by the sweep's name and each run's index, seed and settings",
+            if legacy == 1 { " was" } else { "s were" }
+        ));
     }
     // The first seed's run of each grid point, up to MAX_PROBES of them.
     let first_seed = manifest.definition.seeds[0];
@@ -176,10 +204,18 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
         manifest,
         fresh,
         bound: req.bound.clone(),
+        notes,
     })
 }
 
 impl Sweep {
+    /// Prints [`Sweep::notes`] (each executor does, before it starts).
+    pub fn print_notes(&self) {
+        for note in &self.notes {
+            eprintln!("note: sweep {}: {note}", self.manifest.name);
+        }
+    }
+
     /// Writes the manifest and every run folder with its marker (kept when
     /// they exist).
     pub fn materialize(&mut self) -> Result<()> {

@@ -254,6 +254,7 @@ pub fn active_tasks(m: &Manifest) -> Result<BTreeMap<usize, String>> {
 /// still has queued or running are left to it. Returns the exit status.
 pub fn submit(sweep: &mut Sweep, opts: &SlurmOptions, dry_run: bool) -> Result<i32> {
     let exe = std::env::current_exe().context("finding the drive binary")?;
+    sweep.print_notes();
     let mut tasks = sweep.unfinished()?;
     if !dry_run && !tasks.is_empty() {
         check_running()?;

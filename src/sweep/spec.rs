@@ -250,10 +250,24 @@ impl Definition {
         Ok(runs)
     }
 
-    /// A short stable id of the definition (CRC-32 of its JSON), recorded in
-    /// every run folder of the sweep.
+    /// The script's file name: all of its path that makes the sweep.
+    pub fn script_name(&self) -> String {
+        std::path::Path::new(&self.script)
+            .file_name()
+            .map_or_else(|| self.script.clone(), |n| n.to_string_lossy().into_owned())
+    }
+
+    /// A short stable id of the definition (CRC-32 of its JSON with the
+    /// script reduced to its file name), recorded in every run folder of the
+    /// sweep. The script's folder is left out so that the same sweep, rerun
+    /// from another checkout or another copy of the binary, is still the
+    /// same sweep (ids written before this hashed the full path).
     pub fn id(&self) -> String {
-        let json = serde_json::to_vec(self).unwrap_or_default();
+        let portable = Definition {
+            script: self.script_name(),
+            ..self.clone()
+        };
+        let json = serde_json::to_vec(&portable).unwrap_or_default();
         format!("{:08x}", crc32fast::hash(&json))
     }
 }
@@ -369,5 +383,17 @@ mod tests {
         assert_eq!(a.id(), def(&["task=a,b"], "0..2").id());
         assert_ne!(a.id(), def(&["task=a,c"], "0..2").id());
         assert_ne!(a.id(), def(&["task=a,b"], "0..3").id());
+        // The same script in another folder is the same sweep; another script is not.
+        let moved = Definition {
+            script: "/elsewhere/checkout/scripts/quick.rhai".into(),
+            ..a.clone()
+        };
+        assert_eq!(moved.script_name(), "quick.rhai");
+        assert_eq!(a.id(), moved.id());
+        let other = Definition {
+            script: "/x/mini.rhai".into(),
+            ..a.clone()
+        };
+        assert_ne!(a.id(), other.id());
     }
 }
