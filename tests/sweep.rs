@@ -325,15 +325,20 @@ fn a_local_sweep_runs_skips_and_reports() {
     // Copied back under another root (the next machine), the archive is
     // adopted as the sweep's folder: the finished runs are skipped and only
     // the missing one is trained, to the same records as the original.
-    let restored = dir.join("restored/grid");
-    std::fs::create_dir_all(restored.parent().unwrap()).unwrap();
-    let cp = Command::new("cp")
-        .arg("-r")
-        .arg(results.join("grid"))
-        .arg(&restored)
-        .status()
-        .unwrap();
-    assert!(cp.success());
+    // `cp -r results/grid ROOT/grid`, as results/README says; the sweep folder.
+    let copy_back = |root: &str| {
+        let folder = dir.join(root).join("grid");
+        std::fs::create_dir_all(folder.parent().unwrap()).unwrap();
+        let cp = Command::new("cp")
+            .arg("-r")
+            .arg(results.join("grid"))
+            .arg(&folder)
+            .status()
+            .unwrap();
+        assert!(cp.success());
+        folder
+    };
+    let restored = copy_back("restored");
     let missing_run = "task=pendulum-swingup,agent.branching=false/seed-1";
     std::fs::remove_dir_all(restored.join(missing_run)).unwrap();
     let resume_args = |root: &Path| {
@@ -380,15 +385,7 @@ fn a_local_sweep_runs_skips_and_reports() {
         args[1] = moved_script.display().to_string();
         args
     };
-    let restored2 = dir.join("restored2/grid");
-    std::fs::create_dir_all(restored2.parent().unwrap()).unwrap();
-    let cp = Command::new("cp")
-        .arg("-r")
-        .arg(results.join("grid"))
-        .arg(&restored2)
-        .status()
-        .unwrap();
-    assert!(cp.success());
+    let restored2 = copy_back("restored2");
     let adopted = drive(&dir, &from_checkout(restored2.parent().unwrap()));
     let stdout = succeeded(&adopted);
     assert!(stdout.contains("8 runs, 8 finished, 0 to run"), "{stdout}");

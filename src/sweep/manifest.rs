@@ -544,10 +544,15 @@ mod tests {
         let ours = manifest("a,b");
         let run = &ours.runs[0];
         prepare_run_folder(&ours, &dir, run).unwrap();
+        // The sweep of manifest("a,b") with its script at `script`.
+        let with_script = |script: &str| {
+            let mut m = manifest("a,b");
+            m.definition.script = script.into();
+            m.id = m.definition.id();
+            m
+        };
         // The same sweep, its script now in another folder.
-        let mut moved = manifest("a,b");
-        moved.definition.script = "/elsewhere/scripts/quick.rhai".into();
-        moved.id = moved.definition.id();
+        let moved = with_script("/elsewhere/scripts/quick.rhai");
         assert!(ours.differences(&moved).is_empty());
         assert_eq!(
             check_run_folder(&moved, &dir, &moved.runs[0]).unwrap(),
@@ -575,9 +580,7 @@ mod tests {
         assert!(err.contains("belongs to another sweep"), "{err}");
         // Another script of the same name elsewhere is the same sweep; a script
         // of another name is not.
-        let mut renamed = manifest("a,b");
-        renamed.definition.script = "/x/mini.rhai".into();
-        renamed.id = renamed.definition.id();
+        let renamed = with_script("/x/mini.rhai");
         assert_eq!(ours.differences(&renamed).len(), 1);
         let err = check_run_folder(&renamed, &dir, &renamed.runs[0])
             .unwrap_err()

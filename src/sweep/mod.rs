@@ -153,10 +153,8 @@ pub fn plan(req: &Request, probe: &dyn SettingsProbe) -> Result<Sweep> {
             // the binary): the runs go on with it, under the path-free id.
             if existing.definition.script != planned.definition.script {
                 notes.push(format!(
-                    "the script has moved since this sweep last ran ({} -> {}); its runs go on with {}",
-                    existing.definition.script,
-                    planned.definition.script,
-                    planned.definition.script
+                    "the script has moved since this sweep last ran ({} -> {}); its runs go on with the new one",
+                    existing.definition.script, planned.definition.script
                 ));
                 existing.definition.script = planned.definition.script.clone();
             }
